@@ -1,0 +1,33 @@
+"""Topic roles: which topic of a recording plays which part (params.yaml `roles`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Roles:
+    """Topic name per role; see DESIGN.md's table."""
+
+    face_image: str = "/camera_a/image/compressed"
+    face_info: str = "/camera_a/camera_info"
+    hand_image: str = "/camera_b/image/compressed"
+    hand_info: str = "/camera_b/camera_info"
+    joints: str = "/joint_states"
+    glove: str = "/glove/rokoko"
+    trials: str = "/trial"
+    tf_static: str = "/tf_static"
+    time_source: str = "header"  # "header": header stamp where present; "log": log time
+
+    def by_role(self) -> dict[str, str]:
+        """Return {role: topic}."""
+        return {
+            "face_image": self.face_image,
+            "face_info": self.face_info,
+            "hand_image": self.hand_image,
+            "hand_info": self.hand_info,
+            "joints": self.joints,
+            "glove": self.glove,
+            "trials": self.trials,
+            "tf_static": self.tf_static,
+        }
