@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from stages.core.errors import ReachcastError
 
@@ -41,18 +41,23 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the console script."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+def guarded(fn: Callable[[], int | None]) -> int:
+    """Run fn, turning a ReachcastError into one `error:` line and exit status 1."""
     try:
-        return int(args._module.run(args) or 0)
+        return int(fn() or 0)
     except ReachcastError as err:
         print(f"error: {err}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
         return 130
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    return guarded(lambda: args._module.run(args))
 
 
 if __name__ == "__main__":

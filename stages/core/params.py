@@ -61,7 +61,7 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
     if origin is dict:
         if not isinstance(value, dict):
             raise ParamsError(f"{where}: expected a mapping, got {value!r}")
-        kt, vt = args if args else (Any, Any)
+        _kt, vt = args if args else (Any, Any)
         return {k: _coerce(v, vt, f"{where}.{k}") for k, v in value.items()}
     if tp is Any:
         return value

@@ -31,3 +31,13 @@ class Roles:
             "trials": self.trials,
             "tf_static": self.tf_static,
         }
+
+
+def require(path: object, roles: Roles, role: str, available: list[str]) -> str:
+    """Return the topic of `role`, or raise MissingRoleError naming what exists."""
+    from stages.core.errors import MissingRoleError
+
+    topic = roles.by_role()[role]
+    if topic not in available:
+        raise MissingRoleError(path, role, topic, available)
+    return topic

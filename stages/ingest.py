@@ -1,0 +1,335 @@
+"""Decode each topic role of a recording into a typed Parquet table, plus a manifest."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import zlib
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from stages.core.incremental import prune, run_each
+from stages.core.params import from_dict, load_yaml
+from stages.core.recordings import find_recordings, session_name
+from stages.core.schema import empty, load_schema, write_json, write_table
+from stages.io.reader import open_recording
+from stages.io.records import CameraInfo, CompressedImage, Image, JointState, Text, TFMessage
+from stages.io.roles import Roles
+
+VERSION = "1"
+# role -> (output file stem, schema table, record types accepted)
+ROLE_TABLES: dict[str, tuple[str, type | tuple[type, ...]]] = {
+    "face_image": ("image_index", (CompressedImage, Image)),
+    "hand_image": ("image_index", (CompressedImage, Image)),
+    "face_info": ("camera_info", CameraInfo),
+    "hand_info": ("camera_info", CameraInfo),
+    "joints": ("joints", JointState),
+    "glove": ("glove_frames", Text),
+    "trials": ("trials", Text),
+    "tf_static": ("tf_static", TFMessage),
+}
+
+
+@dataclass(frozen=True)
+class IngestParams:
+    """params.yaml `ingest`."""
+
+    gap_factor: float = 3.0  # an interval longer than gap_factor x the median period is a gap
+
+
+@dataclass
+class _Role:
+    """Rows and counts collected for one role while streaming."""
+
+    topic: str
+    msgtype: str = ""
+    messages: int = 0
+    rows: list[dict[str, Any]] = field(default_factory=list)
+    keys: list[tuple[int, int, int]] = field(default_factory=list)  # (time, crc, size) per row
+    dropped: Counter[str] = field(default_factory=Counter)
+    out_of_order: int = 0
+    last_time: int | None = None
+
+
+def _time(stamp: int, log_time: int, source: str) -> int:
+    return int(stamp) if source == "header" and stamp else int(log_time)
+
+
+def _row(role: str, rec: Any, t: int) -> list[dict[str, Any]]:
+    """Return the table rows of one decoded record (TFMessage gives one per transform)."""
+    if isinstance(rec, CompressedImage):
+        return [
+            dict(
+                time_ns=t,
+                log_time_ns=rec.log_time,
+                frame_id=rec.frame_id,
+                format=rec.format,
+                width=0,
+                height=0,
+                nbytes=len(rec.data),
+            )
+        ]
+    if isinstance(rec, Image):
+        return [
+            dict(
+                time_ns=t,
+                log_time_ns=rec.log_time,
+                frame_id=rec.frame_id,
+                format=rec.encoding,
+                width=rec.width,
+                height=rec.height,
+                nbytes=len(rec.data),
+            )
+        ]
+    if isinstance(rec, CameraInfo):
+        return [
+            dict(
+                time_ns=t,
+                frame_id=rec.frame_id,
+                width=rec.width,
+                height=rec.height,
+                distortion_model=rec.distortion_model,
+                d=list(rec.d),
+                k=list(rec.k),
+                p=list(rec.p),
+            )
+        ]
+    if isinstance(rec, JointState):
+        return [
+            dict(
+                time_ns=t,
+                log_time_ns=rec.log_time,
+                name=list(rec.name),
+                position=[float(v) for v in rec.position],
+                velocity=[float(v) for v in rec.velocity],
+            )
+        ]
+    if isinstance(rec, TFMessage):
+        return [
+            dict(
+                time_ns=_time(tf.stamp, t, "header"),
+                parent=tf.parent,
+                child=tf.child,
+                tx=tf.translation[0],
+                ty=tf.translation[1],
+                tz=tf.translation[2],
+                qx=tf.rotation[0],
+                qy=tf.rotation[1],
+                qz=tf.rotation[2],
+                qw=tf.rotation[3],
+            )
+            for tf in rec.transforms
+        ]
+    if isinstance(rec, Text) and role == "glove":
+        return [dict(time_ns=t, json=rec.data)]
+    if isinstance(rec, Text) and role == "trials":
+        return [_trial_row(rec.data, t)]
+    raise ValueError(f"unexpected record {type(rec).__name__}")
+
+
+def _trial_row(text: str, t: int) -> dict[str, Any]:
+    """Parse one trial event {"trial": int, "event": "start"|"end", ["pose", "repetition"]}."""
+    try:
+        obj = json.loads(text)
+    except ValueError as err:
+        raise ValueError("malformed trial JSON") from err
+    if not isinstance(obj, dict) or obj.get("event") not in ("start", "end"):
+        raise ValueError("trial event without start/end")
+    ints = {}
+    for key in ("trial", "pose", "repetition"):
+        v = obj.get(key)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int)):
+            raise ValueError(f"trial event with non-integer {key}")
+        ints[key] = v
+    if ints["trial"] is None:
+        raise ValueError("trial event without trial number")
+    return dict(
+        time_ns=t,
+        trial=ints["trial"],
+        event=obj["event"],
+        pose=ints["pose"],
+        repetition=ints["repetition"],
+    )
+
+
+def _finish(name: str, r: _Role, gap_factor: float) -> tuple[pl.DataFrame, dict[str, Any]]:
+    """Sort by time, drop exact duplicates, and describe the stream."""
+    table, _ = ROLE_TABLES[name]
+    order = sorted(range(len(r.rows)), key=lambda i: (r.keys[i][0], r.keys[i][1], i))
+    kept, duplicates, prev = [], 0, None
+    for i in order:
+        if r.keys[i] == prev:
+            duplicates += 1
+            continue
+        prev = r.keys[i]
+        kept.append(r.rows[i])
+    df = pl.DataFrame(kept, schema=load_schema(table).polars()) if kept else empty(table)
+    times = df["time_ns"].to_numpy()
+    info: dict[str, Any] = {
+        "topic": r.topic,
+        "msgtype": r.msgtype,
+        "messages": r.messages,
+        "rows": df.height,
+        "dropped": dict(sorted(r.dropped.items())),
+        "out_of_order": r.out_of_order,
+        "duplicates": duplicates,
+    }
+    if len(times):
+        info["first_ns"], info["last_ns"] = int(times[0]), int(times[-1])
+    if len(times) > 1:
+        dt = np.diff(times)
+        span = (times[-1] - times[0]) / 1e9
+        med = float(np.median(dt[dt > 0])) if (dt > 0).any() else 0.0
+        gaps = dt > gap_factor * med if med else np.zeros(len(dt), bool)
+        info["rate_hz"] = round((len(times) - 1) / span, 6) if span > 0 else None
+        info["gaps"] = int(gaps.sum())
+        info["max_gap_s"] = round(float(dt.max()) / 1e9, 9)
+    return df, info
+
+
+def ingest(path: Path, roles: Roles, p: IngestParams) -> tuple[dict[str, pl.DataFrame], dict]:
+    """Read one recording; return {role: table} and its manifest (pure apart from reading)."""
+    by_topic = {topic: role for role, topic in roles.by_role().items()}
+    collected: dict[str, _Role] = {}
+    other: Counter[str] = Counter()
+    with open_recording(path) as rec:
+        channels = rec.channels()
+        for ch in channels:
+            if ch.topic in by_topic:
+                collected[by_topic[ch.topic]] = _Role(topic=ch.topic, msgtype=ch.msgtype)
+        wanted = [c.topic for c in collected.values()]
+        for raw, record, error in rec.decoded(wanted) if wanted else ():
+            r = collected[by_topic[raw.topic]]
+            r.messages += 1
+            if record is None:
+                r.dropped[error or f"undecodable {raw.msgtype}"] += 1
+                continue
+            _, accepted = ROLE_TABLES[by_topic[raw.topic]]
+            if not isinstance(record, accepted):
+                r.dropped[f"unexpected type {raw.msgtype}"] += 1
+                continue
+            t = _time(record.stamp, raw.log_time, roles.time_source)
+            try:
+                rows = _row(by_topic[raw.topic], record, t)
+            except ValueError as err:
+                r.dropped[str(err)] += 1
+                continue
+            if r.last_time is not None and t < r.last_time:
+                r.out_of_order += 1
+            r.last_time = t if r.last_time is None else max(r.last_time, t)
+            key = (t, zlib.crc32(raw.data), len(raw.data))
+            for row in rows:
+                r.rows.append(row)
+                r.keys.append((row["time_ns"], *key[1:]))
+        salvage = rec.salvage
+    for ch in channels:
+        if ch.topic not in by_topic:
+            other[ch.topic] += ch.count or 0
+    tables, role_info = {}, {}
+    for name in sorted(collected):
+        tables[name], role_info[name] = _finish(name, collected[name], p.gap_factor)
+    manifest = {
+        "session": session_name(path),
+        "recording": str(path),
+        "roles": role_info,
+        "roles_missing": sorted(set(roles.by_role()) - set(collected)),
+        "other_topics": {
+            c.topic: {"msgtype": c.msgtype, "messages": c.count}
+            for c in sorted(channels, key=lambda c: c.topic)
+            if c.topic not in by_topic
+        },
+        "salvage": _salvage_dict(salvage),
+    }
+    return tables, manifest
+
+
+def _salvage_dict(s: Any) -> dict[str, Any]:
+    if s is None:
+        return {"truncated": False}
+    return dict(s._asdict() if hasattr(s, "_asdict") else asdict(s))
+
+
+def write_outputs(tables: dict[str, pl.DataFrame], manifest: dict, out_dir: Path) -> None:
+    """Write one Parquet per role and manifest.json (last) into out_dir."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for old in out_dir.glob("*.parquet"):
+        if old.stem not in tables:
+            old.unlink()
+    for role, df in tables.items():
+        write_table(df, ROLE_TABLES[role][0], out_dir / f"{role}.parquet")
+    write_json(manifest, out_dir / "manifest.json")
+
+
+def _load(params_path: str) -> tuple[Roles, IngestParams]:
+    data = load_yaml(params_path)
+    roles = from_dict(Roles, data.get("roles") or {}, f"{params_path}:roles")
+    return roles, from_dict(IngestParams, data.get("ingest") or {}, f"{params_path}:ingest")
+
+
+def ingest_to(recording: Path, out_dir: Path, roles: Roles, p: IngestParams) -> dict:
+    """Ingest one recording into out_dir; return its manifest."""
+    tables, manifest = ingest(recording, roles, p)
+    write_outputs(tables, manifest, out_dir)
+    return manifest
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Add the ingest command's arguments."""
+    parser.add_argument("recording", type=Path)
+    parser.add_argument("-o", "--output", type=Path, required=True, help="output folder")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Ingest one recording (the `reachcast ingest` command)."""
+    roles, p = _load(args.params)
+    manifest = ingest_to(args.recording, args.output, roles, p)
+    _warn(manifest)
+    return 0
+
+
+def _warn(manifest: dict) -> None:
+    s = manifest["salvage"]
+    if s.get("truncated"):
+        print(
+            f"warning: {manifest['recording']}: damaged, salvaged: {json.dumps(s)}",
+            file=sys.stderr,
+        )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """DVC entry: ingest every recording of dataset.raw_dir into data/interim/<session>/."""
+    ap = argparse.ArgumentParser(prog="python -m stages.ingest")
+    ap.add_argument("--params", default="params.yaml")
+    ap.add_argument("--out", type=Path, default=Path("data/interim"))
+    args = ap.parse_args(argv)
+    from stages.cli import guarded
+
+    return guarded(lambda: _main(args))
+
+
+def _main(args: argparse.Namespace) -> int:
+    roles, p = _load(args.params)
+    raw_dir = load_yaml(args.params)["dataset"]["raw_dir"]
+    recs = find_recordings(raw_dir)
+    cfg = {"roles": asdict(roles), "ingest": asdict(p)}
+
+    def work(rec: Path, out: Path) -> None:
+        _warn(ingest_to(rec, out, roles, p))
+
+    done = run_each(recs, lambda r: args.out / session_name(r), cfg, VERSION, work)
+    removed = prune(args.out, [session_name(r) for r in recs])
+    print(
+        f"ingest: {len(done['ran'])} ingested, {len(done['skipped'])} up to date, "
+        f"{len(removed)} removed"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
