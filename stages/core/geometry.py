@@ -50,7 +50,7 @@ def head_angles(r: np.ndarray) -> tuple[float, float, float]:
 
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Return the rotation matrix of quaternion(s) q = (x, y, z, w), shape (..., 4) -> (..., 3, 3)."""
+    """Return rotation matrices of quaternions q = (x, y, z, w): (..., 4) -> (..., 3, 3)."""
     q = np.asarray(q, dtype=np.float64)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     x, y, z, w = np.moveaxis(q, -1, 0)
