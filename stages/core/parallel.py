@@ -1,0 +1,84 @@
+"""Ordered, bounded-memory parallel map over an iterator, across worker processes."""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import Future, ProcessPoolExecutor
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+
+def resolve_workers(workers: int | None) -> int:
+    """Return the worker count: `workers` if positive, else every core this process may use."""
+    if workers is not None and workers > 0:
+        return workers
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _context() -> multiprocessing.context.BaseContext:
+    # fork after OpenCV/torch threads have started can deadlock; forkserver starts clean children.
+    methods = multiprocessing.get_all_start_methods()
+    return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+
+
+def parallel_map(
+    fn: Callable[[T], R],
+    items: Iterable[T],
+    *,
+    workers: int | None = None,
+    initializer: Callable[..., Any] | None = None,
+    initargs: tuple[Any, ...] = (),
+    max_pending: int | None = None,
+) -> Iterator[R]:
+    """Yield fn(item) for each item, in input order, using `workers` processes (None/0: all cores).
+
+    At most `max_pending` items (default 2 x workers) are read ahead of the consumer, so memory
+    stays bounded however long the input is. With one worker everything runs in this process.
+    `fn` and `initializer` must be picklable (module-level functions); the initializer runs once
+    per worker process (e.g. to load a model). Results do not depend on the worker count as long
+    as `fn` is a pure function of its item and the initializer's arguments.
+    """
+    n = resolve_workers(workers)
+    if n == 1:
+        if initializer is not None:
+            initializer(*initargs)
+        for item in items:
+            yield fn(item)
+        return
+    limit = max(n, max_pending if max_pending is not None else 2 * n)
+    pending: deque[Future[R]] = deque()
+    with ProcessPoolExecutor(
+        max_workers=n, mp_context=_context(), initializer=initializer, initargs=initargs
+    ) as pool:
+        try:
+            for item in items:
+                pending.append(pool.submit(fn, item))
+                if len(pending) >= limit:
+                    yield pending.popleft().result()
+            while pending:
+                yield pending.popleft().result()
+        finally:
+            for fut in pending:
+                fut.cancel()
+
+
+def chunked(items: Iterable[T], size: int) -> Iterator[list[T]]:
+    """Yield consecutive lists of `size` items (the last may be shorter)."""
+    if size < 1:
+        raise ValueError(f"chunk size must be >= 1, got {size}")
+    buf: list[T] = []
+    for item in items:
+        buf.append(item)
+        if len(buf) == size:
+            yield buf
+            buf = []
+    if buf:
+        yield buf
