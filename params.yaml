@@ -12,3 +12,6 @@ roles:                       # topic name per role (DESIGN.md, "Recordings and t
   trials: /trial
   tf_static: /tf_static
   time_source: header        # header: header stamp where present; log: log time
+
+ingest:
+  gap_factor: 3.0            # an interval longer than gap_factor x the median period counts as a gap

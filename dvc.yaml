@@ -1,0 +1,34 @@
+# reachcast pipeline (DESIGN.md). Each stage names exactly the params and code it depends on.
+stages:
+  sample:
+    cmd: python -m stages.cli simulate ${dataset.raw_dir} --params params.yaml
+    deps:
+      - stages/sample.py
+      - stages/sim
+      - stages/io/writer.py
+      - stages/io/msgdefs.py
+      - stages/kinematics
+    params:
+      - sample
+    outs:
+      - ${dataset.raw_dir}
+
+  ingest:
+    cmd: python -m stages.ingest --params params.yaml --out data/interim
+    deps:
+      - ${dataset.raw_dir}
+      - stages/ingest.py
+      - stages/io
+      - schemas/joints.yaml
+      - schemas/trials.yaml
+      - schemas/glove_frames.yaml
+      - schemas/image_index.yaml
+      - schemas/camera_info.yaml
+      - schemas/tf_static.yaml
+    params:
+      - dataset.raw_dir
+      - roles
+      - ingest
+    outs:
+      - data/interim:
+          persist: true
