@@ -1,7 +1,7 @@
 # reachcast pipeline (DESIGN.md). Each stage names exactly the params and code it depends on.
 stages:
   sample:
-    cmd: python -m stages.cli simulate ${dataset.raw_dir} --params params.yaml
+    cmd: python -m stages.cli simulate data/raw/sample --params params.yaml
     deps:
       - stages/sample.py
       - stages/sim
@@ -11,7 +11,7 @@ stages:
     params:
       - sample
     outs:
-      - ${dataset.raw_dir}
+      - data/raw/sample
 
   ingest:
     cmd: python -m stages.ingest --params params.yaml --out data/interim

@@ -39,7 +39,9 @@ class SchemaError(ReachcastError):
     def __init__(self, table: str, problems: list[str]) -> None:
         self.table = table
         self.problems = problems
-        super().__init__(f"table '{table}' does not match schemas/{table}.yaml: " + "; ".join(problems))
+        super().__init__(
+            f"table '{table}' does not match schemas/{table}.yaml: " + "; ".join(problems)
+        )
 
 
 class AssetError(ReachcastError):
