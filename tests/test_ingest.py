@@ -1,0 +1,118 @@
+"""Ingest: typed tables per role, manifest counts, duplicates, disorder, bad rows, missing roles."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import polars as pl
+import pytest
+
+from stages.ingest import IngestParams, ingest, ingest_to
+from stages.io.records import CameraInfo, CompressedImage, JointState, Text, TFMessage, Transform
+from stages.io.roles import Roles
+from stages.io.writer import RecordingWriter
+
+S = 1_000_000_000
+JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint")
+
+
+def _write(path: Path, *, cameras: bool = True) -> None:
+    with RecordingWriter(path) as w:
+        t0 = 10 * S
+        w.write("/tf_static", TFMessage(t0, t0, (
+            Transform(t0, "base_link", "camera_b_optical", (0.1, 0.2, 0.3), (0.0, 0.0, 0.0, 1.0)),
+            Transform(t0, "base_link", "camera_a_optical", (1.0, 0.0, 0.5), (0.0, 0.0, 0.0, 1.0)),
+        )))
+        for i in range(100):  # 125 Hz joints, one duplicated, one out of order
+            t = t0 + i * 8_000_000
+            js = JointState(t, t, JOINTS, (0.1 * i, -1.0, float("nan") if i == 7 else 0.5), (), ())
+            w.write("/joint_states", js)
+            if i == 3:
+                w.write("/joint_states", js)  # exact duplicate
+        late = t0 + 50 * 8_000_000 + 1
+        w.write("/joint_states", JointState(late, t0 + 101 * 8_000_000, JOINTS, (9.0, 9.0, 9.0), (), ()))
+        w.write("/trial", Text(t0 + S, t0 + S, json.dumps({"trial": 1, "event": "start"})))
+        w.write("/trial", Text(t0 + 2 * S, t0 + 2 * S, "{not json"))
+        w.write("/trial", Text(t0 + 3 * S, t0 + 3 * S, json.dumps({"trial": 1, "event": "end"})))
+        for i in range(10):
+            t = t0 + i * 10_000_000
+            w.write("/glove/rokoko", Text(t, t, json.dumps({"frame": i})))
+        if cameras:
+            info = CameraInfo(t0, t0, "camera_b_optical", 480, 640, "plumb_bob", (0.0,) * 5,
+                              (500.0, 0, 320, 0, 500.0, 240, 0, 0, 1), (1, 0, 0, 0, 1, 0, 0, 0, 1),
+                              (500.0, 0, 320, 0, 0, 500.0, 240, 0, 0, 0, 1, 0))
+            w.write("/camera_b/camera_info", info)
+            for i in range(30):
+                t = t0 + i * 33_333_333
+                w.write("/camera_b/image/compressed",
+                        CompressedImage(t, t, "camera_b_optical", "jpeg", bytes([i]) * 100))
+        w.write("/unrelated", Text(t0, t0, "x"))
+
+
+def test_tables_and_manifest(tmp_path: Path) -> None:
+    rec = tmp_path / "s1.mcap"
+    _write(rec)
+    out = tmp_path / "out"
+    manifest = ingest_to(rec, out, Roles(), IngestParams())
+    joints = pl.read_parquet(out / "joints.parquet")
+    j = manifest["roles"]["joints"]
+    assert j["messages"] == 102 and j["duplicates"] == 1 and j["out_of_order"] == 1
+    assert joints.height == 101
+    assert joints["time_ns"].is_sorted()
+    assert j["rate_hz"] == pytest.approx(125.0, rel=0.02)
+    assert joints["name"][0].to_list() == list(JOINTS)
+    trials = pl.read_parquet(out / "trials.parquet")
+    assert trials["event"].to_list() == ["start", "end"]
+    assert manifest["roles"]["trials"]["dropped"] == {"malformed trial JSON": 1}
+    tf = pl.read_parquet(out / "tf_static.parquet")
+    assert sorted(tf["child"].to_list()) == ["camera_a_optical", "camera_b_optical"]
+    img = pl.read_parquet(out / "hand_image.parquet")
+    assert img.height == 30 and img["nbytes"].to_list() == [100] * 30
+    assert manifest["roles"]["hand_image"]["rate_hz"] == pytest.approx(30.0, rel=0.01)
+    assert set(manifest["roles_missing"]) == {"face_image", "face_info"}
+    assert "/unrelated" in manifest["other_topics"]
+    # books balance per role: rows + dropped + duplicates == messages (TF: one row per transform)
+    for role, info in manifest["roles"].items():
+        if role != "tf_static":
+            assert info["rows"] + sum(info["dropped"].values()) + info["duplicates"] == info["messages"]
+
+
+def test_partial_recording_and_determinism(tmp_path: Path) -> None:
+    rec = tmp_path / "nocam.mcap"
+    _write(rec, cameras=False)
+    a, b = tmp_path / "a", tmp_path / "b"
+    ingest_to(rec, a, Roles(), IngestParams())
+    ingest_to(rec, b, Roles(), IngestParams())
+    names = sorted(p.name for p in a.iterdir())
+    assert "hand_image.parquet" not in names and "joints.parquet" in names
+    for n in names:
+        assert (a / n).read_bytes() == (b / n).read_bytes(), n
+    _, manifest = ingest(rec, Roles(), IngestParams())
+    assert {"face_image", "hand_image", "hand_info"} <= set(manifest["roles_missing"])
+
+
+@pytest.mark.parametrize("content", [b"", b"\x00garbage\xff" * 100])
+def test_unreadable_file_gives_one_error_line(tmp_path: Path, content: bytes) -> None:
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(content)
+    res = subprocess.run(
+        [sys.executable, "-m", "stages.cli", "ingest", str(bad), "-o", str(tmp_path / "o")],
+        capture_output=True, text=True,
+    )
+    assert res.returncode != 0
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "bad.mcap" in lines[0]
+    assert "Traceback" not in res.stderr
+
+
+def test_unsafe_session_name_refused(tmp_path: Path) -> None:
+    from stages.core.errors import ReachcastError
+    from stages.core.recordings import session_name
+
+    assert session_name(tmp_path / "p01-reach.mcap") == "p01-reach"
+    for bad in ("..mcap", ".hidden.mcap", "a b.mcap"):
+        with pytest.raises(ReachcastError):
+            session_name(tmp_path / bad)
