@@ -1,0 +1,173 @@
+"""Benchmarks of recording ingest, the simulator, and a no-op `dvc repro`."""
+
+from __future__ import annotations
+
+import json
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+S = 1_000_000_000
+
+
+def make_big_recording(path: Path, *, target_mb: int, seed: int = 0) -> dict[str, Any]:
+    """Write a recording of about target_mb MB at the simulator's rates and frame sizes.
+
+    Frames come from the simulator's renderers (a small pool of rendered JPEG frames, each
+    written many times, since rendering 1 GB of unique frames would dominate the benchmark).
+    """
+    from stages.io.records import CameraInfo, CompressedImage, JointState, Text
+    from stages.io.writer import RecordingWriter
+    from stages.sim import render
+
+    rng = np.random.default_rng(seed)
+    frames_a, frames_b = render.benchmark_frames(rng, count=8)
+    k = (500.0, 0.0, 320.0, 0.0, 500.0, 240.0, 0.0, 0.0, 1.0)
+    info = CameraInfo(
+        0,
+        0,
+        "",
+        480,
+        640,
+        "plumb_bob",
+        (0.0,) * 5,
+        k,
+        (1, 0, 0, 0, 1, 0, 0, 0, 1),
+        (500.0, 0, 320, 0, 0, 500.0, 240, 0, 0, 0, 1, 0),
+    )
+    names = (
+        "shoulder_pan_joint",
+        "shoulder_lift_joint",
+        "elbow_joint",
+        "wrist_1_joint",
+        "wrist_2_joint",
+        "wrist_3_joint",
+    )
+    glove = json.dumps({"version": 3, "scene": {"actors": []}, "pad": "x" * 4000})
+    written, n_msgs = 0, 0
+    t = 0
+    step = S // 1000  # 1 ms ticks: cameras 30 Hz, joints 125 Hz, glove 100 Hz
+    with RecordingWriter(path) as w:
+        for cam, info_topic in (("/camera_a", "face"), ("/camera_b", "hand")):
+            w.write(f"{cam}/camera_info", info._replace(frame_id=f"{cam}_{info_topic}"))
+        i = 0
+        while written < target_mb * 1_000_000:
+            t = 1_000 * S + i * step
+            if i % 33 == 0:
+                j = (i // 33) % len(frames_a)
+                w.write(
+                    "/camera_a/image/compressed", CompressedImage(t, t, "a", "jpeg", frames_a[j])
+                )
+                w.write(
+                    "/camera_b/image/compressed", CompressedImage(t, t, "b", "jpeg", frames_b[j])
+                )
+                written += len(frames_a[j]) + len(frames_b[j])
+                n_msgs += 2
+            if i % 8 == 0:
+                q = tuple(float(x) for x in rng.normal(size=6))
+                w.write("/joint_states", JointState(t, t, names, q, (), ()))
+                n_msgs += 1
+            if i % 10 == 0:
+                w.write("/glove/rokoko", Text(t, t, glove))
+                written += len(glove)
+                n_msgs += 1
+            i += 1
+    return {"messages": n_msgs, "bytes": path.stat().st_size}
+
+
+def _child(code: str) -> dict[str, Any]:
+    """Run python code in a fresh process; it prints JSON; add that process's peak RSS."""
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    if res.returncode != 0:
+        raise RuntimeError(res.stderr.strip().splitlines()[-1])
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    return dict(out)
+
+
+_REFERENCE = """
+import json, resource, time
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+t0 = time.perf_counter(); n = 0
+with open({path!r}, "rb") as f:
+    reader = make_reader(f, decoder_factories=[DecoderFactory()])
+    for _s, _c, _m, _d in reader.iter_decoded_messages():
+        n += 1
+dt = time.perf_counter() - t0
+print(json.dumps({{"seconds": dt, "messages": n,
+      "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}}))
+"""
+
+_INGEST = """
+import json, resource, time
+from pathlib import Path
+from stages.ingest import IngestParams, ingest_to
+from stages.io.roles import Roles
+t0 = time.perf_counter()
+m = ingest_to(Path({path!r}), Path({out!r}), Roles(), IngestParams())
+dt = time.perf_counter() - t0
+n = sum(r["messages"] for r in m["roles"].values())
+print(json.dumps({{"seconds": dt, "messages": n,
+      "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}}))
+"""
+
+
+def bench_ingest(work: Path, target_mb: int = 1000) -> dict[str, Any]:
+    """Ingest a ~1 GB recording beside mcap's own iter_decoded_messages loop over the same file."""
+    path = work / "big.mcap"
+    made = make_big_recording(path, target_mb=target_mb)
+    ref = _child(_REFERENCE.format(path=str(path)))
+    ours = _child(_INGEST.format(path=str(path), out=str(work / "out")))
+    mb = made["bytes"] / 1e6
+    return {
+        "file_mb": round(mb, 1),
+        "messages": made["messages"],
+        "reference_mcap_iter_decoded_s": round(ref["seconds"], 3),
+        "ingest_s": round(ours["seconds"], 3),
+        "reference_mb_per_s": round(mb / ref["seconds"], 1),
+        "ingest_mb_per_s": round(mb / ours["seconds"], 1),
+        "throughput_ratio": round(ref["seconds"] / ours["seconds"], 3),
+        "throughput_ratio_target": 0.8,
+        "ingest_peak_rss_mb": round(ours["peak_rss_mb"], 1),
+        "reference_peak_rss_mb": round(ref["peak_rss_mb"], 1),
+        "peak_rss_target_mb": 500,
+    }
+
+
+def bench_simulate(work: Path) -> dict[str, Any]:
+    """Time the simulator on the default sample (params.yaml `sample`)."""
+    t0 = time.perf_counter()
+    res = subprocess.run(
+        [sys.executable, "-m", "stages.cli", "simulate", str(work / "raw")],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    dt = time.perf_counter() - t0
+    if res.returncode != 0:
+        raise RuntimeError(res.stderr.strip().splitlines()[-1])
+    files = [p for p in (work / "raw").rglob("*") if p.is_file()]
+    return {
+        "seconds": round(dt, 1),
+        "files": len(files),
+        "mb": round(sum(p.stat().st_size for p in files) / 1e6, 1),
+        "children_peak_rss_mb": round(
+            resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024, 1
+        ),
+    }
+
+
+def bench_dvc_noop(work: Path) -> dict[str, Any]:
+    """Time `dvc repro` in this repository when everything is up to date (run after make repro)."""
+    t0 = time.perf_counter()
+    res = subprocess.run(
+        [sys.executable, "-m", "dvc", "repro"], capture_output=True, text=True, check=False
+    )
+    dt = time.perf_counter() - t0
+    ran = [ln for ln in res.stdout.splitlines() if ln.startswith("Running stage")]
+    return {"seconds": round(dt, 2), "returncode": res.returncode, "stages_run": len(ran)}
