@@ -1,0 +1,385 @@
+"""Read MCAP files record by record: indexed in log-time order, or streamed, salvaging damage."""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import struct
+import zlib
+from collections.abc import Collection, Iterator
+from operator import attrgetter
+from pathlib import Path
+from typing import BinaryIO, NamedTuple
+
+import lz4.frame
+import zstandard
+
+from stages.core.errors import RecordingError
+from stages.io.base import ChannelInfo, Recording, Salvage, normalise_type
+from stages.io.records import RawMessage
+
+MAGIC = b"\x89MCAP0\r\n"
+MAX_CHUNK_BYTES = 1 << 30  # refuse chunks that claim more (decompression bomb guard)
+
+_HDR = struct.Struct("<BQ")  # opcode, record length
+_MSG = struct.Struct("<HIQQ")  # channel_id, sequence, log_time (ns), publish_time (ns)
+_CHUNK = struct.Struct("<QQQI")  # message start/end time (ns), uncompressed size, CRC32
+_FOOTER = struct.Struct("<QQI")  # summary_start, summary_offset_start, summary_crc
+_FOOTER_LEN = 9 + _FOOTER.size + len(MAGIC)
+
+FOOTER, SCHEMA, CHANNEL, MESSAGE, CHUNK, CHUNK_INDEX, STATISTICS = 2, 3, 4, 5, 6, 8, 11
+_NAMES = {1: "Header", 2: "Footer", 3: "Schema", 4: "Channel", 5: "Message", 6: "Chunk",
+          7: "MessageIndex", 8: "ChunkIndex", 9: "Attachment", 11: "Statistics", 15: "DataEnd"}
+_READ_OPS = frozenset({FOOTER, SCHEMA, CHANNEL, MESSAGE, CHUNK})  # others are skipped by seek
+
+
+class _Bad(Exception):
+    """A record's content is inconsistent (the framing around it may still be sound)."""
+
+
+class _ChunkRef(NamedTuple):
+    start: int  # message_start_time, ns
+    end: int  # message_end_time, ns
+    offset: int  # of the chunk record in the file
+    length: int  # record length incl. opcode and length prefix
+    channel_ids: frozenset[int]  # empty when the file has no message indexes
+
+
+class _Fields:
+    """Bounds-checked little-endian field reader over one record body."""
+
+    __slots__ = ("b", "p")
+
+    def __init__(self, body: bytes, pos: int = 0) -> None:
+        self.b = body
+        self.p = pos
+
+    def num(self, fmt: str) -> int:
+        s = struct.calcsize(fmt)
+        if self.p + s > len(self.b):
+            raise _Bad("record ends inside a field")
+        (v,) = struct.unpack_from("<" + fmt, self.b, self.p)
+        self.p += s
+        return int(v)
+
+    def blob(self, len_fmt: str = "I") -> bytes:
+        n = self.num(len_fmt)
+        if self.p + n > len(self.b):
+            raise _Bad(f"a {n}-byte field runs past the record end")
+        out = self.b[self.p : self.p + n]
+        self.p += n
+        return bytes(out)
+
+    def text(self) -> str:
+        try:
+            return self.blob().decode("utf-8")
+        except UnicodeDecodeError as err:
+            raise _Bad("a string field is not UTF-8") from err
+
+
+def _decompress(compression: str, data: bytes, size: int) -> bytes:
+    """Return the uncompressed chunk records, refusing output other than `size` bytes."""
+    if compression == "":
+        out = data
+    elif compression == "zstd":
+        declared = zstandard.frame_content_size(data)
+        if declared not in (-1, size):
+            raise _Bad(f"zstd frame says {declared} bytes, chunk says {size}")
+        out = zstandard.ZstdDecompressor().decompress(data, max_output_size=max(size, 1))
+    elif compression == "lz4":
+        out = lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=max(size, 1))
+    else:
+        raise _Bad(f"unsupported chunk compression '{compression}'")
+    if len(out) != size:
+        raise _Bad(f"chunk holds {len(out)} bytes uncompressed, its header says {size}")
+    return out
+
+
+class McapRecording(Recording):
+    """An MCAP file: indexed files yield in log-time order, others in file order."""
+
+    def __init__(self, path: Path) -> None:
+        super().__init__(path)
+        try:
+            self.size = path.stat().st_size
+            with open(path, "rb") as f:
+                magic = f.read(8)
+                if magic != MAGIC:
+                    what = "empty file (0 bytes)" if self.size == 0 else "no MCAP magic"
+                    raise RecordingError(path, f"not an MCAP file: {what}")
+                self._schemas: dict[int, str] = {}  # schema id -> ROS 2 style type name
+                self._channels: dict[int, tuple[str, str, str]] = {}  # id -> topic, type, enc
+                self._counts: dict[int, int] | None = None  # from Statistics
+                self._chunks: list[_ChunkRef] = []
+                self._summary_ok = self._read_summary(f)
+        except OSError as err:
+            raise RecordingError(path, f"cannot read file: {err.strerror or err}") from err
+        self.log_time_ordered = bool(self._chunks)
+        self._scanned: list[ChannelInfo] | None = None
+
+    # --- records -----------------------------------------------------------------------------
+
+    def _schema(self, body: bytes) -> None:
+        r = _Fields(body)
+        sid = r.num("H")
+        name = r.text()
+        r.text()  # encoding
+        self._schemas[sid] = normalise_type(name)
+
+    def _channel(self, body: bytes) -> None:
+        r = _Fields(body)
+        cid, sid = r.num("H"), r.num("H")
+        topic, encoding = r.text(), r.text()
+        self._channels[cid] = (topic, self._schemas.get(sid, ""), encoding)
+
+    def _read_summary(self, f: BinaryIO) -> bool:
+        """Load schemas, channels, chunk indexes, statistics; False without a sound summary."""
+        if self.size < 8 + _FOOTER_LEN:
+            return False
+        f.seek(self.size - _FOOTER_LEN)
+        tail = f.read(_FOOTER_LEN)
+        op, length = _HDR.unpack_from(tail)
+        if op != FOOTER or length != _FOOTER.size or tail[-8:] != MAGIC:
+            return False
+        start, _offsets, crc = _FOOTER.unpack_from(tail, 9)
+        footer_pos = self.size - _FOOTER_LEN
+        if start == 0:
+            return True
+        if not 8 <= start <= footer_pos:
+            return False
+        f.seek(start)
+        summary = f.read(footer_pos - start)
+        if crc != 0 and zlib.crc32(tail[: 9 + 16], zlib.crc32(summary)) != crc:
+            self.salvage.note("summary CRC mismatch: summary ignored, file streamed")
+            return False
+        chunks: list[_ChunkRef] = []
+        try:
+            pos = 0
+            while pos < len(summary):
+                op, length = _HDR.unpack_from(summary, pos)
+                body = summary[pos + 9 : pos + 9 + length]
+                if len(body) != length:
+                    return False
+                pos += 9 + length
+                if op == SCHEMA:
+                    self._schema(body)
+                elif op == CHANNEL:
+                    self._channel(body)
+                elif op == CHUNK_INDEX:
+                    r = _Fields(body)
+                    t0, t1, off, clen = r.num("Q"), r.num("Q"), r.num("Q"), r.num("Q")
+                    m = _Fields(r.blob())
+                    ids = []
+                    while m.p < len(m.b):
+                        ids.append(m.num("H"))
+                        m.num("Q")
+                    if not (off >= 8 and off + clen <= start and clen >= 9 + _CHUNK.size):
+                        return False
+                    chunks.append(_ChunkRef(t0, t1, off, clen, frozenset(ids)))
+                elif op == STATISTICS:
+                    r = _Fields(body, 8 + 2 + 4 * 4 + 16)
+                    m = _Fields(r.blob())
+                    counts = {}
+                    while m.p < len(m.b):
+                        cid = m.num("H")
+                        counts[cid] = m.num("Q")
+                    self._counts = counts
+        except (_Bad, struct.error):
+            self._chunks, self._counts = [], None
+            return False
+        self._chunks = sorted(chunks, key=attrgetter("start", "offset"))
+        return True
+
+    def _chunk_messages(
+        self, body: bytes, wanted: frozenset[str] | None
+    ) -> tuple[int, int, list[RawMessage]]:
+        """Return (start ns, end ns, messages) of one chunk record body; raise _Bad if unusable."""
+        if len(body) < _CHUNK.size:
+            raise _Bad("chunk header cut short")
+        t0, t1, size, crc = _CHUNK.unpack_from(body)
+        if size > MAX_CHUNK_BYTES:
+            raise _Bad(f"chunk claims {size} bytes uncompressed (over {MAX_CHUNK_BYTES}): refused")
+        r = _Fields(body, _CHUNK.size)
+        compression = r.text()
+        data = r.blob("Q")
+        try:
+            buf = _decompress(compression, data, size)
+        except (zstandard.ZstdError, RuntimeError, ValueError, MemoryError) as err:
+            raise _Bad(f"{compression} decompression failed: {err}") from err
+        if crc and zlib.crc32(buf) != crc:
+            raise _Bad("CRC mismatch")
+        out: list[RawMessage] = []
+        chans = self._channels
+        pos, n = 0, len(buf)
+        unpack_hdr, unpack_msg = _HDR.unpack_from, _MSG.unpack_from
+        while pos < n:
+            if pos + 9 > n:
+                raise _Bad("record header runs past the chunk end")
+            op, length = unpack_hdr(buf, pos)
+            pos += 9
+            end = pos + length
+            if end > n:
+                raise _Bad(f"a record of {length} bytes runs past the chunk end")
+            if op == MESSAGE:
+                if length < _MSG.size:
+                    raise _Bad("message record too short")
+                cid, seq, log, pub = unpack_msg(buf, pos)
+                ch = chans.get(cid)
+                if ch is None:
+                    raise _Bad(f"message on undeclared channel {cid}")
+                if wanted is None or ch[0] in wanted:
+                    out.append(RawMessage(ch[0], ch[1], ch[2], log, pub, seq, buf[pos + 22 : end]))
+            elif op == SCHEMA:
+                self._schema(buf[pos:end])
+            elif op == CHANNEL:
+                self._channel(buf[pos:end])
+            pos = end
+        return t0, t1, out
+
+    def _skip(
+        self, s: Salvage, where: int, length: int, why: str, t: tuple[int, int] | None
+    ) -> None:
+        s.skipped_chunks += 1
+        if t is not None:
+            s.lost_time_ranges.append(t)
+        s.note(f"chunk at byte {where} skipped: {why}", lost_bytes=length)
+
+    # --- iteration ---------------------------------------------------------------------------
+
+    def messages(self, topics: Collection[str] | None = None) -> Iterator[RawMessage]:
+        """Yield raw messages; indexed files in log-time order, others in file order."""
+        wanted = None if topics is None else frozenset(topics)
+        self.salvage = Salvage(bytes_total=self.size)
+        inner = self._indexed(wanted) if self._chunks else self._streamed(wanted)
+        s = self.salvage
+        try:
+            for m in inner:
+                s.messages_read += 1
+                if s.last_good_log_time is None or m.log_time > s.last_good_log_time:
+                    s.last_good_log_time = m.log_time
+                yield m
+        except OSError as err:
+            raise RecordingError(self.path, f"read failed: {err.strerror or err}") from err
+
+    def _indexed(self, wanted: frozenset[str] | None) -> Iterator[RawMessage]:
+        chunks = self._chunks
+        if wanted is not None:
+            known = {cid for cid, ch in self._channels.items() if ch[0] not in wanted}
+            chunks = [c for c in chunks if not c.channel_ids or not c.channel_ids <= known]
+        s = self.salvage
+        heap: list[tuple[int, int, RawMessage]] = []
+        order = 0
+        with open(self.path, "rb") as f:
+            for i, ref in enumerate(chunks):
+                bound = chunks[i + 1].start if i + 1 < len(chunks) else None
+                f.seek(ref.offset)
+                hdr = f.read(9)
+                op, length = _HDR.unpack(hdr) if len(hdr) == 9 else (0, 0)
+                if op != CHUNK or length + 9 != ref.length:
+                    self._skip(s, ref.offset, ref.length, "chunk index points elsewhere",
+                               (ref.start, ref.end))
+                    continue
+                try:
+                    _, _, msgs = self._chunk_messages(f.read(length), wanted)
+                except (_Bad, struct.error) as err:
+                    self._skip(s, ref.offset, ref.length, str(err), (ref.start, ref.end))
+                    continue
+                if any(a.log_time > b.log_time for a, b in itertools.pairwise(msgs)):
+                    msgs.sort(key=attrgetter("log_time"))
+                if not heap and (bound is None or not msgs or msgs[-1].log_time <= bound):
+                    yield from msgs
+                    continue
+                for m in msgs:
+                    heapq.heappush(heap, (m.log_time, order, m))
+                    order += 1
+                while heap and (bound is None or heap[0][0] <= bound):
+                    yield heapq.heappop(heap)[2]
+
+    def _streamed(self, wanted: frozenset[str] | None) -> Iterator[RawMessage]:
+        s, size = self.salvage, self.size
+        with open(self.path, "rb") as f:
+            f.seek(8)
+            pos = 8
+            while True:
+                hdr = f.read(9)
+                if len(hdr) < 9:
+                    s.truncated = True
+                    s.bytes_unread += size - pos
+                    s.reason = (
+                        f"file ends without a footer at byte {size}"
+                        if not hdr
+                        else f"file ends inside a record header at byte {pos}"
+                    )
+                    return
+                op, length = _HDR.unpack(hdr)
+                left = size - pos - 9
+                if length > left:
+                    name = _NAMES.get(op, f"opcode-0x{op:02x}")
+                    s.truncated = True
+                    s.bytes_unread += size - pos
+                    s.reason = (
+                        f"file ends inside a {name} record at byte {pos} "
+                        f"(record needs {length} bytes, {left} remain)"
+                    )
+                    if op == CHUNK and left >= 16:
+                        t0, t1 = struct.unpack("<QQ", f.read(16))
+                        s.lost_time_ranges.append((t0, t1))
+                    return
+                if op not in _READ_OPS:
+                    f.seek(length, 1)
+                    pos += 9 + length
+                    continue
+                body = f.read(length)
+                where, pos = pos, pos + 9 + length
+                try:
+                    if op == MESSAGE:
+                        if length < _MSG.size:
+                            raise _Bad("message record too short")
+                        cid, seq, log, pub = _MSG.unpack_from(body)
+                        ch = self._channels.get(cid)
+                        if ch is None:
+                            raise _Bad(f"message on undeclared channel {cid}")
+                        if wanted is None or ch[0] in wanted:
+                            yield RawMessage(ch[0], ch[1], ch[2], log, pub, seq, body[22:])
+                    elif op == CHUNK:
+                        try:
+                            _, _, msgs = self._chunk_messages(body, wanted)
+                        except _Bad as err:
+                            t = struct.unpack_from("<QQ", body) if length >= 16 else None
+                            self._skip(s, where, 9 + length, str(err), t)
+                            continue
+                        yield from msgs
+                    elif op == SCHEMA:
+                        self._schema(body)
+                    elif op == CHANNEL:
+                        self._channel(body)
+                    elif op == FOOTER:
+                        return
+                except (_Bad, struct.error) as err:
+                    s.note(f"{_NAMES[op]} record at byte {where} ignored: {err}",
+                           lost_bytes=9 + length)
+
+    def channels(self) -> list[ChannelInfo]:
+        """Return one entry per (topic, type, encoding); counts from Statistics, else one scan."""
+        if self._counts is not None and self._summary_ok and self._channels:
+            merged: dict[tuple[str, str, str], int] = {}
+            for cid, ch in self._channels.items():
+                merged[ch] = merged.get(ch, 0) + self._counts.get(cid, 0)
+            return sorted(ChannelInfo(*k, n) for k, n in merged.items())
+        if self._scanned is None:
+            stats: dict[tuple[str, str, str], list[int]] = {}
+            for m in self.messages():
+                st = stats.get((m.topic, m.msgtype, m.encoding))
+                if st is None:
+                    stats[(m.topic, m.msgtype, m.encoding)] = [1, m.log_time, m.log_time]
+                else:
+                    st[0] += 1
+                    st[1] = min(st[1], m.log_time)
+                    st[2] = max(st[2], m.log_time)
+            for ch in self._channels.values():
+                stats.setdefault(ch, [0, -1, -1])
+            self._scanned = sorted(
+                ChannelInfo(*k, n, t0 if n else None, t1 if n else None)
+                for k, (n, t0, t1) in stats.items()
+            )
+        return list(self._scanned)
