@@ -1,0 +1,275 @@
+"""Head pose (roll, pitch, yaw) per camera-a frame: FaceMesh landmarks, PnP, neutral offset."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import Counter
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from stages.core import geometry
+from stages.core.errors import MissingRoleError, RecordingError
+from stages.core.parallel import resolve_workers
+from stages.core.params import load_section
+from stages.core.schema import write_json, write_table
+from stages.io.reader import open_recording
+from stages.io.records import CameraInfo, Text
+from stages.io.roles import Roles
+from stages.vision import face, frames, stream
+
+
+@dataclass(frozen=True)
+class HeadPoseParams:
+    """params.yaml `head_pose`."""
+
+    workers: int = 0  # worker processes; 0: every core
+    chunk_frames: int = (
+        32  # frames per task; tracking restarts per chunk, so workers never change output
+    )
+    track_score: float = 0.5  # face score (0..1) below which tracking is lost and the detector runs
+    detect_score: float = 0.6  # BlazeFace score threshold
+    jump_deg: float = 15.0  # a frame this far (any angle) from its neighbours' median is a jump
+    jump_window: int = 2  # neighbours on each side for the jump test
+    neutral: str = "first_seconds"  # first_seconds | before_first_trial | none
+    neutral_window_s: float = 2.0  # length of the first_seconds calibration window
+    intrinsics: tuple[float, ...] | None = None  # [fx, fy, cx, cy] px, used only without CameraInfo
+
+
+_F, _B = pl.Float64, pl.Boolean
+# one worker result row: (time ns, arrival index, found, angles deg, error px, score, ..., metres)
+_ROW = {
+    "time_ns": pl.Int64,
+    "_i": pl.Int64,
+    "face_found": _B,
+    "roll_raw": _F,
+    "pitch_raw": _F,
+    "yaw_raw": _F,
+    "reproj_err_px": _F,
+    "face_score": _F,
+    "redetected": _B,
+    "head_x_m": _F,
+    "head_y_m": _F,
+    "head_z_m": _F,
+}
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(p: dict[str, Any], k: np.ndarray, d: np.ndarray) -> None:
+    import cv2
+
+    cv2.setNumThreads(1)  # one core per worker process
+    _WORKER["tracker"] = face.FaceTracker(
+        track_score=p["track_score"], detect_score=p["detect_score"]
+    )
+    _WORKER["k"], _WORKER["d"] = k, d
+
+
+def _process_chunk(chunk: list[stream.Frame]) -> list[tuple[Any, ...]]:
+    """Decode and track one chunk of frames; return one result tuple per frame (or a drop)."""
+    tracker: face.FaceTracker = _WORKER["tracker"]
+    tracker.reset()
+    out: list[tuple[Any, ...]] = []
+    for t, i, rec in chunk:
+        img, reason = frames.decode(rec)
+        if img is None:
+            out.append(("drop", reason))
+            continue
+        lm, score, redetected = tracker.step(img)
+        pose = None if lm is None else face.solve_head_pose(lm, _WORKER["k"], _WORKER["d"])
+        if pose is None:
+            out.append(
+                ("row", t, i, False, None, None, None, None, score, redetected, None, None, None)
+            )
+            continue
+        x, y, z = (float(v) / 100.0 for v in pose.t_cm)
+        out.append(
+            (
+                "row",
+                t,
+                i,
+                True,
+                pose.roll,
+                pose.pitch,
+                pose.yaw,
+                pose.reproj_err_px,
+                score,
+                redetected,
+                x,
+                y,
+                z,
+            )
+        )
+    return out
+
+
+def jump_flags(
+    angles: np.ndarray, found: np.ndarray, threshold_deg: float, window: int
+) -> np.ndarray:
+    """Flag found frames whose (N, 3) angles differ from the median of found neighbours."""
+    idx = np.flatnonzero(found)
+    flags = np.zeros(len(found), dtype=bool)
+    for j, i in enumerate(idx):
+        nb = np.concatenate([idx[max(0, j - window) : j], idx[j + 1 : j + 1 + window]])
+        if nb.size < 2:
+            continue
+        med = np.median(angles[nb], axis=0)
+        flags[i] = bool(np.max(np.abs(angles[i] - med)) > threshold_deg)
+    return flags
+
+
+def neutral_rotation(angles: np.ndarray, usable: np.ndarray) -> np.ndarray | None:
+    """Return the neutral head rotation: the median (roll, pitch, yaw) of usable frames, or None."""
+    if not usable.any():
+        return None
+    roll, pitch, yaw = np.median(angles[usable], axis=0)
+    return geometry.head_rotation(float(roll), float(pitch), float(yaw))
+
+
+def relative_angles(angles: np.ndarray, r_neutral: np.ndarray) -> np.ndarray:
+    """Return (N, 3) (roll, pitch, yaw) of R @ R_neutral^T: the turn away from the neutral pose."""
+    out = np.full_like(angles, np.nan)
+    for i, (r, p, y) in enumerate(angles):
+        if np.isfinite(r):
+            out[i] = geometry.head_angles(geometry.head_rotation(r, p, y) @ r_neutral.T)
+    return out
+
+
+def head_pose_table(
+    rows: list[tuple[Any, ...]], p: HeadPoseParams, first_trial_ns: int | None
+) -> tuple[pl.DataFrame, dict[str, Any]]:
+    """Sort rows by time, flag jumps, subtract the neutral pose; return (table, neutral summary)."""
+    rows = sorted(rows, key=lambda r: (r[0], r[1]))
+    df = pl.DataFrame(rows, schema=_ROW, orient="row").drop("_i")
+    angles = df.select("roll_raw", "pitch_raw", "yaw_raw").to_numpy().astype(np.float64)
+    found = df["face_found"].to_numpy().astype(bool)
+    jump = jump_flags(angles, found, p.jump_deg, p.jump_window)
+    t = df["time_ns"].to_numpy()
+    if p.neutral == "first_seconds" and t.size:
+        window = t < t[0] + round(p.neutral_window_s * 1e9)
+    elif p.neutral == "before_first_trial" and first_trial_ns is not None:
+        window = t < first_trial_ns
+    else:
+        window = np.zeros(t.size, dtype=bool)
+    usable = window & found & ~jump
+    r_n = neutral_rotation(angles, usable)
+    rel = angles if r_n is None else relative_angles(angles, r_n)
+    n_angles = geometry.head_angles(r_n) if r_n is not None else (0.0, 0.0, 0.0)
+    df = df.with_columns(
+        pl.Series("roll", rel[:, 0]).fill_nan(None),
+        pl.Series("pitch", rel[:, 1]).fill_nan(None),
+        pl.Series("yaw", rel[:, 2]).fill_nan(None),
+        pl.Series("jump", jump),
+    )
+    summary = {
+        "method": p.neutral if r_n is not None else "none",
+        "frames": int(usable.sum()),
+        "roll_deg": n_angles[0],
+        "pitch_deg": n_angles[1],
+        "yaw_deg": n_angles[2],
+    }
+    return df, summary
+
+
+def _first_trial_start(rec: Any, topic: str) -> int | None:
+    starts = []
+    for _raw, r, _err in rec.decoded([topic]):
+        if isinstance(r, Text):
+            try:
+                ev = json.loads(r.data)
+            except ValueError:
+                continue
+            if isinstance(ev, dict) and ev.get("event") == "start":
+                starts.append(r.stamp)
+    return min(starts) if starts else None
+
+
+def _camera(
+    rec: Any, path: Path, topic: str, params_k: tuple[float, ...] | None, topics: list[str]
+) -> tuple[np.ndarray, np.ndarray, str]:
+    """Return (K, D, source) from the first usable CameraInfo, else params, else raise."""
+    if topic in topics:
+        for _raw, r, _err in rec.decoded([topic]):
+            if isinstance(r, CameraInfo):
+                got = stream.intrinsics_from_info(r)
+                if got is not None:
+                    return got[0], got[1], "camera_info"
+    if params_k is not None:
+        if len(params_k) != 4:
+            raise RecordingError(path, "params intrinsics must be [fx, fy, cx, cy]")
+        k, d = stream.intrinsics_from_params(params_k)
+        return k, d, "params"
+    if topic not in topics:
+        raise MissingRoleError(path, "face_info", topic, topics)
+    raise RecordingError(path, f"no usable CameraInfo on {topic} and no intrinsics in params")
+
+
+def head_pose(path: Path, p: HeadPoseParams, roles: Roles) -> tuple[pl.DataFrame, dict[str, Any]]:
+    """Run the stage on one recording; return (table, metrics)."""
+    counts: Counter[str] = Counter()
+    with open_recording(path) as rec:
+        topics = [c.topic for c in rec.channels()]
+        if roles.face_image not in topics:
+            raise MissingRoleError(path, "face_image", roles.face_image, topics)
+        k, d, source = _camera(rec, path, roles.face_info, p.intrinsics, topics)
+        first_trial = _first_trial_start(rec, roles.trials) if roles.trials in topics else None
+        items = stream.image_frames(
+            rec.decoded([roles.face_image]), time_source=roles.time_source, counts=counts
+        )
+        rows: list[tuple[Any, ...]] = []
+        for res in stream.process_frames(
+            items,
+            _process_chunk,
+            chunk_frames=p.chunk_frames,
+            workers=resolve_workers(p.workers or None),
+            initializer=_init_worker,
+            initargs=(asdict(p), k, d),
+        ):
+            if res[0] == "drop":
+                counts["dropped:" + res[1]] += 1
+            else:
+                rows.append(res[1:])
+    df, neutral = head_pose_table(rows, p, first_trial)
+    found = int(df["face_found"].sum()) if df.height else 0
+    metrics = {
+        "recording": str(path),
+        "rows_in": counts["messages_in"],
+        "rows_kept": df.height,
+        "dropped": stream.dropped(counts),
+        "face_found": found,
+        "face_found_fraction": round(found / df.height, 6) if df.height else 0.0,
+        "redetections": int(df["redetected"].sum()) if df.height else 0,
+        "jumps": int(df["jump"].sum()) if df.height else 0,
+        "median_reproj_err_px": (round(float(df["reproj_err_px"].median()), 4) if found else None),
+        "intrinsics_source": source,
+        "neutral": {
+            key: (round(v, 4) if isinstance(v, float) else v) for key, v in neutral.items()
+        },
+    }
+    return df, metrics
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Add the command's arguments."""
+    parser.add_argument("recording", type=Path, help="MCAP file or bag")
+    parser.add_argument("-o", "--output", type=Path, required=True, help="OUT.parquet")
+
+
+def run(args: argparse.Namespace) -> int:
+    """`reachcast head-pose RECORDING -o OUT.parquet` (+ OUT.metrics.json)."""
+    p = load_section(HeadPoseParams, "head_pose", args.params)
+    roles = load_section(Roles, "roles", args.params)
+    df, metrics = head_pose(args.recording, p, roles)
+    write_table(df, "head_pose", args.output)
+    write_json(metrics, stream.metrics_path(args.output))
+    dropped = sum(metrics["dropped"].values())
+    print(
+        f"head-pose: {df.height} rows, face found in {metrics['face_found']}, "
+        f"{dropped} frame(s) dropped -> {args.output}"
+    )
+    return 0

@@ -1,0 +1,278 @@
+"""Face landmarks (MediaPipe FaceMesh V2 via cv2.dnn), BlazeFace re-detection, head pose by PnP.
+
+Images are BGR uint8 arrays; landmark coordinates are image pixels (x right, y down). Head pose
+follows stages.core.geometry: R = Rz(roll) Ry(yaw) Rx(pitch) in the camera optical frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cache
+
+import cv2
+import numpy as np
+
+from stages.core import assets, geometry
+
+LANDMARK_SIZE = 256  # FaceMesh V2 input, pixels
+DETECTOR_SIZE = 192  # BlazeFace full-range input, pixels
+N_MESH = 468  # mesh landmarks (the model also gives 10 iris points, unused)
+EYE_RIGHT, EYE_LEFT = 33, 263  # outer eye corners: the subject's right eye is on the image left
+
+
+@dataclass(frozen=True)
+class Roi:
+    """A square, rotated crop: centre and side in pixels, angle in radians (image x toward y)."""
+
+    cx: float
+    cy: float
+    size: float
+    angle: float
+
+    def crop_to_image(self, n: int) -> np.ndarray:
+        """Return the 2x3 affine mapping crop pixels (n x n) to image pixels."""
+        c, s = np.cos(self.angle), np.sin(self.angle)
+        k = self.size / n
+        a = np.array([[c * k, -s * k], [s * k, c * k]])
+        centre = np.array([self.cx, self.cy]) - a @ np.array([n / 2.0, n / 2.0])
+        return np.hstack([a, centre[:, None]])
+
+
+@dataclass(frozen=True)
+class Detection:
+    """A BlazeFace detection: box (x0, y0, x1, y1) and 6 keypoints (6, 2), image pixels."""
+
+    box: np.ndarray
+    keypoints: np.ndarray
+    score: float
+
+
+@dataclass(frozen=True)
+class HeadPose:
+    """Head angles in degrees, model pose (R_cam_model, t in cm), mean reprojection error in px."""
+
+    roll: float
+    pitch: float
+    yaw: float
+    r_cam_model: np.ndarray  # (3, 3): canonical face frame -> camera optical frame
+    t_cm: np.ndarray  # (3,) face model origin in the camera frame, centimetres
+    reproj_err_px: float
+
+
+@cache
+def _anchors() -> np.ndarray:
+    """Return the full-range BlazeFace anchor centres (2304, 2), normalised, on a 48 x 48 grid."""
+    n = DETECTOR_SIZE // 4  # one layer, stride 4, one anchor per cell, fixed anchor size 1
+    ys, xs = np.mgrid[0:n, 0:n]
+    return np.stack([(xs.ravel() + 0.5) / n, (ys.ravel() + 0.5) / n], axis=1)
+
+
+def _net(blob: bytes) -> cv2.dnn.Net:
+    net = cv2.dnn.readNetFromTFLite(np.frombuffer(blob, dtype=np.uint8))
+    net.setPreferableBackend(cv2.dnn.DNN_BACKEND_OPENCV)
+    return net
+
+
+def _nms(boxes: np.ndarray, scores: np.ndarray, iou_thr: float) -> list[int]:
+    """Return kept indices by greedy non-maximum suppression (highest score first)."""
+    order = np.argsort(-scores, kind="stable")
+    keep: list[int] = []
+    areas = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
+    while order.size:
+        i = int(order[0])
+        keep.append(i)
+        rest = order[1:]
+        x0 = np.maximum(boxes[i, 0], boxes[rest, 0])
+        y0 = np.maximum(boxes[i, 1], boxes[rest, 1])
+        x1 = np.minimum(boxes[i, 2], boxes[rest, 2])
+        y1 = np.minimum(boxes[i, 3], boxes[rest, 3])
+        inter = np.clip(x1 - x0, 0, None) * np.clip(y1 - y0, 0, None)
+        iou = inter / np.maximum(areas[i] + areas[rest] - inter, 1e-12)
+        order = rest[iou <= iou_thr]
+    return keep
+
+
+def _map_detection(det: Detection, m: np.ndarray) -> Detection:
+    """Return a detection moved by the 2x3 affine m (box: bounding box of its mapped corners)."""
+    x0, y0, x1, y1 = det.box
+    corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]) @ m[:, :2].T + m[:, 2]
+    side = float(max(x1 - x0, y1 - y0))
+    c = corners.mean(axis=0)
+    box = np.array([c[0] - side / 2, c[1] - side / 2, c[0] + side / 2, c[1] + side / 2])
+    return Detection(box, det.keypoints @ m[:, :2].T + m[:, 2], det.score)
+
+
+class FaceTracker:
+    """Per-stream face landmark tracker: the previous landmarks give the next crop.
+
+    One instance per worker process (cv2.dnn nets are not shared); call reset() between streams.
+    """
+
+    def __init__(
+        self,
+        *,
+        track_score: float = 0.5,
+        detect_score: float = 0.6,
+        nms_iou: float = 0.3,
+        roi_scale: float = 1.5,
+        refine_passes: int = 4,
+        detect_angles: tuple[float, ...] = (0.0, 45.0, -45.0, 90.0, -90.0),
+    ) -> None:
+        self.track_score = track_score
+        self.detect_score = detect_score
+        self.nms_iou = nms_iou
+        self.roi_scale = roi_scale
+        self.refine_passes = refine_passes
+        self.detect_angles = detect_angles
+        self._mesh = _net(assets.task_member("face_landmarks_detector.tflite"))
+        self._mesh_out = list(self._mesh.getUnconnectedOutLayersNames())
+        self._det = _net(assets.path(assets.FACE_DETECTOR_FULL_RANGE).read_bytes())
+        self._det_out = list(self._det.getUnconnectedOutLayersNames())
+        self._roi: Roi | None = None
+
+    def reset(self) -> None:
+        """Forget the tracked face (the next frame runs the detector)."""
+        self._roi = None
+
+    def detect(self, image: np.ndarray) -> list[Detection]:
+        """Return BlazeFace detections, best first, in image px; tilted faces via rotated copies."""
+        h, w = image.shape[:2]
+        for deg in self.detect_angles:
+            if deg == 0.0:
+                found = self._detect_upright(image)
+                if found:
+                    return found
+                continue
+            m = cv2.getRotationMatrix2D((w / 2.0, h / 2.0), deg, 1.0)  # image -> rotated copy
+            rot = cv2.warpAffine(image, m, (w, h), flags=cv2.INTER_LINEAR)
+            found = self._detect_upright(rot)
+            if found:
+                inv = cv2.invertAffineTransform(m)
+                return [_map_detection(d, inv) for d in found]
+        return []
+
+    def _detect_upright(self, image: np.ndarray) -> list[Detection]:
+        """Return full-range BlazeFace detections of one image, best first, in image pixels."""
+        h, w = image.shape[:2]
+        side = max(h, w)  # letterbox to a square, keeping the aspect ratio
+        pad = np.zeros((side, side, 3), dtype=np.uint8)
+        oy, ox = (side - h) // 2, (side - w) // 2
+        pad[oy : oy + h, ox : ox + w] = image
+        x = cv2.resize(pad, (DETECTOR_SIZE, DETECTOR_SIZE), interpolation=cv2.INTER_AREA)
+        x = cv2.cvtColor(x, cv2.COLOR_BGR2RGB).astype(np.float32) / 127.5 - 1.0
+        self._det.setInput(x.transpose(2, 0, 1)[None])
+        outs = dict(zip(self._det_out, self._det.forward(self._det_out), strict=True))
+        reg = next(v for k, v in outs.items() if "regressor" in k).reshape(-1, 16)
+        cls = next(v for k, v in outs.items() if "classifier" in k).reshape(-1)
+        scores = 1.0 / (1.0 + np.exp(-np.clip(cls, -100.0, 100.0)))
+        idx = np.flatnonzero(scores >= self.detect_score)
+        if idx.size == 0:
+            return []
+        anc = _anchors()[idx]
+        r = reg[idx] / DETECTOR_SIZE
+        cxy = r[:, 0:2] + anc
+        half = r[:, 2:4] / 2.0
+        boxes = np.hstack([cxy - half, cxy + half]) * side - np.array([ox, oy, ox, oy])
+        kps = (r[:, 4:16].reshape(-1, 6, 2) + anc[:, None, :]) * side - np.array([ox, oy])
+        keep = _nms(boxes, scores[idx], self.nms_iou)
+        return [Detection(boxes[i], kps[i], float(scores[idx][i])) for i in keep]
+
+    def _roi_from_detection(self, det: Detection) -> Roi:
+        eye_r, eye_l = det.keypoints[0], det.keypoints[1]
+        angle = float(np.arctan2(eye_l[1] - eye_r[1], eye_l[0] - eye_r[0]))
+        cx, cy = (det.box[0] + det.box[2]) / 2.0, (det.box[1] + det.box[3]) / 2.0
+        size = max(det.box[2] - det.box[0], det.box[3] - det.box[1]) * self.roi_scale
+        return Roi(float(cx), float(cy), float(size), angle)
+
+    def _roi_from_landmarks(self, lm: np.ndarray) -> Roi:
+        d = lm[EYE_LEFT, :2] - lm[EYE_RIGHT, :2]
+        angle = float(np.arctan2(d[1], d[0]))
+        c, s = np.cos(angle), np.sin(angle)
+        rot = np.array([[c, s], [-s, c]])  # image -> face-aligned axes
+        q = lm[:N_MESH, :2] @ rot.T
+        lo, hi = q.min(axis=0), q.max(axis=0)
+        centre = rot.T @ ((lo + hi) / 2.0)
+        size = float(np.max(hi - lo)) * self.roi_scale
+        return Roi(float(centre[0]), float(centre[1]), size, angle)
+
+    def landmarks_in(self, image: np.ndarray, roi: Roi) -> tuple[np.ndarray, float]:
+        """Return (landmarks (478, 3): x, y image px and relative depth, face score 0..1) in roi."""
+        m = roi.crop_to_image(LANDMARK_SIZE)
+        crop = cv2.warpAffine(
+            image,
+            m,
+            (LANDMARK_SIZE, LANDMARK_SIZE),
+            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+            borderMode=cv2.BORDER_CONSTANT,
+        )
+        x = cv2.cvtColor(crop, cv2.COLOR_BGR2RGB).astype(np.float32) / 255.0
+        self._mesh.setInput(x.transpose(2, 0, 1)[None])
+        outs = dict(zip(self._mesh_out, self._mesh.forward(self._mesh_out), strict=True))
+        lm = outs["Identity"].reshape(478, 3).astype(np.float64)  # crop pixels
+        logit = float(outs["Identity_1"].ravel()[0])  # face presence (Identity_2: tongue)
+        score = 1.0 / (1.0 + np.exp(-np.clip(logit, -100.0, 100.0)))
+        xy = lm[:, :2] @ m[:, :2].T + m[:, 2]
+        z = lm[:, 2] * roi.size / LANDMARK_SIZE
+        return np.column_stack([xy, z]), float(score)
+
+    def step(self, image: np.ndarray) -> tuple[np.ndarray | None, float, bool]:
+        """Track one frame: return (mesh landmarks (468, 3) px or None, face score, re-detected)."""
+        if self._roi is not None:
+            lm, score = self.landmarks_in(image, self._roi)
+            if score >= self.track_score:
+                self._roi = self._roi_from_landmarks(lm)
+                return lm[:N_MESH], score, False
+        self._roi = None
+        dets = self.detect(image)
+        if not dets:
+            return None, 0.0, True
+        lm, score = self.landmarks_in(image, self._roi_from_detection(dets[0]))
+        if score < self.track_score:
+            return None, score, True
+        # detector keypoints give only a rough crop angle: re-crop on the landmarks until the crop
+        # settles, so a re-detected frame sees the same crop as a tracked one
+        roi = self._roi_from_landmarks(lm)
+        for _ in range(self.refine_passes):
+            lm2, score2 = self.landmarks_in(image, roi)
+            if score2 < self.track_score:
+                break
+            new = self._roi_from_landmarks(lm2)
+            lm, score = lm2, score2
+            settled = abs(new.angle - roi.angle) < np.deg2rad(0.2)
+            roi = new
+            if settled:
+                break
+        self._roi = roi
+        return lm[:N_MESH], score, True
+
+
+@cache
+def _shared_tracker() -> FaceTracker:
+    return FaceTracker()
+
+
+def landmarks(image_bgr: np.ndarray) -> np.ndarray | None:
+    """Return the 468 mesh landmarks (x, y px, relative depth px) of the best face, or None."""
+    tracker = _shared_tracker()
+    tracker.reset()
+    lm, _, _ = tracker.step(image_bgr)
+    tracker.reset()
+    return lm
+
+
+def solve_head_pose(
+    lm_px: np.ndarray, k: np.ndarray, dist: np.ndarray | None = None
+) -> HeadPose | None:
+    """Fit the canonical face to landmarks (468, 2+) px: SQPnP, then LM; None if PnP fails."""
+    obj = assets.canonical_face().vertices  # (468, 3) cm
+    img = np.ascontiguousarray(lm_px[:N_MESH, :2], dtype=np.float64)
+    d = np.zeros(5) if dist is None else np.asarray(dist, dtype=np.float64)
+    ok, rvec, tvec = cv2.solvePnP(obj, img, k, d, flags=cv2.SOLVEPNP_SQPNP)
+    if not ok:
+        return None
+    rvec, tvec = cv2.solvePnPRefineLM(obj, img, k, d, rvec, tvec)
+    proj, _ = cv2.projectPoints(obj, rvec, tvec, k, d)
+    err = float(np.mean(np.linalg.norm(proj.reshape(-1, 2) - img, axis=1)))
+    r_cam_model, _ = cv2.Rodrigues(rvec)
+    roll, pitch, yaw = geometry.head_angles(r_cam_model @ geometry.FRONTAL.T)
+    return HeadPose(roll, pitch, yaw, r_cam_model, tvec.ravel(), err)

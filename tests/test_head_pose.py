@@ -1,0 +1,144 @@
+"""head_pose stage on a tiny written recording: rows, drops, neutral offset, determinism, errors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+
+from stages import head_pose as hp
+from stages.core.errors import MissingRoleError
+from stages.io.records import CameraInfo, CompressedImage, Image
+from stages.io.roles import Roles
+from stages.io.writer import RecordingWriter
+from stages.sim import render
+
+FPS_NS = 33_333_333
+T0 = 1_700_000_000_000_000_000
+# (roll, pitch, yaw) degrees: 4 neutral frames, then a turn
+POSES = [(2.0, 3.0, -1.0)] * 4 + [
+    (2.0, 3.0, 9.0),
+    (2.0, 8.0, 19.0),
+    (2.0, 13.0, 24.0),
+    (2.0, 3.0, -21.0),
+]
+
+
+def _info(k: np.ndarray, t: int) -> CameraInfo:
+    p = (*k[0], 0.0, *k[1], 0.0, *k[2], 0.0)
+    return CameraInfo(
+        t,
+        t,
+        "camera_a_optical",
+        480,
+        640,
+        "plumb_bob",
+        (0.0,) * 5,
+        tuple(k.ravel()),
+        (1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0),
+        p,
+    )
+
+
+def _write(path: Path, *, with_info: bool = True) -> Path:
+    rng = np.random.default_rng(3)
+    k = render.camera_matrix()
+    with RecordingWriter(path) as w:
+        if with_info:
+            w.write("/camera_a/camera_info", _info(k, T0))
+        t = T0
+        for roll, pitch, yaw in POSES:
+            img = render.face_image(roll, pitch, yaw, distance_m=0.7, k=k, rng=rng)
+            w.write(
+                "/camera_a/image/compressed",
+                CompressedImage(t, t, "camera_a_optical", "jpeg", render.encode_jpeg(img, 90)),
+            )
+            t += FPS_NS
+        # a frame with no face, a corrupt JPEG, a raw Image whose data is too short
+        empty = render.encode_jpeg(render.plain_background(), 90)
+        w.write("/camera_a/image/compressed", CompressedImage(t, t, "cam", "jpeg", empty))
+        t += FPS_NS
+        bad = b"\xff\xd8\xff\xe0" + bytes(200) + b"\xff\xd9"
+        w.write("/camera_a/image/compressed", CompressedImage(t, t, "cam", "jpeg", bad))
+    return path
+
+
+def _params(**kw: object) -> hp.HeadPoseParams:
+    base = {"workers": 1, "chunk_frames": 4, "neutral_window_s": 0.12}
+    base.update(kw)
+    return hp.HeadPoseParams(**base)  # type: ignore[arg-type]
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return _write(tmp_path_factory.mktemp("hp") / "s.mcap")
+
+
+def test_rows_drops_and_neutral(recording: Path) -> None:
+    df, m = hp.head_pose(recording, _params(), Roles())
+    assert df.height == len(POSES) + 1  # the corrupt JPEG is dropped, the empty frame is a row
+    assert m["rows_in"] == len(POSES) + 2
+    assert m["dropped"] == {"corrupt_compressed_image": 1}
+    assert df["time_ns"].is_sorted()
+    assert df["face_found"].to_list() == [True] * len(POSES) + [False]
+    truth = np.array(POSES)
+    raw = df.select("roll_raw", "pitch_raw", "yaw_raw").to_numpy()[: len(POSES)]
+    assert np.median(np.abs(raw - truth)) < 2.0
+    # neutral = the first 4 frames' pose: the relative angles start near zero and follow the turn
+    rel = df.select("roll", "pitch", "yaw").to_numpy()[: len(POSES)]
+    assert np.all(np.abs(rel[:4]) < 1.5)
+    assert abs(rel[5, 2] - 20.0) < 3.0 and abs(rel[5, 1] - 5.0) < 3.0
+    assert m["neutral"]["frames"] == 4
+    assert abs(m["neutral"]["yaw_deg"] - (-1.0)) < 2.0
+    assert df["reproj_err_px"].drop_nulls().max() < 5.0
+
+
+def test_two_workers_give_the_same_table(recording: Path) -> None:
+    a, _ = hp.head_pose(recording, _params(workers=1), Roles())
+    b, _ = hp.head_pose(recording, _params(workers=2), Roles())
+    assert a.equals(b)
+
+
+def test_cli_writes_table_and_metrics(recording: Path, tmp_path: Path) -> None:
+    from stages.cli import main
+
+    params = tmp_path / "params.yaml"
+    params.write_text("roles: {}\nhead_pose: {workers: 1, chunk_frames: 8, neutral: none}\n")
+    out = tmp_path / "out" / "s.parquet"
+    assert main(["head-pose", str(recording), "-o", str(out), "--params", str(params)]) == 0
+    df = pl.read_parquet(out)
+    assert df.columns[:2] == ["time_ns", "face_found"]
+    m = json.loads((tmp_path / "out" / "s.metrics.json").read_text())
+    assert m["rows_kept"] == df.height and m["neutral"]["method"] == "none"
+    np.testing.assert_allclose(df["yaw"].drop_nulls(), df["yaw_raw"].drop_nulls())
+
+
+def test_missing_camera_info_is_an_error_unless_params_give_intrinsics(tmp_path: Path) -> None:
+    rec = _write(tmp_path / "noinfo.mcap", with_info=False)
+    with pytest.raises(MissingRoleError, match="face_info"):
+        hp.head_pose(rec, _params(), Roles())
+    k = render.camera_matrix()
+    df, m = hp.head_pose(rec, _params(intrinsics=(k[0, 0], k[1, 1], k[0, 2], k[1, 2])), Roles())
+    assert m["intrinsics_source"] == "params" and df["face_found"].sum() == len(POSES)
+
+
+def test_malformed_raw_image_is_counted(tmp_path: Path) -> None:
+    path = tmp_path / "raw.mcap"
+    k = render.camera_matrix()
+    with RecordingWriter(path) as w:
+        w.write("/camera_a/camera_info", _info(k, T0))
+        w.write(
+            "/camera_a/image/compressed", Image(T0, T0, "cam", 480, 640, "rgb8", 0, 1920, bytes(30))
+        )
+    df, m = hp.head_pose(path, _params(), Roles())
+    assert df.height == 0 and m["dropped"] == {"image_size_mismatch": 1}
+
+
+def test_jump_flags_single_frame_outlier() -> None:
+    ang = np.zeros((7, 3))
+    ang[3] = [0.0, 0.0, 40.0]
+    flags = hp.jump_flags(ang, np.ones(7, dtype=bool), 15.0, 2)
+    assert flags.tolist() == [False, False, False, True, False, False, False]
