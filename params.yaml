@@ -15,3 +15,14 @@ roles:                       # topic name per role (DESIGN.md, "Recordings and t
 
 ingest:
   gap_factor: 3.0            # an interval longer than gap_factor x the median period counts as a gap
+
+head_pose:                   # stages/head_pose.py (HeadPoseParams)
+  workers: 0                 # worker processes; 0: every core
+  chunk_frames: 32           # frames per task; tracking restarts per chunk (output independent of workers)
+  track_score: 0.5           # FaceMesh face score below which tracking is lost and the detector runs
+  detect_score: 0.6          # BlazeFace detection score threshold
+  jump_deg: 15.0             # temporal-consistency flag threshold, degrees from the neighbours' median
+  jump_window: 2             # neighbours on each side for the jump test
+  neutral: first_seconds     # first_seconds | before_first_trial | none
+  neutral_window_s: 2.0      # calibration window length for first_seconds
+  intrinsics: null           # [fx, fy, cx, cy] px, used only when the recording has no CameraInfo
