@@ -26,3 +26,29 @@ head_pose:                   # stages/head_pose.py (HeadPoseParams)
   neutral: first_seconds     # first_seconds | before_first_trial | none
   neutral_window_s: 2.0      # calibration window length for first_seconds
   intrinsics: null           # [fx, fy, cx, cy] px, used only when the recording has no CameraInfo
+
+reach_dataset:               # stages/reach_dataset.py (ReachParams); times s, speeds m/s, positions m
+  n_points: 20               # N trajectory points per observed part (thesis 4.1.2: 20; 4.2.2: 190)
+  fractions: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]  # observed fractions of each reach
+  session_regex: ""          # only sessions whose name matches (re.search); "" = every reaching session
+  participant_separator: "-" # participant = the session name before this ("p01-reach" -> "p01")
+  participants: {}           # session -> participant overrides for names that do not follow the rule
+  onset_speed_mps: 0.1       # a movement starts where hand speed rises above this
+  stop_speed_mps: 0.1        # and stops where it falls below this
+  min_peak_speed_mps: 0.25   # a movement must reach this peak speed
+  min_duration_s: 0.3        # shorter movements are ignored
+  merge_gap_s: 0.15          # movements closer than this are one (corrective sub-movements)
+  speed_lam: 1.0e-4          # smoothing of the spline the speed is taken from (s^3)
+  speed_grid_s: 0.005        # grid the speed is evaluated on
+  max_gap_s: 0.5             # hand-detection gaps longer than this split the track
+  refine: minimum_jerk       # minimum_jerk: refit onset/stop by a minimum-jerk fit; none: threshold crossings
+  refine_pad_s: 0.3          # the fit sees the movement padded by this on each side
+  spline_lam: 1.0e-5         # smoothing of the trajectory spline (s^3; make_smoothing_spline lam)
+  context_s: 0.1             # hand samples this long before onset also steady the fit (past only)
+  hand_edge_tolerance_s: 0.07  # a fraction needs hand samples within this of its start and end
+  gaze_tolerance_s: 0.05     # as-of tolerance of the head pose at onset
+  gaze_drop_jumps: true      # ignore head poses flagged as jumps
+  gaze_window_s: 0.5         # mean head pose over [onset - this, onset]
+  min_gaze_samples: 3        # fewest valid head poses in that window
+  label_tolerance_s: 0.02    # as-of tolerance of tool0 at the reach end
+  robot_still_m: 0.005       # tool0 farther than this from the label during the reach: robot_moved

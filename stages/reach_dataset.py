@@ -67,6 +67,7 @@ class ReachParams:
     context_s: float = 0.1
     hand_edge_tolerance_s: float = 0.07
     gaze_tolerance_s: float = 0.05
+    gaze_drop_jumps: bool = True
     gaze_window_s: float = 0.5
     min_gaze_samples: int = 3
     label_tolerance_s: float = 0.02
@@ -112,10 +113,11 @@ def valid_hand(hand: pl.DataFrame) -> pl.DataFrame:
     return h.select(cols).sort("time_ns").unique("time_ns", keep="first", maintain_order=True)
 
 
-def valid_head(head: pl.DataFrame) -> pl.DataFrame:
-    """Return the head-pose rows with a face found, sorted by time, one per stamp."""
+def valid_head(head: pl.DataFrame, drop_jumps: bool) -> pl.DataFrame:
+    """Return the head-pose rows with a face found (and no jump flag), sorted, one per stamp."""
     cols = ["time_ns", "roll", "pitch", "yaw"]
-    h = head.filter(pl.col("face_found") & pl.all_horizontal(pl.col(c).is_not_null() for c in cols))
+    ok = pl.col("face_found") & ~pl.col("jump") if drop_jumps else pl.col("face_found")
+    h = head.filter(ok & pl.all_horizontal(pl.col(c).is_not_null() for c in cols))
     return h.select(cols).sort("time_ns").unique("time_ns", keep="first", maintain_order=True)
 
 
@@ -197,7 +199,7 @@ def trajectory(
 def build_session(s: SessionTables, p: ReachParams) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """Build the rows of one session and its books (trials in, kept, dropped by reason)."""
     hand = valid_hand(s.hand)
-    head = valid_head(s.head)
+    head = valid_head(s.head, p.gaze_drop_jumps)
     ee = s.ee.select("time_ns", "x", "y", "z").sort("time_ns")
     reaches, dropped, info = cut_reaches(s, hand, p)
     trials_in = len(reaches) + sum(dropped.values())

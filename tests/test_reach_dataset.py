@@ -88,6 +88,7 @@ def make_session(
             "pitch": head[:, 1],
             "yaw": head[:, 2],
             "face_found": np.ones(len(th), bool),
+            "jump": np.zeros(len(th), bool),
         }
     )
     ee_df = pl.DataFrame(
