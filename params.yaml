@@ -52,3 +52,11 @@ reach_dataset:               # stages/reach_dataset.py (ReachParams); times s, s
   min_gaze_samples: 3        # fewest valid head poses in that window
   label_tolerance_s: 0.02    # as-of tolerance of tool0 at the reach end
   robot_still_m: 0.005       # tool0 farther than this from the label during the reach: robot_moved
+
+split:                       # stages/split.py (SplitParams); keys "{session}/{trial}", "{session}/{pose}/{repetition}"
+  seed: 0                    # every fold draws from a generator seeded by (seed, protocol, fold)
+  reach_seed_train: 300      # thesis 5: 300 trials train ...
+  reach_seed_test: 30        # ... and 30 test; the test share 30/330 is kept for any data size
+  motion_fractions: [0.6, 0.2, 0.2]  # report 4.4: train/val/test at random over repetitions
+  motion_poses: [1, 2, 3, 4, 5]      # seed folds over poses {1}, {1,2}, ..., {1..5} (report Fig. 6)
+  motion_lpo_val_fraction: 0.2       # leave-one-participant-out: validation share of the others
