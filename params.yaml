@@ -60,3 +60,15 @@ split:                       # stages/split.py (SplitParams); keys "{session}/{t
   motion_fractions: [0.6, 0.2, 0.2]  # report 4.4: train/val/test at random over repetitions
   motion_poses: [1, 2, 3, 4, 5]      # seed folds over poses {1}, {1,2}, ..., {1..5} (report Fig. 6)
   motion_lpo_val_fraction: 0.2       # leave-one-participant-out: validation share of the others
+
+ee_labels:                   # stages/ee_labels.py (EeParams); tool0 in base_link, metres
+  check_limits: true         # drop joint states with a joint outside the URDF's position limits
+
+glove:                       # stages/glove.py (GloveParams); angles in degrees, times in ns
+  hand: right                # which glove hand maps to the Shadow Hand: right | left
+  actor: ""                  # Rokoko actor name to read; "" = the first actor of each frame
+  norm_tol: 1.0e-3           # a quaternion whose norm is further than this from 1 drops the frame
+  input_rate_hz: 100.0       # glove stream rate: frames are interpolated onto this grid first
+  output_rate_hz: 10.0       # output grid (report: 10 fps); input_rate_hz / output_rate_hz must be an integer
+  max_gap_s: 0.05            # a gap between frames longer than this splits the series into segments
+  scale_deg: 360.0           # normalized = degrees / scale_deg (the report divides by 360)
