@@ -51,7 +51,7 @@ class _Role:
     msgtype: str = ""
     messages: int = 0
     rows: list[dict[str, Any]] = field(default_factory=list)
-    keys: list[tuple[int, int, int]] = field(default_factory=list)  # (time, crc, size) per row
+    keys: list[tuple[int, ...]] = field(default_factory=list)  # (time, crc, size, part) per row
     dropped: Counter[str] = field(default_factory=Counter)
     out_of_order: int = 0
     last_time: int | None = None
@@ -223,10 +223,10 @@ def ingest(path: Path, roles: Roles, p: IngestParams) -> tuple[dict[str, pl.Data
             if r.last_time is not None and t < r.last_time:
                 r.out_of_order += 1
             r.last_time = t if r.last_time is None else max(r.last_time, t)
-            key = (t, zlib.crc32(raw.data), len(raw.data))
-            for row in rows:
+            crc, size = zlib.crc32(raw.data), len(raw.data)
+            for part, row in enumerate(rows):  # a TFMessage gives several rows
                 r.rows.append(row)
-                r.keys.append((row["time_ns"], *key[1:]))
+                r.keys.append((row["time_ns"], crc, size, part))
         salvage = rec.salvage
     for ch in channels:
         if ch.topic not in by_topic:

@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import cv2
+import numpy as np
 import polars as pl
 import pytest
 
@@ -19,13 +21,28 @@ S = 1_000_000_000
 JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint")
 
 
+def jpeg_bytes() -> bytes:
+    return cv2.imencode(".jpg", np.full((48, 64, 3), 128, np.uint8))[1].tobytes()
+
+
 def _write(path: Path, *, cameras: bool = True) -> None:
     with RecordingWriter(path) as w:
         t0 = 10 * S
-        w.write("/tf_static", TFMessage(t0, t0, (
-            Transform(t0, "base_link", "camera_b_optical", (0.1, 0.2, 0.3), (0.0, 0.0, 0.0, 1.0)),
-            Transform(t0, "base_link", "camera_a_optical", (1.0, 0.0, 0.5), (0.0, 0.0, 0.0, 1.0)),
-        )))
+        w.write(
+            "/tf_static",
+            TFMessage(
+                t0,
+                t0,
+                (
+                    Transform(
+                        t0, "base_link", "camera_b_optical", (0.1, 0.2, 0.3), (0.0, 0.0, 0.0, 1.0)
+                    ),
+                    Transform(
+                        t0, "base_link", "camera_a_optical", (1.0, 0.0, 0.5), (0.0, 0.0, 0.0, 1.0)
+                    ),
+                ),
+            ),
+        )
         for i in range(100):  # 125 Hz joints, one duplicated, one out of order
             t = t0 + i * 8_000_000
             js = JointState(t, t, JOINTS, (0.1 * i, -1.0, float("nan") if i == 7 else 0.5), (), ())
@@ -33,7 +50,9 @@ def _write(path: Path, *, cameras: bool = True) -> None:
             if i == 3:
                 w.write("/joint_states", js)  # exact duplicate
         late = t0 + 50 * 8_000_000 + 1
-        w.write("/joint_states", JointState(late, t0 + 101 * 8_000_000, JOINTS, (9.0, 9.0, 9.0), (), ()))
+        w.write(
+            "/joint_states", JointState(late, t0 + 101 * 8_000_000, JOINTS, (9.0, 9.0, 9.0), (), ())
+        )
         w.write("/trial", Text(t0 + S, t0 + S, json.dumps({"trial": 1, "event": "start"})))
         w.write("/trial", Text(t0 + 2 * S, t0 + 2 * S, "{not json"))
         w.write("/trial", Text(t0 + 3 * S, t0 + 3 * S, json.dumps({"trial": 1, "event": "end"})))
@@ -41,14 +60,30 @@ def _write(path: Path, *, cameras: bool = True) -> None:
             t = t0 + i * 10_000_000
             w.write("/glove/rokoko", Text(t, t, json.dumps({"frame": i})))
         if cameras:
-            info = CameraInfo(t0, t0, "camera_b_optical", 480, 640, "plumb_bob", (0.0,) * 5,
-                              (500.0, 0, 320, 0, 500.0, 240, 0, 0, 1), (1, 0, 0, 0, 1, 0, 0, 0, 1),
-                              (500.0, 0, 320, 0, 0, 500.0, 240, 0, 0, 0, 1, 0))
+            info = CameraInfo(
+                t0,
+                t0,
+                "camera_b_optical",
+                480,
+                640,
+                "plumb_bob",
+                (0.0,) * 5,
+                (500.0, 0, 320, 0, 500.0, 240, 0, 0, 1),
+                (1, 0, 0, 0, 1, 0, 0, 0, 1),
+                (500.0, 0, 320, 0, 0, 500.0, 240, 0, 0, 0, 1, 0),
+            )
             w.write("/camera_b/camera_info", info)
+            jpeg = jpeg_bytes()
             for i in range(30):
                 t = t0 + i * 33_333_333
-                w.write("/camera_b/image/compressed",
-                        CompressedImage(t, t, "camera_b_optical", "jpeg", bytes([i]) * 100))
+                w.write(
+                    "/camera_b/image/compressed",
+                    CompressedImage(t, t, "camera_b_optical", "jpeg", jpeg),
+                )
+            w.write(
+                "/camera_b/image/compressed",
+                CompressedImage(t0 + S, t0 + S, "camera_b_optical", "jpeg", b"not a jpeg"),
+            )
         w.write("/unrelated", Text(t0, t0, "x"))
 
 
@@ -70,14 +105,18 @@ def test_tables_and_manifest(tmp_path: Path) -> None:
     tf = pl.read_parquet(out / "tf_static.parquet")
     assert sorted(tf["child"].to_list()) == ["camera_a_optical", "camera_b_optical"]
     img = pl.read_parquet(out / "hand_image.parquet")
-    assert img.height == 30 and img["nbytes"].to_list() == [100] * 30
+    assert img.height == 30 and img["nbytes"].to_list() == [len(jpeg_bytes())] * 30
+    assert sum(manifest["roles"]["hand_image"]["dropped"].values()) == 1  # the corrupt frame
     assert manifest["roles"]["hand_image"]["rate_hz"] == pytest.approx(30.0, rel=0.01)
     assert set(manifest["roles_missing"]) == {"face_image", "face_info"}
     assert "/unrelated" in manifest["other_topics"]
     # books balance per role: rows + dropped + duplicates == messages (TF: one row per transform)
     for role, info in manifest["roles"].items():
         if role != "tf_static":
-            assert info["rows"] + sum(info["dropped"].values()) + info["duplicates"] == info["messages"]
+            assert (
+                info["rows"] + sum(info["dropped"].values()) + info["duplicates"]
+                == info["messages"]
+            )
 
 
 def test_partial_recording_and_determinism(tmp_path: Path) -> None:
@@ -100,7 +139,8 @@ def test_unreadable_file_gives_one_error_line(tmp_path: Path, content: bytes) ->
     bad.write_bytes(content)
     res = subprocess.run(
         [sys.executable, "-m", "stages.cli", "ingest", str(bad), "-o", str(tmp_path / "o")],
-        capture_output=True, text=True,
+        capture_output=True,
+        text=True,
     )
     assert res.returncode != 0
     lines = res.stderr.strip().splitlines()
