@@ -72,3 +72,133 @@ glove:                       # stages/glove.py (GloveParams); angles in degrees,
   output_rate_hz: 10.0       # output grid (report: 10 fps); input_rate_hz / output_rate_hz must be an integer
   max_gap_s: 0.05            # a gap between frames longer than this splits the series into segments
   scale_deg: 360.0           # normalized = degrees / scale_deg (the report divides by 360)
+
+motion_dataset:              # stages/motion_dataset.py (MotionParams)
+  normalization: divide360   # divide360 (the report's) | zscore (fitted on the training split of zscore_fold)
+  zscore_fold: seed/poses1-5 # protocol/fold of the split params whose training repetitions fit the z-score
+  min_steps: 2               # repetitions with fewer 10 fps samples are dropped (counted)
+  session_regex: ""          # only sessions whose name matches (re.search); "" = every poses session
+  participant_separator: "-" # participant = the session name before this ("p01-poses" -> "p01")
+  participants: {}           # session -> participant overrides
+
+train:                       # stages/train.py (TrainParams); one subsection per model of the DVC matrix
+  seed: 0                    # every fit's seed is derived from (seed, model, member)
+  device: auto               # auto: cuda when present, else cpu | cpu | cuda
+  threads: 2                 # torch CPU threads (the same count gives the same weights)
+  reach:
+    protocols: [seed, lpo]   # splits.json reach protocols: thesis 300/30 random, leave one participant out
+    gaze: onset              # onset: head pose at reach onset | mean: averaged before onset
+    oof_folds: 3             # fusion_mlp_oof: K-fold cross-fitted trajectory predictions (no label leak)
+  motion:
+    protocols: [seed]        # splits.json motion protocols: seed = poses 1, 1-2, ..., 1-5 at 60/20/20; lpo optional
+  models:
+    gaze_mlp:                # thesis 4.2.1 / 5.1.1: 3 -> 10,20,25,15,10,5 -> 3
+      hidden: [10, 20, 25, 15, 10, 5]
+      activation: tanh
+      lr: 0.0025
+      epochs: 1500
+      batch_size: 0          # 0: full batch (the thesis does not say)
+      patience: 0            # no early stopping: 1500 epochs as the thesis
+      standardize: true      # z-score inputs and labels on the training set (not in the thesis)
+      val_fraction: 0.0
+    traj_mlp:                # thesis 4.2.2: 3N -> 350,200,75,25,5 -> 3
+      hidden: [350, 200, 75, 25, 5]
+      activation: tanh
+      lr: 0.0025
+      epochs: 1500
+      batch_size: 0
+      patience: 0
+      standardize: true
+      val_fraction: 0.0
+    fusion_mlp:              # thesis 4.2.3: (gaze, traj_mlp training-set prediction) 6 -> 15,30,50,25,10,5 -> 3
+      hidden: [15, 30, 50, 25, 10, 5]
+      activation: tanh
+      lr: 0.003
+      epochs: 1500
+      batch_size: 0
+      patience: 0
+      standardize: true
+      val_fraction: 0.0
+    fusion_mlp_oof:          # as fusion_mlp, trained on out-of-fold trajectory predictions
+      hidden: [15, 30, 50, 25, 10, 5]
+      activation: tanh
+      lr: 0.003
+      epochs: 1500
+      batch_size: 0
+      patience: 0
+      standardize: true
+      val_fraction: 0.0
+    min_jerk:
+      t_max_s: 3.0           # longest reach duration the fit may choose, s
+      grid: 60               # durations tried before the joint least-squares refinement
+    var:                     # report 5.1.2 best linear: lag 1, lr ~0.032; 150 epochs (report 5)
+      lag: 1
+      lr: 0.032
+      epochs: 150
+      batch_size: 5
+      patience: 0
+      bias: false            # eq. 1 has no intercept
+      init_gain: 0.5
+      rho_max: 0.99          # unused by var
+    stable_var:              # report best stable linear: lag 2, lr ~0.079
+      lag: 2
+      lr: 0.079
+      epochs: 150
+      batch_size: 5
+      patience: 0
+      bias: false
+      init_gain: 0.5
+      rho_max: 0.99          # sum of lag spectral norms < rho_max, hence spectral radius < 1
+    gru:                     # report best GRU: hidden 32, 2 layers, lr ~0.00078, dropout ~0.035; 500 epochs
+      hidden: 32
+      layers: 2
+      lr: 0.00078
+      dropout: 0.035
+      epochs: 500
+      batch_size: 5
+      patience: 50           # early stopping on validation L1 (0 reproduces the report's fixed 500)
+      residual: true         # read-out predicts the change from the last step
+    lstm:                    # report best LSTM: hidden 48, 1 layer, lr ~0.00027, no dropout
+      hidden: 48
+      layers: 1
+      lr: 0.00027
+      dropout: 0.0
+      epochs: 500
+      batch_size: 5
+      patience: 50
+      residual: true
+    transformer:             # a small encoder over the last second (report 6.2 direction)
+      context: 10
+      d_model: 32
+      heads: 4
+      layers: 2
+      ff: 64
+      dropout: 0.0
+      lr: 0.001
+      epochs: 200
+      batch_size: 5
+      patience: 30
+      residual: true
+
+evaluate:                    # stages/evaluate.py (EvalParams)
+  seed: 0                    # bootstrap resampling seed
+  bootstrap: 1000            # bootstrap resamples of the per-trial distances
+  ci: 0.95                   # interval level
+  horizon: 5                 # roll-out steps: 100 .. 500 ms at 10 fps
+  first_origin: 9            # forecasts start once 10 steps (1 s) are seen, the same for every model
+  latency_repeats: 2000      # timed single steps (batch 1, CPU); 0: skip
+  fingertips: true           # fingertip error through the Shadow Hand DH kinematics (report 6.1.2)
+
+hand_track:                  # stages/hand_track.py (HandTrackParams)
+  workers: 0                 # worker processes; 0: every core
+  chunk_frames: 16           # frames per task sent to a worker
+  dictionary: DICT_4X4_50    # cv2.aruco predefined dictionary
+  marker_id: 7               # the glove's marker id
+  marker_size_m: 0.05        # side of the marker's black square, metres
+  edge_refine: true          # re-fit corners from the four edges after cornerSubPix (removes ~0.3 px inward bias)
+  camera_frame: camera_b_optical  # /tf_static frame of the hand camera
+  base_frame: base_link      # output frame
+  max_speed_m_s: 3.0         # hand speed above this between accepted points is an outlier
+  jump_tolerance_m: 0.03     # measurement-noise allowance on top of the speed limit, metres
+  reanchor_frames: 5         # this many mutually consistent rejected points restart the filter
+  intrinsics: null           # [fx, fy, cx, cy] px, used only when the recording has no CameraInfo

@@ -1,0 +1,125 @@
+"""The thesis's end-point MLPs: one plain MLP for inference, a stacked ensemble for training many."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
+
+
+@dataclass(frozen=True)
+class MLPConfig:
+    """One reach MLP (thesis 4.2): layer widths, activation and its Adam/MSE training."""
+
+    hidden: tuple[int, ...]  # hidden layer widths; the 3-wide output layer is added
+    lr: float  # Adam learning rate
+    epochs: int  # full passes over the training set (thesis: 1500)
+    activation: str = "tanh"  # tanh (thesis's final choice) or relu
+    batch_size: int = 0  # 0: full batch (one Adam step per epoch)
+    patience: int = 0  # early stopping on validation loss; 0: off (reproduces the thesis)
+    standardize: bool = True  # z-score inputs and labels with training-set statistics
+    val_fraction: float = 0.0  # share of training trials held out for validation/early stopping
+
+
+def _check_activation(name: str) -> type[nn.Module]:
+    if name not in ACTIVATIONS:
+        from stages.core.errors import ParamsError
+
+        raise ParamsError(f"activation '{name}' unknown; choose one of {sorted(ACTIVATIONS)}")
+    return ACTIVATIONS[name]
+
+
+class MLP(nn.Module):
+    """A tanh MLP with its own input/label standardization buffers (SI units in and out)."""
+
+    def __init__(self, n_in: int, hidden: tuple[int, ...], n_out: int = 3, activation: str = "tanh"):
+        super().__init__()
+        act = _check_activation(activation)
+        sizes = (n_in, *hidden, n_out)
+        layers: list[nn.Module] = []
+        for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+            layers.append(nn.Linear(a, b))
+            if i < len(sizes) - 2:
+                layers.append(act())
+        self.net = nn.Sequential(*layers)
+        self.register_buffer("x_mean", torch.zeros(n_in))
+        self.register_buffer("x_std", torch.ones(n_in))
+        self.register_buffer("y_mean", torch.zeros(n_out))
+        self.register_buffer("y_std", torch.ones(n_out))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Map raw features (B, n_in) to predictions (B, n_out) in label units (metres)."""
+        z = self.net((x - self.x_mean) / self.x_std)
+        return z * self.y_std + self.y_mean
+
+
+class StackedMLP(nn.Module):
+    """M independent MLPs trained at once with batched matmuls; member i equals an MLP exactly."""
+
+    def __init__(
+        self,
+        members: int,
+        n_in: int,
+        hidden: tuple[int, ...],
+        n_out: int = 3,
+        activation: str = "tanh",
+        generator: torch.Generator | None = None,
+    ):
+        super().__init__()
+        self.act = _check_activation(activation)()
+        self.sizes = (n_in, *hidden, n_out)
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for a, b in zip(self.sizes[:-1], self.sizes[1:], strict=True):
+            bound = 1.0 / math.sqrt(a)  # nn.Linear's default initialisation range
+            w = (torch.rand(members, a, b, generator=generator) * 2 - 1) * bound
+            c = (torch.rand(members, 1, b, generator=generator) * 2 - 1) * bound
+            self.weights.append(nn.Parameter(w))
+            self.biases.append(nn.Parameter(c))
+        self.register_buffer("x_mean", torch.zeros(members, 1, n_in))
+        self.register_buffer("x_std", torch.ones(members, 1, n_in))
+        self.register_buffer("y_mean", torch.zeros(members, 1, n_out))
+        self.register_buffer("y_std", torch.ones(members, 1, n_out))
+
+    def forward_z(self, x: torch.Tensor) -> torch.Tensor:
+        """Map raw features (M, B, n_in) to standardized outputs (M, B, n_out)."""
+        h = (x - self.x_mean) / self.x_std
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            h = torch.baddbmm(b, h, w)
+            if i < last:
+                h = self.act(h)
+        return h
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Map raw features (M, B, n_in) to predictions (M, B, n_out) in label units."""
+        return self.forward_z(x) * self.y_std + self.y_mean
+
+    def set_standardization(self, x: torch.Tensor, y: torch.Tensor, mask: torch.Tensor) -> None:
+        """Fit per-member z-score statistics on the masked rows of x (M,B,in) and y (M,B,out)."""
+        w = mask.unsqueeze(-1).to(x.dtype)
+        n = w.sum(dim=1, keepdim=True).clamp_min(1.0)
+        for data, mean_buf, std_buf in ((x, self.x_mean, self.x_std), (y, self.y_mean, self.y_std)):
+            mean = (data * w).sum(dim=1, keepdim=True) / n
+            var = (((data - mean) ** 2) * w).sum(dim=1, keepdim=True) / n
+            mean_buf.copy_(mean)
+            std_buf.copy_(var.sqrt().clamp_min(1e-6))
+
+    def member(self, i: int, activation: str = "tanh") -> MLP:
+        """Return member i as a plain MLP with identical weights and standardization."""
+        n_in, *hidden, n_out = self.sizes
+        mlp = MLP(n_in, tuple(hidden), n_out, activation)
+        linears = [m for m in mlp.net if isinstance(m, nn.Linear)]
+        with torch.no_grad():
+            for lin, w, b in zip(linears, self.weights, self.biases, strict=True):
+                lin.weight.copy_(w[i].T)
+                lin.bias.copy_(b[i, 0])
+            mlp.x_mean.copy_(self.x_mean[i, 0])
+            mlp.x_std.copy_(self.x_std[i, 0])
+            mlp.y_mean.copy_(self.y_mean[i, 0])
+            mlp.y_std.copy_(self.y_std[i, 0])
+        return mlp

@@ -1,0 +1,207 @@
+"""Reach end-point models over (protocol, fold, fraction) members: features, training, predictions."""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import polars as pl
+import torch
+
+from stages.core.errors import ReachcastError
+from stages.models.baselines import MinJerkConfig, last_point, min_jerk
+from stages.models.loop import FitSpec, History, fit
+from stages.models.mlp import MLPConfig, StackedMLP
+
+GAZE = {"onset": ["gaze_roll", "gaze_pitch", "gaze_yaw"],
+        "mean": ["gaze_mean_roll", "gaze_mean_pitch", "gaze_mean_yaw"]}
+LABEL = ["label_x", "label_y", "label_z"]
+PRED = ["pred_x", "pred_y", "pred_z"]
+
+
+@dataclass(frozen=True)
+class Member:
+    """One model to fit: a fold of a split protocol at one observed fraction."""
+
+    protocol: str
+    fold: str
+    fraction: float
+    train: pl.DataFrame  # rows of reach.parquet
+    test: pl.DataFrame
+
+    @property
+    def tag(self) -> str:
+        """Return 'protocol/fold/fNNN', the member's path under data/models/<model>/."""
+        return f"{self.protocol}/{self.fold}/f{round(self.fraction * 100):03d}"
+
+
+def stable_seed(*parts: object) -> int:
+    """Return a 31-bit seed from the given parts (same parts, same seed, on every machine)."""
+    return zlib.crc32("/".join(map(str, parts)).encode()) & 0x7FFFFFFF
+
+
+def with_keys(df: pl.DataFrame) -> pl.DataFrame:
+    """Add the split key '{session}/{trial}'."""
+    return df.with_columns(key=pl.col("session") + "/" + pl.col("trial").cast(pl.String))
+
+
+def members(df: pl.DataFrame, splits: dict[str, Any], protocols: tuple[str, ...],
+            fractions: list[float] | None = None) -> list[Member]:
+    """Return the members for every protocol fold and observed fraction, in a fixed order."""
+    df = with_keys(df)
+    fracs = sorted(df["fraction"].unique().to_list()) if fractions is None else fractions
+    out = []
+    for protocol in protocols:
+        folds = splits.get("reach", {}).get(protocol)
+        if not folds:
+            raise ReachcastError(f"splits.json: no reach folds for protocol '{protocol}'")
+        for fold in folds:
+            train_keys, test_keys = set(fold["train"]), set(fold["test"])
+            for f in fracs:
+                at = df.filter(pl.col("fraction").round(6) == round(f, 6))
+                out.append(Member(protocol, fold["name"], f,
+                                  at.filter(pl.col("key").is_in(train_keys)).sort("key"),
+                                  at.filter(pl.col("key").is_in(test_keys)).sort("key")))
+    return out
+
+
+def traj_features(rows: pl.DataFrame) -> np.ndarray:
+    """Return observed trajectories (n, 3N), metres base_link, point-major."""
+    return np.asarray(rows["traj"].to_list(), dtype=np.float64).reshape(len(rows), -1)
+
+
+def gaze_features(rows: pl.DataFrame, which: str) -> np.ndarray:
+    """Return head pose (n, 3) roll, pitch, yaw in degrees, at onset or averaged before it."""
+    return rows.select(GAZE[which]).to_numpy().astype(np.float64)
+
+
+def labels(rows: pl.DataFrame) -> np.ndarray:
+    """Return tool0 positions (n, 3), metres base_link."""
+    return rows.select(LABEL).to_numpy().astype(np.float64)
+
+
+def _pad(arrays: list[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
+    n_max = max(max(len(a) for a in arrays), 1)
+    d = arrays[0].shape[1]
+    x = torch.zeros(len(arrays), n_max, d)
+    m = torch.zeros(len(arrays), n_max, dtype=torch.bool)
+    for i, a in enumerate(arrays):
+        x[i, : len(a)] = torch.as_tensor(a, dtype=torch.float32)
+        m[i, : len(a)] = True
+    return x, m
+
+
+def _masked_mse(z: torch.Tensor, y: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+    w = m.unsqueeze(-1).to(z.dtype)
+    return ((z - y) ** 2 * w).sum(dim=(1, 2)) / (w.sum(dim=(1, 2)) * z.shape[-1]).clamp_min(1.0)
+
+
+def fit_mlps(xs: list[np.ndarray], ys: list[np.ndarray], cfg: MLPConfig, *, seed: int,
+             device: torch.device, label: str, monitor: tuple[list[np.ndarray], list[np.ndarray]]
+             | None = None) -> tuple[StackedMLP, History]:
+    """Train one MLP per (xs[i], ys[i]) at once (MSE on standardized labels, Adam).
+
+    `monitor` (inputs, labels) per member is scored every epoch for the loss curves only.
+    With cfg.val_fraction > 0 a seeded share of each member's rows is held out for early stopping.
+    """
+    rng = np.random.default_rng(seed)
+    tr_x, tr_y, va_x, va_y = [], [], [], []
+    for x, y in zip(xs, ys, strict=True):
+        n_val = int(round(cfg.val_fraction * len(x)))
+        perm = rng.permutation(len(x))
+        va, tr = perm[:n_val], perm[n_val:]
+        tr_x.append(x[np.sort(tr)])
+        tr_y.append(y[np.sort(tr)])
+        va_x.append(x[np.sort(va)])
+        va_y.append(y[np.sort(va)])
+    x, m = _pad(tr_x)
+    y, _ = _pad(tr_y)
+    gen = torch.Generator().manual_seed(seed)
+    model = StackedMLP(len(xs), x.shape[-1], cfg.hidden, 3, cfg.activation, generator=gen)
+    if cfg.standardize:
+        model.set_standardization(x, y, m)
+    model.to(device)
+    x, y, m = x.to(device), y.to(device), m.to(device)
+    yz = (y - model.y_mean) / model.y_std
+
+    def loss_fn(mod: torch.nn.Module, idx: torch.Tensor) -> torch.Tensor:
+        idx = idx.to(device)
+        return _masked_mse(mod.forward_z(x[:, idx]), yz[:, idx], m[:, idx])  # type: ignore[operator]
+
+    def scorer(sx: list[np.ndarray], sy: list[np.ndarray]):  # type: ignore[no-untyped-def]
+        px, pm = _pad(sx)
+        py, _ = _pad(sy)
+        px, py, pm = px.to(device), py.to(device), pm.to(device)
+        pyz = (py - model.y_mean) / model.y_std
+        return lambda mod: _masked_mse(mod.forward_z(px), pyz, pm)
+
+    val_fn = scorer(va_x, va_y) if cfg.val_fraction > 0 else None
+    mon_fn = scorer(*monitor) if monitor is not None else None
+    spec = FitSpec(cfg.epochs, cfg.lr, cfg.batch_size, cfg.patience)
+    hist = fit(model, x.shape[1], loss_fn, spec, seed=seed, val_fn=val_fn, monitor_fn=mon_fn,
+               label=label)
+    return model.cpu(), hist
+
+
+@torch.no_grad()
+def predict_mlps(model: StackedMLP, xs: list[np.ndarray]) -> list[np.ndarray]:
+    """Return member i's predictions (n_i, 3), metres, for each xs[i]."""
+    model.eval()
+    x, _ = _pad(xs)
+    out = model(x).double().numpy()
+    return [out[i, : len(a)] for i, a in enumerate(xs)]
+
+
+def prediction_rows(member: Member, model: str, pred_train: np.ndarray, pred_test: np.ndarray
+                    ) -> pl.DataFrame:
+    """Return the reach_predictions rows of one member, train then test."""
+    parts = []
+    for split, rows, pred in (("train", member.train, pred_train), ("test", member.test, pred_test)):
+        lab = labels(rows)
+        parts.append(pl.DataFrame({
+            "model": [model] * len(rows), "protocol": [member.protocol] * len(rows),
+            "fold": [member.fold] * len(rows), "fraction": [member.fraction] * len(rows),
+            "session": rows["session"], "trial": rows["trial"],
+            "participant": rows["participant"], "split": [split] * len(rows),
+            **{c: pred[:, i].astype(np.float64) for i, c in enumerate(PRED)},
+            **{c: lab[:, i] for i, c in enumerate(LABEL)},
+        }, schema_overrides={"fraction": pl.Float64, "trial": pl.Int64}))
+    return pl.concat(parts)
+
+
+def baseline_predict(name: str, rows: pl.DataFrame, cfg: Any) -> np.ndarray:
+    """Return a closed-form baseline's end-points (n, 3), metres."""
+    traj = traj_features(rows)
+    if name == "last_point":
+        return last_point(traj)
+    if name == "min_jerk":
+        assert isinstance(cfg, MinJerkConfig)
+        return min_jerk(traj, rows["t_obs_s"].to_numpy(), cfg)
+    raise ReachcastError(f"no reach baseline '{name}'")
+
+
+def oof_folds(n: int, k: int, seed: int) -> np.ndarray:
+    """Return a fold id in 0..k-1 per row (n,), balanced and seeded (rows are distinct trials)."""
+    perm = np.random.default_rng(seed).permutation(n)
+    ids = np.empty(n, dtype=np.int64)
+    ids[perm] = np.arange(n) % k
+    return ids
+
+
+def traj_predictions(preds: pl.DataFrame, member: Member) -> tuple[np.ndarray, np.ndarray]:
+    """Return traj_mlp's train and test predictions (n, 3) aligned with the member's rows."""
+    out = []
+    for split, rows in (("train", member.train), ("test", member.test)):
+        sel = preds.filter((pl.col("protocol") == member.protocol) & (pl.col("fold") == member.fold)
+                           & (pl.col("fraction").round(6) == round(member.fraction, 6))
+                           & (pl.col("split") == split))
+        joined = rows.select("session", "trial").join(sel, on=["session", "trial"], how="left",
+                                                      maintain_order="left")
+        if joined["pred_x"].null_count():
+            raise ReachcastError(
+                f"traj_mlp predictions lack {joined['pred_x'].null_count()} {split} row(s) of "
+                f"{member.tag}; re-run train --model traj_mlp")
+        out.append(joined.select(PRED).to_numpy().astype(np.float64))
+    return out[0], out[1]

@@ -1,0 +1,49 @@
+"""A small transformer encoder over the last K steps (the report's 6.2 direction)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from stages.models.forecast import WindowForecaster
+
+
+@dataclass(frozen=True)
+class TransformerConfig:
+    """A windowed transformer forecaster and its next-step L1/Adam training."""
+
+    context: int  # K, steps attended to (10 steps = 1 s at 10 fps)
+    d_model: int  # token width
+    heads: int  # attention heads
+    layers: int  # encoder layers
+    lr: float  # Adam learning rate
+    epochs: int
+    ff: int = 64  # feed-forward width
+    dropout: float = 0.0
+    batch_size: int = 5  # sequences per Adam step
+    patience: int = 0  # early stopping on validation loss; 0: off
+    residual: bool = True  # predict the change from the last step
+
+
+class TransformerForecaster(WindowForecaster):
+    """Embed each of the last K steps, add a learned position, encode, read the newest token."""
+
+    def __init__(self, n_features: int, context: int, d_model: int, heads: int, layers: int,
+                 ff: int = 64, dropout: float = 0.0, residual: bool = True):
+        super().__init__()
+        self.window = context
+        self.min_history = 1  # shorter histories are padded by repeating the first step
+        self.residual = residual
+        self.embed = nn.Linear(n_features, d_model)
+        self.pos = nn.Parameter(torch.zeros(context, d_model))
+        nn.init.normal_(self.pos, std=0.02)
+        block = nn.TransformerEncoderLayer(d_model, heads, ff, dropout, batch_first=True,
+                                           norm_first=True)
+        self.encoder = nn.TransformerEncoder(block, layers, enable_nested_tensor=False)
+        self.read = nn.Linear(d_model, n_features)
+
+    def predict_window(self, w: torch.Tensor) -> torch.Tensor:
+        h = self.encoder(self.embed(w) + self.pos)  # (N, K, d)
+        return self.read(h[:, -1])

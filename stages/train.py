@@ -1,0 +1,140 @@
+"""Train one model of the matrix: `python -m stages.train --model NAME` -> data/models/NAME/."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import polars as pl
+
+from stages.core.errors import ReachcastError
+from stages.core.params import from_dict, load_yaml
+from stages.core.schema import write_json, write_table
+from stages.models import motion as M
+from stages.models.loop import resolve_device, save_checkpoint, setup_torch
+from stages.models.reach import stable_seed
+from stages.models.reach_run import ReachParams, train_reach
+from stages.models.registry import build_forecaster, config_dict, model_config, spec
+
+
+@dataclass(frozen=True)
+class TrainParams:
+    """params.yaml `train`: shared settings and one subsection per model (train.models.<name>)."""
+
+    seed: int = 0
+    device: str = "auto"  # auto: cuda when present, else cpu
+    threads: int = 2  # torch CPU threads; same count, same weights
+    reach: ReachParams = field(default_factory=ReachParams)
+    motion: M.MotionParams = field(default_factory=M.MotionParams)
+    models: dict[str, Any] = field(default_factory=dict)
+
+
+def load_train_params(path: str | Path) -> TrainParams:
+    """Load and check params.yaml `train`."""
+    data = load_yaml(path)
+    return from_dict(TrainParams, data.get("train") or {}, f"{path}:train")
+
+
+def read_json(path: Path) -> Any:
+    """Read a JSON input, or raise a ReachcastError naming it."""
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise ReachcastError(f"{path}: cannot read JSON ({err})") from err
+
+
+def read_parquet(path: Path) -> pl.DataFrame:
+    """Read a Parquet input, or raise a ReachcastError naming it."""
+    try:
+        return pl.read_parquet(path)
+    except (OSError, pl.exceptions.PolarsError) as err:
+        raise ReachcastError(f"{path}: cannot read Parquet ({err})") from err
+
+
+def train_model(name: str, tp: TrainParams, datasets: Path, models_dir: Path,
+                where: str = "params.yaml") -> Path:
+    """Train model `name` on datasets/*, write models_dir/name/ and return that folder."""
+    s = spec(name)
+    cfg = model_config(name, tp.models, where)
+    setup_torch(tp.threads)
+    device = resolve_device(tp.device)
+    out = models_dir / name
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    splits = read_json(datasets / "splits.json")
+    meta = {"model": name, "family": s.family, "problem": s.problem, "config": config_dict(cfg),
+            "seed": tp.seed, "device": str(device)}
+    if s.problem == "reach":
+        df = read_parquet(datasets / "reach.parquet")
+        traj_cfg = traj_preds = None
+        if s.inputs in ("fusion", "fusion_oof"):
+            traj_preds = read_parquet(models_dir / "traj_mlp" / "predictions.parquet")
+            traj_cfg = model_config("traj_mlp", tp.models, where)
+        res = train_reach(name, df, splits, tp.reach, cfg, seed=stable_seed(tp.seed, name),
+                          device=device, traj_cfg=traj_cfg, traj_preds=traj_preds)
+        for tag, mlp in res.models.items():
+            save_checkpoint(out / f"{tag}.pt", "mlp", config_dict(cfg), mlp,
+                            {"n_in": res.n_in, "inputs": s.inputs, "tag": tag})
+        write_table(res.predictions, "reach_predictions", out / "predictions.parquet")
+        meta["reach"] = config_dict(tp.reach)
+        history = res.history
+    else:
+        df = read_parquet(datasets / "hand_motion.parquet")
+        history = {}
+        for st in M.settings(splits, tp.motion.protocols):
+            model = build_forecaster(s.family, config_dict(cfg), len(M.JOINTS))
+            if s.torch:
+                label = f"{name}:{st.tag}"
+                h = M.train_forecaster(model, cfg, M.sequences(df, st.train),
+                                       M.sequences(df, st.val), seed=stable_seed(tp.seed, name,
+                                                                                 st.tag),
+                                       device=device, label=label)
+                history[st.tag] = {"train": [float(f"{v[0]:.6g}") for v in h.train],
+                                   "val": [float(f"{v[0]:.6g}") for v in h.val],
+                                   "best_epoch": h.best_epoch, "epochs_run": h.epochs_run,
+                                   "seconds": round(h.seconds, 3)}
+            save_checkpoint(out / f"{st.tag}.pt", s.family, config_dict(cfg), model,
+                            {"n_features": len(M.JOINTS), "setting": st.tag})
+        meta["motion"] = config_dict(tp.motion)
+    write_json(meta, out / "config.json")
+    if history:
+        write_json(history, out / "history.json")
+    return out
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Add the train stage's arguments."""
+    parser.add_argument("--model", required=True, help="model name (stages.models.registry)")
+    parser.add_argument("--datasets", default="data/datasets", help="folder of the datasets")
+    parser.add_argument("--models-dir", default="data/models", help="output root")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Train the model named in args."""
+    tp = load_train_params(args.params)
+    out = train_model(args.model, tp, Path(args.datasets), Path(args.models_dir), args.params)
+    print(f"train {args.model}: wrote {out}", file=sys.stderr)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run as `python -m stages.train`."""
+    parser = argparse.ArgumentParser(prog="python -m stages.train", description=__doc__)
+    parser.add_argument("--params", default="params.yaml", help="params file")
+    configure(parser)
+    args = parser.parse_args(argv)
+    try:
+        return run(args)
+    except ReachcastError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
