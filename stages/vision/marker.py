@@ -48,6 +48,67 @@ def detect(detector: cv2.aruco.ArucoDetector, image: np.ndarray) -> dict[int, np
     return out
 
 
+def refine_by_edges(
+    gray: np.ndarray, corners: np.ndarray, *, passes: int = 2, max_half_px: float = 4.0
+) -> np.ndarray:
+    """Return corners (4, 2) px as intersections of lines fitted to the marker's four outer edges.
+
+    cornerSubPix on a blurred L-shaped corner is pulled into the square (about 0.3 px with
+    0.6 px defocus), which biases depth by ~1 % at 1 m. An edge's gradient centroid is unbiased
+    under any symmetric blur (defocus, motion), so sub-pixel edge points sampled across the middle
+    70 % of each side, fitted with lines, give corners without that bias.
+    """
+    img = gray.astype(np.float32)
+    c = np.asarray(corners, dtype=np.float64).reshape(4, 2).copy()
+    for _ in range(passes):
+        centre = c.mean(axis=0)
+        lines = []
+        for j in range(4):
+            p0, p1 = c[j], c[(j + 1) % 4]
+            length = float(np.linalg.norm(p1 - p0))
+            if length < 8.0:
+                return c
+            u = (p1 - p0) / length
+            n = np.array([u[1], -u[0]])
+            if np.dot(n, (p0 + p1) / 2.0 - centre) < 0:
+                n = -n  # outward normal: black inside, light outside
+            half = float(np.clip(length / 12.0, 1.5, max_half_px))  # half a bit cell, at most
+            ts = np.linspace(0.15, 0.85, int(np.clip(length, 8, 64)))
+            offs = np.arange(-half, half + 1e-9, 0.25)
+            pts = p0 + ts[:, None] * (p1 - p0)  # (N, 2)
+            grid = pts[:, None, :] + offs[None, :, None] * n  # (N, M, 2)
+            prof = cv2.remap(
+                img,
+                grid[..., 0].astype(np.float32),
+                grid[..., 1].astype(np.float32),
+                cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_REPLICATE,
+            )
+            g = np.clip(np.diff(prof.astype(np.float64), axis=1), 0.0, None)  # rising outward
+            mids = (offs[:-1] + offs[1:]) / 2.0
+            w = g.sum(axis=1)
+            ok = w > 1e-6
+            if ok.sum() < 4:
+                return c
+            s = (g[ok] * mids).sum(axis=1) / w[ok]
+            edge = pts[ok] + s[:, None] * n
+            mean = edge.mean(axis=0)
+            _, _, vt = np.linalg.svd(edge - mean)
+            lines.append((mean, vt[0]))
+        new = np.empty_like(c)
+        for j in range(4):
+            (a, da), (b, db) = lines[(j - 1) % 4], lines[j]
+            m = np.column_stack([da, -db])
+            if abs(np.linalg.det(m)) < 1e-9:
+                return c
+            k = np.linalg.solve(m, b - a)
+            new[j] = a + k[0] * da
+        if np.max(np.abs(new - c)) > 3.0:
+            return c  # lines disagree with the detection: keep cornerSubPix's corners
+        c = new
+    return c
+
+
 def object_points(size_m: float) -> np.ndarray:
     """Return the marker corners (4, 3) in the marker frame, metres, in IPPE_SQUARE order."""
     h = size_m / 2.0
@@ -76,12 +137,16 @@ def find_marker(
     size_m: float,
     k: np.ndarray,
     dist: np.ndarray | None = None,
+    *,
+    edge_refine: bool = True,
 ) -> MarkerPose | None:
     """Return the pose of marker `marker_id` in `image`, or None when it is not seen."""
-    found = detect(detector, image)
+    gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    found = detect(detector, gray)
     if marker_id not in found:
         return None
-    rvec, tvec, err = solve_marker(found[marker_id], size_m, k, dist)
+    corners = refine_by_edges(gray, found[marker_id]) if edge_refine else found[marker_id]
+    rvec, tvec, err = solve_marker(corners, size_m, k, dist)
     if not np.all(np.isfinite(tvec)):
         return None
-    return MarkerPose(marker_id, found[marker_id], rvec, tvec, err)
+    return MarkerPose(marker_id, corners, rvec, tvec, err)

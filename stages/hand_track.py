@@ -1,0 +1,267 @@
+"""Hand trajectory per camera-b frame: glove ArUco marker -> IPPE pose -> base_link metres."""
+
+from __future__ import annotations
+
+import argparse
+from collections import Counter, deque
+from collections.abc import Iterable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from stages.core import geometry
+from stages.core.errors import MissingRoleError, RecordingError
+from stages.core.parallel import resolve_workers
+from stages.core.params import load_section
+from stages.core.schema import write_json, write_table
+from stages.io.reader import open_recording
+from stages.io.records import CameraInfo, TFMessage, Transform
+from stages.io.roles import Roles
+from stages.vision import frames, marker, stream
+
+
+@dataclass(frozen=True)
+class HandTrackParams:
+    """params.yaml `hand_track`."""
+
+    workers: int = 0  # worker processes; 0: every core
+    chunk_frames: int = 16  # frames per task sent to a worker
+    dictionary: str = "DICT_4X4_50"  # cv2.aruco predefined dictionary
+    marker_id: int = 7  # the glove's marker
+    marker_size_m: float = 0.05  # side of the marker's black square, metres
+    edge_refine: bool = True  # re-fit corners from the four edges after cornerSubPix
+    camera_frame: str = "camera_b_optical"  # /tf_static child frame of the hand camera
+    base_frame: str = "base_link"  # output frame (UR5 base)
+    max_speed_m_s: float = 3.0  # faster than this between accepted points is impossible for a hand
+    jump_tolerance_m: float = 0.03  # allowance for measurement noise on top of the speed limit
+    reanchor_frames: int = 5  # this many mutually consistent rejected points restart the filter
+    intrinsics: tuple[float, ...] | None = None  # [fx, fy, cx, cy] px, used only without CameraInfo
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(p: dict[str, Any], k: np.ndarray, d: np.ndarray) -> None:
+    import cv2
+
+    cv2.setNumThreads(1)  # one core per worker process
+    _WORKER.update(p=p, k=k, d=d, det=marker.make_detector(p["dictionary"]))
+
+
+def _process_chunk(chunk: list[stream.Frame]) -> list[tuple[Any, ...]]:
+    """Decode frames and find the marker; one result tuple per frame (a row or a drop)."""
+    p = _WORKER["p"]
+    out: list[tuple[Any, ...]] = []
+    for t, i, rec in chunk:
+        img, reason = frames.decode(rec)
+        if img is None:
+            out.append(("drop", reason))
+            continue
+        m = marker.find_marker(
+            _WORKER["det"],
+            img,
+            p["marker_id"],
+            p["marker_size_m"],
+            _WORKER["k"],
+            _WORKER["d"],
+            edge_refine=p["edge_refine"],
+        )
+        if m is None:
+            out.append(("row", t, i, False, None, None, None, None, None))
+        else:
+            x, y, z = (float(v) for v in m.tvec)
+            out.append(("row", t, i, True, m.marker_id, x, y, z, m.reproj_err_px))
+    return out
+
+
+def _tf(tr: Transform) -> np.ndarray:
+    return geometry.transform(
+        geometry.quat_to_matrix(np.asarray(tr.rotation)), np.asarray(tr.translation)
+    )
+
+
+def frame_pose(transforms: Iterable[Transform], parent: str, child: str) -> np.ndarray | None:
+    """Return T_parent_child (4x4, metres) by chaining transforms either way, or None."""
+    edges: dict[str, list[tuple[str, np.ndarray]]] = {}
+    for tr in transforms:
+        t = _tf(tr)
+        edges.setdefault(tr.parent, []).append((tr.child, t))
+        edges.setdefault(tr.child, []).append((tr.parent, np.linalg.inv(t)))
+    seen = {parent: np.eye(4)}
+    todo = deque([parent])
+    while todo:
+        f = todo.popleft()
+        for nxt, t in edges.get(f, []):
+            if nxt not in seen:
+                seen[nxt] = seen[f] @ t
+                todo.append(nxt)
+    return seen.get(child)
+
+
+def speed_filter(
+    t_ns: np.ndarray, xyz: np.ndarray, detected: np.ndarray, p: HandTrackParams
+) -> np.ndarray:
+    """Return a mask of detections that move impossibly fast from the last accepted point.
+
+    A run of `reanchor_frames` rejected points that agree with each other means the anchor was
+    the outlier: the filter restarts at the newest of them (the earlier ones stay rejected).
+    """
+    rejected = np.zeros(len(t_ns), dtype=bool)
+    last: tuple[int, np.ndarray] | None = None
+    streak: list[int] = []
+    for i in np.flatnonzero(detected):
+        if last is None:
+            last = (int(t_ns[i]), xyz[i])
+            continue
+
+        def ok(a: tuple[int, np.ndarray], j: int = int(i)) -> bool:
+            dt = max(t_ns[j] - a[0], 0) / 1e9
+            return bool(np.linalg.norm(xyz[j] - a[1]) <= p.max_speed_m_s * dt + p.jump_tolerance_m)
+
+        if ok(last):
+            last, streak = (int(t_ns[i]), xyz[i]), []
+            continue
+        rejected[i] = True
+        if streak and not ok((int(t_ns[streak[-1]]), xyz[streak[-1]])):
+            streak = []
+        streak.append(int(i))
+        if len(streak) >= p.reanchor_frames:
+            rejected[i] = False
+            last, streak = (int(t_ns[i]), xyz[i]), []
+    return rejected
+
+
+_F = pl.Float64
+_ROW = {
+    "time_ns": pl.Int64,
+    "_i": pl.Int64,
+    "detected": pl.Boolean,
+    "marker_id": pl.Int64,
+    "cam_x": _F,
+    "cam_y": _F,
+    "cam_z": _F,
+    "reproj_err_px": _F,
+}
+
+
+def hand_track_table(
+    rows: list[tuple[Any, ...]], t_base_cam: np.ndarray, p: HandTrackParams
+) -> pl.DataFrame:
+    """Sort rows by time, move positions to the base frame, flag impossible jumps."""
+    rows = sorted(rows, key=lambda r: (r[0], r[1]))
+    df = pl.DataFrame(rows, schema=_ROW, orient="row").drop("_i")
+    cam = df.select("cam_x", "cam_y", "cam_z").to_numpy().astype(np.float64)
+    base = cam @ t_base_cam[:3, :3].T + t_base_cam[:3, 3]
+    det = df["detected"].to_numpy().astype(bool)
+    rejected = speed_filter(df["time_ns"].to_numpy(), base, det, p)
+    base[rejected] = np.nan
+    return df.with_columns(
+        pl.Series("x", base[:, 0]).fill_nan(None),
+        pl.Series("y", base[:, 1]).fill_nan(None),
+        pl.Series("z", base[:, 2]).fill_nan(None),
+        pl.Series("rejected", rejected),
+    )
+
+
+def _camera(
+    rec: Any, path: Path, topic: str, p: HandTrackParams, topics: list[str]
+) -> tuple[np.ndarray, np.ndarray, str]:
+    if topic in topics:
+        for _raw, r, _err in rec.decoded([topic]):
+            if isinstance(r, CameraInfo) and (got := stream.intrinsics_from_info(r)) is not None:
+                return got[0], got[1], "camera_info"
+    if p.intrinsics is not None:
+        if len(p.intrinsics) != 4:
+            raise RecordingError(path, "params hand_track.intrinsics must be [fx, fy, cx, cy]")
+        k, d = stream.intrinsics_from_params(p.intrinsics)
+        return k, d, "params"
+    if topic not in topics:
+        raise MissingRoleError(path, "hand_info", topic, topics)
+    raise RecordingError(path, f"no usable CameraInfo on {topic} and no intrinsics in params")
+
+
+def _extrinsics(
+    rec: Any, path: Path, topic: str, p: HandTrackParams, topics: list[str]
+) -> np.ndarray:
+    if topic not in topics:
+        raise MissingRoleError(path, "tf_static", topic, topics)
+    transforms = [
+        tr
+        for _raw, r, _e in rec.decoded([topic])
+        if isinstance(r, TFMessage)
+        for tr in r.transforms
+    ]
+    t = frame_pose(transforms, p.base_frame, p.camera_frame)
+    if t is None:
+        names = sorted({f for tr in transforms for f in (tr.parent, tr.child)})
+        raise RecordingError(
+            path,
+            f"{topic} has no transform chain {p.base_frame} -> "
+            f"{p.camera_frame} (frames: {', '.join(names) or 'none'})",
+        )
+    return t
+
+
+def hand_track(path: Path, p: HandTrackParams, roles: Roles) -> tuple[pl.DataFrame, dict[str, Any]]:
+    """Run the stage on one recording; return (table, metrics)."""
+    counts: Counter[str] = Counter()
+    with open_recording(path) as rec:
+        topics = [c.topic for c in rec.channels()]
+        if roles.hand_image not in topics:
+            raise MissingRoleError(path, "hand_image", roles.hand_image, topics)
+        k, d, source = _camera(rec, path, roles.hand_info, p, topics)
+        t_base_cam = _extrinsics(rec, path, roles.tf_static, p, topics)
+        items = stream.image_frames(
+            rec.decoded([roles.hand_image]), time_source=roles.time_source, counts=counts
+        )
+        rows: list[tuple[Any, ...]] = []
+        for res in stream.process_frames(
+            items,
+            _process_chunk,
+            chunk_frames=p.chunk_frames,
+            workers=resolve_workers(p.workers or None),
+            initializer=_init_worker,
+            initargs=(asdict(p), k, d),
+        ):
+            if res[0] == "drop":
+                counts["dropped:" + res[1]] += 1
+            else:
+                rows.append(res[1:])
+    df = hand_track_table(rows, t_base_cam, p)
+    n_det = int(df["detected"].sum()) if df.height else 0
+    metrics = {
+        "recording": str(path),
+        "rows_in": counts["messages_in"],
+        "rows_kept": df.height,
+        "dropped": stream.dropped(counts),
+        "detected": n_det,
+        "detected_fraction": round(n_det / df.height, 6) if df.height else 0.0,
+        "rejected_by_speed_limit": int(df["rejected"].sum()) if df.height else 0,
+        "median_reproj_err_px": (round(float(df["reproj_err_px"].median()), 4) if n_det else None),
+        "intrinsics_source": source,
+    }
+    return df, metrics
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Add the command's arguments."""
+    parser.add_argument("recording", type=Path, help="MCAP file or bag")
+    parser.add_argument("-o", "--output", type=Path, required=True, help="OUT.parquet")
+
+
+def run(args: argparse.Namespace) -> int:
+    """`reachcast hand-track RECORDING -o OUT.parquet` (+ OUT.metrics.json)."""
+    p = load_section(HandTrackParams, "hand_track", args.params)
+    roles = load_section(Roles, "roles", args.params)
+    df, metrics = hand_track(args.recording, p, roles)
+    write_table(df, "hand_track", args.output)
+    write_json(metrics, stream.metrics_path(args.output))
+    print(
+        f"hand-track: {df.height} rows, marker in {metrics['detected']}, "
+        f"{metrics['rejected_by_speed_limit']} rejected, "
+        f"{sum(metrics['dropped'].values())} frame(s) dropped -> {args.output}"
+    )
+    return 0

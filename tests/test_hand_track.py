@@ -1,0 +1,171 @@
+"""hand_track stage on tiny written recordings: base_link positions, drops, outliers, errors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+
+from stages import hand_track as ht
+from stages.core import geometry
+from stages.core.errors import MissingRoleError, RecordingError
+from stages.io.records import CameraInfo, CompressedImage, TFMessage, Transform
+from stages.io.roles import Roles
+from stages.io.writer import RecordingWriter
+from stages.sim import render
+
+FPS_NS = 33_333_333
+T0 = 1_700_000_000_000_000_000
+R_BASE_CAM = geometry.rz(90.0) @ geometry.rx(-120.0)  # a camera looking down at the table
+T_BASE_CAM = np.array([0.4, -0.6, 0.8])
+R_CAM_MARKER = geometry.rx(180.0 + 15.0)  # printed face toward the camera, tilted
+
+
+def _info(k: np.ndarray, t: int) -> CameraInfo:
+    p = (*k[0], 0.0, *k[1], 0.0, *k[2], 0.0)
+    return CameraInfo(
+        t,
+        t,
+        "camera_b_optical",
+        480,
+        640,
+        "plumb_bob",
+        (0.0,) * 5,
+        tuple(k.ravel()),
+        (1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0),
+        p,
+    )
+
+
+def _tf(t: int) -> TFMessage:
+    q = tuple(geometry.matrix_to_quat(R_BASE_CAM))
+    mid = Transform(t, "base_link", "camera_b_link", (0.4, -0.6, 0.0), (0.0, 0.0, 0.0, 1.0))
+    opt = Transform(t, "camera_b_link", "camera_b_optical", (0.0, 0.0, 0.8), q)  # type: ignore[arg-type]
+    return TFMessage(t, t, (mid, opt))
+
+
+def _cam_points(n: int) -> np.ndarray:
+    """Marker centres in the camera frame: a slow sweep 0.4 -> 0.9 m away (metres)."""
+    s = np.linspace(0.0, 1.0, n)
+    return np.column_stack([-0.08 + 0.16 * s, 0.05 - 0.1 * s, 0.4 + 0.5 * s])
+
+
+def _write(
+    path: Path,
+    pts: np.ndarray,
+    *,
+    info: bool = True,
+    tf: bool = True,
+    extra: list[bytes] | None = None,
+) -> Path:
+    rng = np.random.default_rng(4)
+    k = render.camera_matrix()
+    with RecordingWriter(path) as w:
+        if info:
+            w.write("/camera_b/camera_info", _info(k, T0))
+        if tf:
+            w.write("/tf_static", _tf(T0))
+        t = T0
+        for p in pts:
+            img = render.marker_image(R_CAM_MARKER, p, k=k, rng=rng)
+            w.write(
+                "/camera_b/image/compressed",
+                CompressedImage(t, t, "camera_b_optical", "jpeg", render.encode_jpeg(img, 92)),
+            )
+            t += FPS_NS
+        for data in extra or []:
+            w.write("/camera_b/image/compressed", CompressedImage(t, t, "cam", "jpeg", data))
+            t += FPS_NS
+    return path
+
+
+def _params(**kw: object) -> ht.HandTrackParams:
+    base: dict[str, object] = {"workers": 1, "chunk_frames": 4}
+    base.update(kw)
+    return ht.HandTrackParams(**base)  # type: ignore[arg-type]
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    empty = render.encode_jpeg(render.plain_background(), 90)
+    corrupt = b"\xff\xd8\xff\xe0" + bytes(100) + b"\xff\xd9"
+    return _write(tmp_path_factory.mktemp("ht") / "s.mcap", _cam_points(10), extra=[empty, corrupt])
+
+
+def test_positions_in_base_link(recording: Path) -> None:
+    df, m = ht.hand_track(recording, _params(), Roles())
+    assert m["rows_in"] == 12 and m["rows_kept"] == 11
+    assert m["dropped"] == {"corrupt_compressed_image": 1}
+    assert df["detected"].to_list() == [True] * 10 + [False]
+    assert df["marker_id"].drop_nulls().unique().to_list() == [7]
+    truth = _cam_points(10) @ R_BASE_CAM.T + T_BASE_CAM
+    got = df.select("x", "y", "z").to_numpy()[:10]
+    err_mm = np.linalg.norm(got - truth, axis=1) * 1000
+    assert np.median(err_mm) < 5.0 and err_mm.max() < 15.0, err_mm
+    assert m["rejected_by_speed_limit"] == 0
+
+
+def test_two_workers_give_the_same_table(recording: Path) -> None:
+    a, _ = ht.hand_track(recording, _params(workers=1), Roles())
+    b, _ = ht.hand_track(recording, _params(workers=2, chunk_frames=3), Roles())
+    assert a.equals(b)
+
+
+def test_cli_writes_table_and_metrics(recording: Path, tmp_path: Path) -> None:
+    from stages.cli import main
+
+    params = tmp_path / "params.yaml"
+    params.write_text("roles: {}\nhand_track: {workers: 1}\n")
+    out = tmp_path / "s.parquet"
+    assert main(["hand-track", str(recording), "-o", str(out), "--params", str(params)]) == 0
+    assert pl.read_parquet(out).height == 11
+    assert json.loads((tmp_path / "s.metrics.json").read_text())["detected"] == 10
+
+
+def test_missing_camera_info_and_tf(tmp_path: Path) -> None:
+    rec = _write(tmp_path / "noinfo.mcap", _cam_points(2), info=False)
+    with pytest.raises(MissingRoleError, match="hand_info"):
+        ht.hand_track(rec, _params(), Roles())
+    k = render.camera_matrix()
+    df, m = ht.hand_track(rec, _params(intrinsics=(k[0, 0], k[1, 1], k[0, 2], k[1, 2])), Roles())
+    assert m["intrinsics_source"] == "params" and df["detected"].all()
+    rec = _write(tmp_path / "notf.mcap", _cam_points(1), tf=False)
+    with pytest.raises(MissingRoleError, match="tf_static"):
+        ht.hand_track(rec, _params(), Roles())
+    with pytest.raises(RecordingError, match="no transform chain base_link -> cam_x"):
+        ht.hand_track(
+            recording_path := _write(tmp_path / "x.mcap", _cam_points(1)),
+            _params(camera_frame="cam_x"),
+            Roles(),
+        )
+    assert recording_path.exists()
+
+
+def test_speed_filter_rejects_single_jump_and_reanchors() -> None:
+    t = np.arange(12) * FPS_NS
+    xyz = np.zeros((12, 3))
+    xyz[:, 0] = np.arange(12) * 0.01  # 0.3 m/s
+    xyz[4] += [0.5, 0.0, 0.0]  # one impossible frame
+    det = np.ones(12, dtype=bool)
+    rej = ht.speed_filter(t, xyz, det, _params())
+    assert rej.tolist() == [i == 4 for i in range(12)]
+    # the first point is the outlier: 5 consistent points later the filter re-anchors
+    xyz2 = np.zeros((12, 3))
+    xyz2[0] = [1.0, 1.0, 1.0]
+    rej2 = ht.speed_filter(t, xyz2, det, _params(reanchor_frames=5))
+    assert rej2.tolist() == [False, True, True, True, True] + [False] * 7
+
+
+def test_frame_pose_chains_and_inverts() -> None:
+    tfm = _tf(0).transforms
+    t = ht.frame_pose(tfm, "base_link", "camera_b_optical")
+    assert t is not None
+    np.testing.assert_allclose(t[:3, :3], R_BASE_CAM, atol=1e-9)
+    np.testing.assert_allclose(t[:3, 3], T_BASE_CAM, atol=1e-9)
+    back = ht.frame_pose(tfm, "camera_b_optical", "base_link")
+    assert back is not None
+    np.testing.assert_allclose(back @ t, np.eye(4), atol=1e-9)
+    assert ht.frame_pose(tfm, "base_link", "nowhere") is None
