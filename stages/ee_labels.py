@@ -13,7 +13,7 @@ import polars as pl
 
 from stages.core.errors import MissingRoleError
 from stages.core.params import load_section, load_yaml
-from stages.core.schema import write_json, write_table
+from stages.core.schema import empty, write_json, write_table
 from stages.io.reader import open_recording
 from stages.io.records import JointState
 from stages.io.roles import Roles
@@ -118,9 +118,20 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-o", "--output", type=Path, required=True, help="OUT.parquet")
 
 
-def write(recording: Path, out: Path, p: EeParams, roles: Roles) -> dict[str, Any]:
-    """Label one recording into OUT.parquet and OUT.metrics.json; return the metrics."""
-    df, metrics = ee_labels(recording, p, roles)
+def write(
+    recording: Path, out: Path, p: EeParams, roles: Roles, *, allow_missing: bool = False
+) -> dict[str, Any]:
+    """Label one recording into OUT.parquet and OUT.metrics.json; return the metrics.
+
+    With allow_missing, a recording without the joints topic gives an empty table whose metrics
+    say so (the DVC loop over sessions of which only some have the robot).
+    """
+    try:
+        df, metrics = ee_labels(recording, p, roles)
+    except MissingRoleError as err:
+        if not allow_missing:
+            raise
+        df, metrics = empty("ee"), {"recording": str(recording), "role_missing": str(err)}
     write_table(df, "ee", out)
     write_json(metrics, metrics_path(out))
     return metrics
@@ -151,17 +162,16 @@ def main(argv: list[str] | None = None) -> int:
         roles = load_section(Roles, "roles", args.params)
         recs = find_recordings(load_yaml(args.params)["dataset"]["raw_dir"])
         cfg = {"ee_labels": asdict(p), "roles": asdict(roles)}
-        done = run_each(recs, lambda r: args.out / f"{session_name(r)}.parquet", cfg, VERSION,
-                        lambda r, out: _quiet(write(r, out, p, roles)))  # fmt: skip
+
+        def work(rec: Path, out: Path) -> None:
+            write(rec, out, p, roles, allow_missing=True)
+
+        done = run_each(recs, lambda r: args.out / f"{session_name(r)}.parquet", cfg, VERSION, work)
         prune(args.out, [session_name(r) for r in recs], suffix=".parquet")
         print(f"ee_labels: {len(done['ran'])} labelled, {len(done['skipped'])} up to date")
         return 0
 
     return guarded(body)
-
-
-def _quiet(_: Any) -> None:
-    return None
 
 
 if __name__ == "__main__":

@@ -1,0 +1,282 @@
+"""Rokoko glove frames -> the 24 Shadow Hand joint angles at 10 fps, in degrees and normalized.
+
+Each JSON frame is parsed and mapped to Table 2's joints (stages/kinematics/rokoko.py); frames
+that cannot be used are dropped and counted by reason, never guessed. The kept series is split
+at gaps longer than max_gap_s; each segment is unwrapped (period 360 degrees), interpolated onto
+the input-rate grid, low-pass filtered and decimated by scipy's resample_poly (zero-phase Kaiser
+FIR, cutoff at the output Nyquist rate) onto the output grid, whose times are multiples of the
+output period in integer ns. The table holds both the degrees and degrees / scale_deg (the
+report's normalization). Z-scoring needs statistics of the training split, so it belongs to the
+dataset stage: fit_zscore and zscore here are the pure functions it calls on the _deg columns.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from itertools import pairwise
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import polars as pl
+from scipy.signal import resample_poly
+
+from stages.core.errors import MissingRoleError, ParamsError
+from stages.core.params import load_section, load_yaml
+from stages.core.schema import empty, write_json, write_table
+from stages.io.reader import open_recording
+from stages.io.records import Text
+from stages.io.roles import Roles
+from stages.kinematics import rokoko
+from stages.kinematics.rokoko import SHADOW_JOINTS
+
+VERSION = "1"
+DUPLICATE = "duplicate_time"
+SHORT = "short_segment"  # a segment too short to hold one output sample
+_NS = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class GloveParams:
+    """params.yaml `glove` (see the comments there)."""
+
+    hand: str = "right"
+    actor: str = ""
+    norm_tol: float = 1e-3
+    input_rate_hz: float = 100.0
+    output_rate_hz: float = 10.0
+    max_gap_s: float = 0.05
+    scale_deg: float = 360.0
+
+    def periods_ns(self) -> tuple[int, int]:
+        """Return (input, output) periods in integer ns; raise ParamsError if they do not nest."""
+        step_in, step_out = _NS / self.input_rate_hz, _NS / self.output_rate_hz
+        if self.hand not in ("right", "left"):
+            raise ParamsError(f"glove.hand must be right or left, got {self.hand!r}")
+        if step_in != round(step_in) or step_out != round(step_out) or step_out % step_in:
+            raise ParamsError(
+                "glove: input_rate_hz / output_rate_hz must be an integer and both periods "
+                f"whole nanoseconds (got {self.input_rate_hz} and {self.output_rate_hz} Hz)"
+            )
+        return int(step_in), int(step_out)
+
+
+def parse_frames(
+    frames: Sequence[str | bytes], p: GloveParams
+) -> tuple[np.ndarray, np.ndarray, Counter[str]]:
+    """Return (indices of usable frames, their (K, 24) angles in degrees, {reason: dropped})."""
+    drops: Counter[str] = Counter()
+    kept: list[int] = []
+    quats: list[np.ndarray] = []
+    hand: Any = p.hand
+    for i, text in enumerate(frames):
+        got = rokoko.parse_frame(text, hand=hand, actor=p.actor or None, norm_tol=p.norm_tol)
+        if isinstance(got, str):
+            drops[got] += 1
+        else:
+            kept.append(i)
+            quats.append(got)
+    if not quats:
+        return np.zeros(0, dtype=np.int64), np.zeros((0, len(SHADOW_JOINTS))), drops
+    return np.array(kept), rokoko.to_shadow(np.stack(quats), hand=hand), drops
+
+
+def segments(times_ns: np.ndarray, max_gap_ns: int) -> list[slice]:
+    """Return slices of sorted times, split where neighbours are more than max_gap_ns apart."""
+    cuts = np.flatnonzero(np.diff(times_ns) > max_gap_ns) + 1
+    bounds = [0, *cuts.tolist(), len(times_ns)]
+    return [slice(a, b) for a, b in pairwise(bounds) if b > a]
+
+
+def resample_segment(
+    times_ns: np.ndarray, deg: np.ndarray, step_in: int, step_out: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Return (grid ns, (M, 24) deg) of one gap-free segment: unwrap, interpolate, decimate.
+
+    The grid starts at the first multiple of step_out at or after the first frame and ends at or
+    before the last frame; M is 0 when the segment holds no output time.
+    """
+    first = -(-int(times_ns[0]) // step_out) * step_out
+    last = int(times_ns[-1]) // step_in * step_in
+    if last < first:
+        return np.zeros(0, dtype=np.int64), np.zeros((0, deg.shape[1]))
+    fine = np.arange(first, last + 1, step_in, dtype=np.int64)
+    rel_t = (times_ns - times_ns[0]).astype(np.float64)  # exact below 2**53 ns (104 days)
+    rel_g = (fine - times_ns[0]).astype(np.float64)
+    unwrapped = np.unwrap(deg, period=360.0, axis=0)
+    x = np.stack([np.interp(rel_g, rel_t, unwrapped[:, j]) for j in range(deg.shape[1])], 1)
+    factor = step_out // step_in
+    y = resample_poly(x, 1, factor, axis=0, padtype="line") if factor > 1 else x
+    return first + np.arange(len(y), dtype=np.int64) * step_out, np.asarray(y)
+
+
+def glove_table(
+    times_ns: np.ndarray, frames: Sequence[str | bytes], p: GloveParams
+) -> tuple[pl.DataFrame, dict[str, int]]:
+    """Return the glove table (schemas/glove.yaml) of frames at times (N,) ns, and drop counts.
+
+    Books balance: len(frames) = frames used + sum(drops.values()).
+    """
+    step_in, step_out = p.periods_ns()
+    t_all = np.asarray(times_ns, dtype=np.int64)
+    if len(t_all) != len(frames):
+        raise ParamsError(f"glove_table: {len(t_all)} times for {len(frames)} frames")
+    idx, deg, drops = parse_frames(frames, p)
+    t = t_all[idx]
+    order = np.argsort(t, kind="stable")
+    t, deg = t[order], deg[order]
+    unique = np.ones(len(t), dtype=bool)
+    unique[1:] = t[1:] != t[:-1]
+    drops[DUPLICATE] += int((~unique).sum())
+    t, deg = t[unique], deg[unique]
+    grids, values, seg_ids = [], [], []
+    for s in segments(t, round(p.max_gap_s * _NS)):
+        g, v = resample_segment(t[s], deg[s], step_in, step_out)
+        if len(g) == 0:
+            drops[SHORT] += s.stop - s.start
+            continue
+        seg_ids.append(np.full(len(g), len(grids), dtype=np.int32))
+        grids.append(g)
+        values.append(v)
+    grid = np.concatenate(grids) if grids else np.zeros(0, dtype=np.int64)
+    val = np.concatenate(values) if values else np.zeros((0, len(SHADOW_JOINTS)))
+    cols: dict[str, Any] = {
+        "time_ns": pl.Series(grid, dtype=pl.Int64),
+        "segment": pl.Series(np.concatenate(seg_ids) if seg_ids else [], dtype=pl.Int32),
+    }
+    cols.update({f"{j}_deg": val[:, k] for k, j in enumerate(SHADOW_JOINTS)})
+    cols.update({j: val[:, k] / p.scale_deg for k, j in enumerate(SHADOW_JOINTS)})
+    df = pl.DataFrame(cols, schema={**{c: pl.Float64 for c in cols}, "time_ns": pl.Int64,
+                                    "segment": pl.Int32})  # fmt: skip
+    return df, {k: v for k, v in sorted(drops.items()) if v}
+
+
+def fit_zscore(deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Return per-joint (mean, std) of (N, 24) training-split degrees; std 0 becomes 1."""
+    d = np.asarray(deg, dtype=np.float64)
+    mean, std = d.mean(axis=0), d.std(axis=0)
+    return mean, np.where(std > 0, std, 1.0)
+
+
+def zscore(deg: np.ndarray, mean: np.ndarray, std: np.ndarray) -> np.ndarray:
+    """Return (deg - mean) / std, with statistics from fit_zscore on the training split."""
+    return (np.asarray(deg, dtype=np.float64) - mean) / std
+
+
+def read_glove(path: Path, roles: Roles) -> tuple[np.ndarray, list[str], Counter[str]]:
+    """Return (times ns, JSON frames, drop counts) of the glove role of a recording."""
+    drops: Counter[str] = Counter()
+    times: list[int] = []
+    frames: list[str] = []
+    with open_recording(path) as rec:
+        topics = [c.topic for c in rec.channels()]
+        if roles.glove not in topics:
+            raise MissingRoleError(path, "glove", roles.glove, topics)
+        for raw, record, error in rec.decoded([roles.glove]):
+            if not isinstance(record, Text):
+                drops[error or f"unexpected type {raw.msgtype}"] += 1
+                continue
+            use_header = roles.time_source == "header" and record.stamp
+            times.append(int(record.stamp if use_header else raw.log_time))
+            frames.append(record.data)
+    return np.array(times, dtype=np.int64), frames, drops
+
+
+def glove(path: Path, p: GloveParams, roles: Roles) -> tuple[pl.DataFrame, dict[str, Any]]:
+    """Run the stage on one recording; return (table, metrics)."""
+    times, frames, read_drops = read_glove(path, roles)
+    df, drops = glove_table(times, frames, p)
+    dropped = dict(sorted((read_drops + Counter(drops)).items()))
+    n_in = len(frames) + sum(read_drops.values())
+    metrics = {
+        "recording": str(path),
+        "hand": p.hand,
+        "frames_in": n_in,
+        "frames_used": n_in - sum(dropped.values()),
+        "dropped": dropped,
+        "rows_out": df.height,
+        "segments": int(df["segment"].max() + 1) if df.height else 0,  # type: ignore[operator]
+        "output_rate_hz": p.output_rate_hz,
+    }
+    return df, metrics
+
+
+def metrics_path(out: str | Path) -> Path:
+    """Return OUT's metrics JSON path: same stem, .metrics.json."""
+    o = Path(out)
+    return o.with_name(o.stem + ".metrics.json")
+
+
+def write(
+    recording: Path, out: Path, p: GloveParams, roles: Roles, *, allow_missing: bool = False
+) -> dict[str, Any]:
+    """Convert one recording into OUT.parquet and OUT.metrics.json; return the metrics.
+
+    With allow_missing, a recording without the glove topic gives an empty table whose metrics
+    say so (the DVC loop over sessions of which only some wear the glove).
+    """
+    try:
+        df, metrics = glove(recording, p, roles)
+    except MissingRoleError as err:
+        if not allow_missing:
+            raise
+        df, metrics = empty("glove"), {"recording": str(recording), "role_missing": str(err)}
+    write_table(df, "glove", out)
+    write_json(metrics, metrics_path(out))
+    return metrics
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Add the command's arguments."""
+    parser.add_argument("recording", type=Path, help="MCAP file or bag")
+    parser.add_argument("-o", "--output", type=Path, required=True, help="OUT.parquet")
+
+
+def run(args: argparse.Namespace) -> int:
+    """`reachcast glove RECORDING -o OUT.parquet` (+ OUT.metrics.json)."""
+    p = load_section(GloveParams, "glove", args.params)
+    p.periods_ns()
+    roles = load_section(Roles, "roles", args.params)
+    m = write(args.recording, args.output, p, roles)
+    print(
+        f"glove: {m['frames_used']} of {m['frames_in']} frames, {m['rows_out']} rows at "
+        f"{p.output_rate_hz:g} fps -> {args.output}"
+    )
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """DVC entry: convert every recording of dataset.raw_dir into OUT_DIR/<session>.parquet."""
+    from stages.cli import guarded
+    from stages.core.incremental import prune, run_each
+    from stages.core.recordings import find_recordings, session_name
+
+    ap = argparse.ArgumentParser(prog="python -m stages.glove")
+    ap.add_argument("--params", default="params.yaml")
+    ap.add_argument("--out", type=Path, default=Path("data/features/glove"))
+    args = ap.parse_args(argv)
+
+    def body() -> int:
+        p = load_section(GloveParams, "glove", args.params)
+        p.periods_ns()
+        roles = load_section(Roles, "roles", args.params)
+        recs = find_recordings(load_yaml(args.params)["dataset"]["raw_dir"])
+        topics = {"glove": roles.glove, "time_source": roles.time_source}
+        cfg = {"glove": asdict(p), "roles": topics}
+
+        def work(rec: Path, out: Path) -> None:
+            write(rec, out, p, roles, allow_missing=True)
+
+        done = run_each(recs, lambda r: args.out / f"{session_name(r)}.parquet", cfg, VERSION, work)
+        prune(args.out, [session_name(r) for r in recs], suffix=".parquet")
+        print(f"glove: {len(done['ran'])} converted, {len(done['skipped'])} up to date")
+        return 0
+
+    return guarded(body)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
