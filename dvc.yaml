@@ -14,10 +14,13 @@ stages:
       - data/raw/sample
 
   ingest:
-    cmd: python -m stages.ingest --params params.yaml --out data/interim
+    cmd: >-
+      python -m stages.per_recording ingest --out data/interim --suffix ''
+      --sections roles ingest --code stages/ingest.py stages/io
     deps:
       - ${dataset.raw_dir}
       - stages/ingest.py
+      - stages/per_recording.py
       - stages/io
       - schemas/joints.yaml
       - schemas/trials.yaml

@@ -14,15 +14,13 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from stages.core.incremental import prune, run_each
 from stages.core.params import from_dict, load_yaml
-from stages.core.recordings import find_recordings, session_name
+from stages.core.recordings import session_name
 from stages.core.schema import empty, load_schema, write_json, write_table
 from stages.io.reader import open_recording
 from stages.io.records import CameraInfo, CompressedImage, Image, JointState, Text, TFMessage
 from stages.io.roles import Roles
 
-VERSION = "1"
 # role -> (output file stem, schema table, record types accepted)
 ROLE_TABLES: dict[str, tuple[str, type | tuple[type, ...]]] = {
     "face_image": ("image_index", (CompressedImage, Image)),
@@ -302,34 +300,3 @@ def _warn(manifest: dict) -> None:
         )
 
 
-def main(argv: list[str] | None = None) -> int:
-    """DVC entry: ingest every recording of dataset.raw_dir into data/interim/<session>/."""
-    ap = argparse.ArgumentParser(prog="python -m stages.ingest")
-    ap.add_argument("--params", default="params.yaml")
-    ap.add_argument("--out", type=Path, default=Path("data/interim"))
-    args = ap.parse_args(argv)
-    from stages.cli import guarded
-
-    return guarded(lambda: _main(args))
-
-
-def _main(args: argparse.Namespace) -> int:
-    roles, p = _load(args.params)
-    raw_dir = load_yaml(args.params)["dataset"]["raw_dir"]
-    recs = find_recordings(raw_dir)
-    cfg = {"roles": asdict(roles), "ingest": asdict(p)}
-
-    def work(rec: Path, out: Path) -> None:
-        _warn(ingest_to(rec, out, roles, p))
-
-    done = run_each(recs, lambda r: args.out / session_name(r), cfg, VERSION, work)
-    removed = prune(args.out, [session_name(r) for r in recs])
-    print(
-        f"ingest: {len(done['ran'])} ingested, {len(done['skipped'])} up to date, "
-        f"{len(removed)} removed"
-    )
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

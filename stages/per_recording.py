@@ -1,0 +1,119 @@
+"""Run a per-recording stage over every recording of dataset.raw_dir (the DVC entry point).
+
+`python -m stages.per_recording head-pose --out data/features/head_pose --sections roles head_pose
+--code stages/head_pose.py stages/vision` runs `reachcast head-pose REC -o OUT/<session>.parquet`
+for each recording whose bytes, params sections or code changed since its last run (stamps,
+stages/core/incremental.py); recordings without the stage's role (say, no face camera) are listed
+as skipped in OUT/_summary.json, and an error is raised only when no recording has the role.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+from pathlib import Path
+from typing import Any
+
+from stages.cli import COMMANDS, guarded
+from stages.core.errors import MissingRoleError, ReachcastError
+from stages.core.incremental import file_digest, prune, run_each
+from stages.core.params import load_yaml
+from stages.core.recordings import find_recordings, session_name
+from stages.core.schema import write_json
+
+
+def code_version(paths: list[str]) -> str:
+    """Return a digest of the stage's code files (so a code change re-runs every recording)."""
+    parts = [f"{p}:{file_digest(Path(p))}" for p in sorted(paths)]
+    return "|".join(parts)
+
+
+def run_all(
+    command: str,
+    out_dir: Path,
+    params_path: str,
+    sections: list[str],
+    code: list[str],
+    suffix: str = ".parquet",
+) -> dict[str, Any]:
+    """Run one per-recording command over all recordings; return the summary."""
+    mod = importlib.import_module(COMMANDS[command])
+    params = load_yaml(params_path)
+    raw_dir = params["dataset"]["raw_dir"]
+    recs = find_recordings(raw_dir)
+    config = {s: params.get(s) for s in sections}
+    missing: dict[str, str] = {}
+
+    def work(rec: Path, out: Path) -> None:
+        parser = argparse.ArgumentParser()
+        parser.add_argument("--params", default=params_path)
+        mod.configure(parser)
+        args = parser.parse_args([str(rec), "-o", str(out), "--params", params_path])
+        mod.run(args)
+
+    def guarded_work(rec: Path, out: Path) -> None:
+        try:
+            work(rec, out)
+        except MissingRoleError as err:
+            missing[rec.name] = str(err)
+            raise _Skip from err
+
+    done: dict[str, list[str]] = {"ran": [], "skipped": []}
+    for rec in recs:
+        try:
+            d = run_each(
+                [rec],
+                lambda r: out_dir / f"{session_name(r)}{suffix}",
+                config,
+                code_version(code),
+                guarded_work,
+            )
+        except _Skip:
+            continue
+        done["ran"] += d["ran"]
+        done["skipped"] += d["skipped"]
+    have = [session_name(r) for r in recs if r.name not in missing]
+    removed = prune(out_dir, have, suffix=suffix)
+    if recs and not have:
+        first = next(iter(missing.values()))
+        raise ReachcastError(f"{command}: no recording in {raw_dir} has the needed role ({first})")
+    summary = {
+        "command": command,
+        "recordings": len(recs),
+        "ran": sorted(done["ran"]),
+        "up_to_date": sorted(done["skipped"]),
+        "without_role": dict(sorted(missing.items())),
+        "removed": removed,
+    }
+    write_json(summary, out_dir / "_summary.json")
+    return summary
+
+
+class _Skip(Exception):
+    """A recording without the stage's role."""
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse arguments and run."""
+    ap = argparse.ArgumentParser(prog="python -m stages.per_recording")
+    ap.add_argument("command", choices=sorted(COMMANDS))
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--params", default="params.yaml")
+    ap.add_argument("--sections", nargs="+", required=True, help="params sections the stage reads")
+    ap.add_argument("--code", nargs="+", required=True, help="code files/folders of the stage")
+    ap.add_argument("--suffix", default=".parquet", help="output suffix ('' for a folder)")
+    args = ap.parse_args(argv)
+
+    def go() -> int:
+        s = run_all(args.command, args.out, args.params, args.sections, args.code, args.suffix)
+        print(
+            f"{args.command}: {len(s['ran'])} ran, {len(s['up_to_date'])} up to date, "
+            f"{len(s['without_role'])} without the role, {len(s['removed'])} removed"
+        )
+        return 0
+
+    return guarded(go)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

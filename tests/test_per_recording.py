@@ -1,0 +1,49 @@
+"""The per-recording driver: only changed recordings re-run; removed ones are pruned."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from factories import write_small_recording as _write
+
+from stages.core.errors import ReachcastError
+from stages.per_recording import run_all
+
+
+def _params(tmp: Path, raw: Path) -> str:
+    p = tmp / "params.yaml"
+    text = f"dataset:\n  raw_dir: {raw}\nroles: {{}}\ningest:\n  gap_factor: 3.0\n"
+    p.write_text(text + "hand_track: {}\n")
+    return str(p)
+
+
+def test_adding_one_recording_runs_only_that_one(tmp_path: Path) -> None:
+    raw = tmp_path / "raw"
+    raw.mkdir()
+    _write(raw / "a.mcap")
+    _write(raw / "b.mcap", cameras=False)
+    params, out = _params(tmp_path, raw), tmp_path / "interim"
+    code = ["stages/ingest.py"]
+    first = run_all("ingest", out, params, ["roles", "ingest"], code, suffix="")
+    assert first["ran"] == ["a.mcap", "b.mcap"]
+    manifest_a = (out / "a" / "manifest.json").read_bytes()
+    _write(raw / "c.mcap")
+    second = run_all("ingest", out, params, ["roles", "ingest"], code, suffix="")
+    assert second["ran"] == ["c.mcap"] and second["up_to_date"] == ["a.mcap", "b.mcap"]
+    assert (out / "a" / "manifest.json").read_bytes() == manifest_a
+    (raw / "b.mcap").unlink()
+    third = run_all("ingest", out, params, ["roles", "ingest"], code, suffix="")
+    assert not (out / "b").exists() and "b" in third["removed"]
+    assert json.loads((out / "_summary.json").read_text())["recordings"] == 2
+
+
+def test_stage_without_role_everywhere_is_an_error(tmp_path: Path) -> None:
+    raw = tmp_path / "raw"
+    raw.mkdir()
+    _write(raw / "a.mcap", cameras=False)
+    params = _params(tmp_path, raw)
+    pytest.importorskip("stages.hand_track")
+    with pytest.raises(ReachcastError, match="no recording"):
+        run_all("hand-track", tmp_path / "ht", params, ["roles"], ["stages/hand_track.py"])
