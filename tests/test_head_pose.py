@@ -142,3 +142,38 @@ def test_jump_flags_single_frame_outlier() -> None:
     ang[3] = [0.0, 0.0, 40.0]
     flags = hp.jump_flags(ang, np.ones(7, dtype=bool), 15.0, 2)
     assert flags.tolist() == [False, False, False, True, False, False, False]
+
+
+BAGS = Path(__file__).resolve().parent / "data" / "external" / "ros-bags"
+
+
+@pytest.mark.parametrize(
+    ("topic", "reason"),
+    [
+        ("/test/sensor_msgs/image", "image_size_mismatch"),
+        ("/test/sensor_msgs/compressed_image", "corrupt_compressed_image"),
+    ],
+)
+def test_real_malformed_images_are_counted_not_fatal(
+    topic: str, reason: str, tmp_path: Path
+) -> None:
+    """rosbags-rs test bag: a 640x480 rgb8 Image with 30 bytes, a 10-byte 'jpeg'."""
+    bag = BAGS / "rosbags-rs" / "test_bag_mcap"
+    roles = Roles(face_image=topic, face_info="/test/sensor_msgs/camera_info")
+    df, m = hp.head_pose(bag, _params(), roles)
+    assert df.height == 0 and m["rows_in"] == 2 and m["dropped"] == {reason: 2}
+    from stages.core.schema import write_table
+
+    write_table(df, "head_pose", tmp_path / "empty.parquet")  # an empty table is still valid
+
+
+def test_real_webcam_face_in_a_bag() -> None:
+    """rosbag2.js sample.db3: a real webcam photo of a face, as raw bgr8 Image and as JPEG."""
+    bag = BAGS / "rosbag2.js" / "sample.db3"
+    for topic in ("/image", "/image/compressed"):
+        df, m = hp.head_pose(
+            bag, _params(intrinsics=(600.0, 600.0, 320.0, 240.0)), Roles(face_image=topic)
+        )
+        assert m["dropped"] == {} and df["face_found"].to_list() == [True]
+        assert df["reproj_err_px"][0] < 5.0
+        assert abs(df["yaw_raw"][0]) < 30.0 and abs(df["pitch_raw"][0]) < 30.0
