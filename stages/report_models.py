@@ -1,0 +1,354 @@
+"""Report sections about the models: Table 5.1, error vs fraction, 3D end-points, losses, forecasts.
+
+The metrics files read here (reports/metrics/<model>.json, written by evaluate) look like:
+reach:    {"problem": "reach", "protocols": {"seed": {"fractions": {"1.0": {"train": {"max_cm",
+           "mean_cm", "mean_cm_ci95": [lo, hi]}, "test": {...}}}}, "lpo": {...}},
+           "latency_ms": {...}}
+forecast: {"problem": "forecast", "protocols": {"seed": {"settings": {"poses1-5": {"mae_deg":
+           {"100": deg, ..., "500": deg}, "fingertip_mm": {"100": mm, ...}}}}}, "spectral_radius":
+           {"poses1": rho, ...}, "latency_ms": {"p50": ms, "p99": ms}}
+and reports/plots/<model>/endpoints.json: [{"protocol", "split", "fraction", "actual_x", "actual_y",
+"actual_z", "pred_x", "pred_y", "pred_z"}] in metres, base_link.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+from stages.plots.scatter3d import scatter3d
+from stages.plots.svg import Series, esc, finite, heatmap, line_chart, num
+from stages.report_inputs import Inputs
+from stages.report_sections import Raw, Thesis, not_available, table
+from stages.report_seeds import REPORT_RNN_MAE_500MS_DEG, REPORT_TABLE3, THESIS_TABLE5_1
+
+PROTOCOLS = (("seed", "the seeds' random split"), ("lpo", "leave one participant out"))
+LATENCY_KEYS = ("p50", "p90", "p99", "mean", "max")
+TABLE_ROWS = (("train", "max_cm", "Train (Max) (cm)"), ("train", "mean_cm", "Train (Avg) (cm)"),
+              ("test", "max_cm", "Test (Max) (cm)"), ("test", "mean_cm", "Test (Avg) (cm)"))
+
+
+def _keys(k: object) -> list[str]:
+    """Spellings under which a number may be a JSON key (1.0, '1.0', '1', '100', ...)."""
+    if isinstance(k, float):
+        return [f"{k:.1f}", f"{k:g}", str(k), str(round(k * 100))]
+    return [str(k)]
+
+
+def dig(d: Any, *path: object) -> Any:
+    """Follow `path` through nested dicts, trying each key's spellings; None when absent."""
+    for k in path:
+        if not isinstance(d, dict):
+            return None
+        d = next((d[s] for s in _keys(k) if s in d), None)
+    return d
+
+
+def problem(m: dict[str, Any]) -> str:
+    """Tell whether a metrics dict is for 'reach' or 'forecast' (or '' for neither)."""
+    p = m.get("problem")
+    if p in ("reach", "forecast"):
+        return str(p)
+    text = str(m.get("protocols", ""))
+    return "forecast" if "mae_deg" in text else "reach" if "mean_cm" in text else ""
+
+
+def _protocol(m: dict[str, Any], protocol: str) -> Any:
+    return dig(m, "protocols", protocol) or dig(m, protocol)
+
+
+def reach_stat(m: dict[str, Any], protocol: str, fraction: float, split: str, stat: str) -> Any:
+    """Return one reach metric (cm) or None."""
+    p = _protocol(m, protocol)
+    v = dig(p, "fractions", fraction, split, stat)
+    return v if v is not None else dig(p, fraction, split, stat)
+
+
+def fractions(m: dict[str, Any], protocol: str) -> list[float]:
+    """Return the observed fractions a reach model has metrics for, ascending."""
+    p = _protocol(m, protocol)
+    d = dig(p, "fractions") if isinstance(dig(p, "fractions"), dict) else p
+    out = []
+    for k in d or {}:
+        try:
+            f = float(k)
+        except ValueError:
+            continue
+        out.append(f / 100 if f > 1.0 else f)
+    return sorted(out)
+
+
+def models_of(inputs: Inputs, kind: str) -> list[str]:
+    """Return the models of one problem, baselines first, each group sorted by name."""
+    names = [n for n, m in inputs.metrics.items() if problem(m) == kind]
+    return sorted(names, key=lambda n: (not inputs.metrics[n].get("baseline", False), n))
+
+
+def label(inputs: Inputs, name: str) -> str:
+    """Return a model's display name."""
+    return str(inputs.metrics.get(name, {}).get("label") or name)
+
+
+def reach_table_section(inputs: Inputs, columns: dict[str, str], fraction: float) -> str:
+    """Table 5.1 of the thesis, its numbers beside ours, one table per split protocol."""
+    order = list(THESIS_TABLE5_1)
+    models = sorted(models_of(inputs, "reach"), key=lambda n: (
+        order.index(columns[n]) if columns.get(n) in order else len(order), n))
+    if not models:
+        return not_available("no reach model metrics in reports/metrics/")
+    out = [f"<p>Observed fraction {num(fraction)} (the thesis used complete reaches). Thesis "
+           "numbers: Table 5.1 of the thesis (section 5.1), 300 train / 30 test trials.</p>"]
+    for proto, desc in PROTOCOLS:
+        if not any(_protocol(inputs.metrics[n], proto) for n in models):
+            out.append(f"<h3>{esc(desc)}</h3>" + not_available(f"no '{proto}' metrics"))
+            continue
+        head = ["Errors"]
+        for n in models:
+            if n in columns:
+                head.append(f"thesis {columns[n]}")
+            head.append(label(inputs, n))
+        rows = []
+        for split, stat, name in TABLE_ROWS:
+            row: list[object] = [name]
+            for n in models:
+                if n in columns:
+                    row.append(Thesis(THESIS_TABLE5_1.get(columns[n], {}).get(name, "nan")))
+                v = reach_stat(inputs.metrics[n], proto, fraction, split, stat)
+                ci = reach_stat(inputs.metrics[n], proto, fraction, split, f"{stat}_ci95")
+                row.append(Raw(_with_ci(v, ci)))
+            rows.append(row)
+        out.append(f"<h3>{esc(desc)} ({esc(proto)})</h3>")
+        out.append(table(head, rows, cls="num t51"))
+    return "".join(out)
+
+
+def _with_ci(v: Any, ci: Any) -> str:
+    if not finite(v):
+        return "–"
+    text = num(v, 2)
+    if isinstance(ci, list) and len(ci) == 2 and all(finite(c) for c in ci):
+        text += f' <span class="ci">[{num(ci[0], 2)}, {num(ci[1], 2)}]</span>'
+    return text
+
+
+def fraction_section(inputs: Inputs) -> str:
+    """Mean test error against the observed fraction, one line per model, per protocol."""
+    models = models_of(inputs, "reach")
+    figs = []
+    for proto, desc in PROTOCOLS:
+        series = []
+        for n in models:
+            fs = fractions(inputs.metrics[n], proto)
+            ys = [reach_stat(inputs.metrics[n], proto, f, "test", "mean_cm") for f in fs]
+            if any(finite(y) for y in ys):
+                series.append(Series(label(inputs, n), fs, [y if finite(y) else math.nan
+                                                            for y in ys]))
+        svg = line_chart(series, title=f"Mean test error vs observed fraction: {desc}",
+                         x_label="observed fraction of the reach", y_label="mean error (cm)")
+        figs.append(_figure(svg, f"fraction-{proto}", f"{desc}: mean Euclidean test error."))
+    if not any("<svg" in f for f in figs):
+        return not_available("no per-fraction reach metrics")
+    return '<div class="grid">' + "".join(figs) + "</div>"
+
+
+def _figure(svg: str, fig_id: str, caption: str) -> str:
+    if not svg:
+        return ""
+    return (f'<figure class="fig" data-figure="{esc(fig_id)}">{svg}'
+            f"<figcaption>{esc(caption)}</figcaption></figure>")
+
+
+def _endpoints(records: Any, protocol: str, fraction: float) -> list[dict[str, Any]]:
+    if isinstance(records, dict):
+        records = records.get("points") or records.get("endpoints") or []
+    if not isinstance(records, list):
+        return []
+    out = []
+    for r in records:
+        if not isinstance(r, dict) or r.get("protocol", protocol) != protocol:
+            continue
+        if r.get("split", "test") != "test":
+            continue
+        f = r.get("fraction", fraction)
+        if finite(f) and abs(float(f) - fraction) < 1e-9:
+            out.append(r)
+    return out
+
+
+def scatter_section(inputs: Inputs, fraction: float, max_points: int) -> str:
+    """Actual vs predicted end-points in 3D for each reach model (the thesis's Fig. 5.3/5.6/5.9)."""
+    figs = []
+    for n in models_of(inputs, "reach"):
+        recs = _endpoints((inputs.plots.get(n) or {}).get("endpoints.json"), "seed", fraction)
+        recs = recs[:max_points]
+        actual = [(r.get("actual_x"), r.get("actual_y"), r.get("actual_z")) for r in recs]
+        pred = [(r.get("pred_x"), r.get("pred_y"), r.get("pred_z")) for r in recs]
+        svg = scatter3d(actual, pred, fig_id=f"s3d-{n}",  # type: ignore[arg-type]
+                        title=f"{label(inputs, n)}: actual and predicted end-points (test)")
+        figs.append(_figure(svg, f"endpoints-{n}", f"{label(inputs, n)}: {len(recs)} test trials "
+                            f"of the seed split at fraction {num(fraction)}, metres in base_link; "
+                            "segments join each label to its prediction."))
+    figs = [f for f in figs if f]
+    if not figs:
+        return not_available("no reports/plots/<model>/endpoints.json")
+    return '<div class="grid">' + "".join(figs) + "</div>"
+
+
+def _histories(h: Any, name: str) -> list[tuple[str, dict[str, Any]]]:
+    """Find every {'train': ..., 'val': ...} inside a history file, named by its path."""
+    if isinstance(h, dict) and isinstance(h.get("train"), list):
+        return [(name, h)]
+    if isinstance(h, dict):
+        return [x for k in sorted(h, key=str) for x in _histories(h[k], f"{name} {k}")]
+    return []
+
+
+def _curve(values: Sequence[Any]) -> list[float]:
+    """One value per epoch: the value itself, or the mean over members when it is a list."""
+    out = []
+    for v in values:
+        if isinstance(v, list):
+            vals = [float(x) for x in v if finite(x)]
+            out.append(sum(vals) / len(vals) if vals else math.nan)
+        else:
+            out.append(float(v) if finite(v) else math.nan)
+    return out
+
+
+def loss_section(inputs: Inputs) -> str:
+    """Training and validation loss per epoch (the thesis's Fig. 5.1/5.4/5.7)."""
+    figs = []
+    for model in sorted(inputs.histories):
+        series = []
+        for name, h in _histories(inputs.histories[model], model)[:4]:
+            for part in ("train", "val"):
+                ys = _curve(h.get(part) or [])
+                if ys:
+                    series.append(Series(f"{name} {part}", list(range(1, len(ys) + 1)), ys))
+        svg = line_chart(series, title=f"Loss: {model}", x_label="epoch",
+                         y_label="loss (mean over members)", log_y=True, height=260)
+        figs.append(_figure(svg, f"loss-{model}", f"{model}: training and validation loss "
+                            "(log scale; where a file holds several members, their mean)."))
+    figs = [f for f in figs if f]
+    if not figs:
+        return not_available("no data/models/<model>/history.json")
+    return '<div class="grid">' + "".join(figs) + "</div>"
+
+
+def _settings(m: dict[str, Any], protocol: str) -> dict[str, Any]:
+    p = _protocol(m, protocol)
+    s = dig(p, "settings")
+    return s if isinstance(s, dict) else {}
+
+
+def setting_label(name: str, setting: Any) -> str:
+    """Name a training setting by its poses, as the report does ('1,2,3'); else by its key."""
+    poses = dig(setting, "poses")
+    if isinstance(poses, list) and poses and all(isinstance(p, int) for p in poses):
+        return ",".join(str(p) for p in poses)
+    return name
+
+
+def _setting_order(settings: dict[str, Any]) -> list[str]:
+    def key(n: str) -> tuple[int, str]:
+        poses = dig(settings[n], "poses")
+        return (len(poses) if isinstance(poses, list) else 99, n)
+
+    return sorted(settings, key=key)
+
+
+def _horizons(settings: dict[str, Any]) -> list[str]:
+    hs = {h for s in settings.values() for h in (dig(s, "mae_deg") or {})}
+    return sorted(hs, key=lambda h: float(h) if h.replace(".", "", 1).isdigit() else math.inf)
+
+
+def forecast_section(inputs: Inputs) -> str:
+    """MAE heatmaps over pose settings and horizons per model (the report's Fig. 6)."""
+    models = models_of(inputs, "forecast")
+    if not models:
+        return not_available("no forecasting model metrics in reports/metrics/")
+    out = [f"<p>The seed report (section 5.2, Fig. 6) states an MAE of about "
+           f"{num(REPORT_RNN_MAE_500MS_DEG)} degrees at 500 ms over all joints for its RNNs "
+           "trained on all 5 poses; its Fig. 6 values are given only as a picture. Colours "
+           "share one scale per protocol; hover a cell for its value.</p>"]
+    for proto, desc in PROTOCOLS:
+        grids = {n: _settings(inputs.metrics[n], proto) for n in models}
+        vals = [v for g in grids.values() for s in g.values()
+                for v in (dig(s, "mae_deg") or {}).values() if finite(v)]
+        if not vals:
+            continue
+        vmin, vmax = min(vals), max(vals)
+        out.append(f"<h3>{esc(desc)} ({esc(proto)})</h3><div class=\"grid\">")
+        for n in models:
+            g = grids[n]
+            hs = _horizons(g)
+            rows = _setting_order(g)
+            values = [[dig(g[r], "mae_deg", h) for h in hs] for r in rows]
+            svg = heatmap(values, rows=[setting_label(r, g[r]) for r in rows], cols=hs,
+                          title=label(inputs, n),
+                          row_title="poses in training", col_title="horizon (ms)", unit="deg",
+                          vmin=vmin, vmax=vmax)
+            out.append(_figure(svg, f"mae-{proto}-{n}", f"{label(inputs, n)}: MAE (degrees)"))
+        out.append("</div>")
+    return "".join(out)
+
+
+def spectral_section(inputs: Inputs, names: dict[str, str]) -> str:
+    """Spectral radius of the linear models' companion matrices beside the report's Table 3."""
+    cols = [n for n in models_of(inputs, "forecast") if inputs.metrics[n].get("spectral_radius")]
+    if not cols:
+        return not_available("no spectral radius in the forecasting metrics")
+    settings = sorted({s for n in cols for s in inputs.metrics[n]["spectral_radius"]})
+    head = ["setting"]
+    for n in cols:
+        head += [f"{label(inputs, n)}", f"report Table 3 ({names.get(n, '–')})"]
+    rows = []
+    for s in settings:
+        row: list[object] = [s]
+        for n in cols:
+            row.append(dig(inputs.metrics[n]["spectral_radius"], s))
+            seed = REPORT_TABLE3.get(names.get(n, ""), {}).get(s)
+            row.append(Thesis(seed) if seed is not None else None)
+        rows.append(row)
+    return ("<p>A linear model's chain of forecasts is stable only when ρ(Γ) < 1. Report values: "
+            "the seed report's Table 3 (approximate, '~').</p>"
+            + table(head, rows, cls="num"))
+
+
+def fingertip_section(inputs: Inputs) -> str:
+    """Fingertip position error (mm) per horizon for each forecaster, all-poses setting."""
+    rows = []
+    hs: list[str] = []
+    for n in models_of(inputs, "forecast"):
+        g = _settings(inputs.metrics[n], "seed")
+        last = max(g, key=lambda s: (len(str(s)), str(s))) if g else None
+        ft = dig(g.get(last) if last else None, "fingertip_mm")
+        if isinstance(ft, dict):
+            hs = hs or sorted(ft, key=lambda h: float(h) if finite(_num(h)) else math.inf)
+            rows.append([label(inputs, n), last, *[dig(ft, h) for h in hs]])
+    if not rows:
+        return not_available("no fingertip errors in the forecasting metrics")
+    return table(["model", "setting", *[f"{h} ms (mm)" for h in hs]], rows, cls="num")
+
+
+def _num(s: str) -> float | None:
+    try:
+        return float(s)
+    except ValueError:
+        return None
+
+
+def latency_section(inputs: Inputs) -> str:
+    """Inference latency per model (batch 1, CPU)."""
+    rows = []
+    for n in sorted(inputs.metrics):
+        lat = inputs.metrics[n].get("latency_ms")
+        if isinstance(lat, dict):
+            rows.append([label(inputs, n), problem(inputs.metrics[n]),
+                         *[lat.get(k) for k in LATENCY_KEYS]])
+    if not rows:
+        return not_available("no latency in the model metrics")
+    keep = [i for i in range(len(LATENCY_KEYS)) if any(r[2 + i] is not None for r in rows)]
+    return table(["model", "problem", *[f"{LATENCY_KEYS[i]} (ms)" for i in keep]],
+                 [r[:2] + [r[2 + i] for i in keep] for r in rows], cls="num")

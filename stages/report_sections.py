@@ -1,0 +1,231 @@
+"""Report sections about the data and the run: dataset summary, identity, difference, benchmark."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+from stages.plots.svg import esc, finite, num
+from stages.report_inputs import Inputs
+
+NA = '<p class="na">Not available: {what}.</p>'
+
+
+def not_available(what: str) -> str:
+    """Return the note shown where an input is missing."""
+    return NA.format(what=esc(what))
+
+
+def table(head: Sequence[str], rows: Iterable[Sequence[object]], *, cls: str = "") -> str:
+    """Return an HTML table; cells are escaped unless they are `Raw`."""
+    out = [f'<table class="{esc(cls)}"><thead><tr>']
+    out += [f"<th>{cell(h)}</th>" for h in head]
+    out.append("</tr></thead><tbody>")
+    for r in rows:
+        out.append("<tr>" + "".join(_td(v) for v in r) + "</tr>")
+    out.append("</tbody></table>")
+    return "".join(out)
+
+
+class Raw(str):
+    """Markup that `table` puts in a cell unescaped (built by this module from escaped parts)."""
+
+
+class Thesis(float):
+    """A number copied from a seed document, set apart from ours in tables."""
+
+
+def _td(v: object) -> str:
+    if isinstance(v, Thesis):
+        return f'<td class="n seed">{cell(float(v))}</td>'
+    if finite(v) or (isinstance(v, Raw) and v[:1].isdigit()):
+        return f'<td class="n">{cell(v)}</td>'
+    return f"<td>{cell(v)}</td>"
+
+
+def cell(v: object, digits: int = 2) -> str:
+    """Format one table cell: numbers rounded, None as an en dash, text escaped."""
+    if isinstance(v, Raw):
+        return str(v)
+    if v is None:
+        return "–"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if finite(v):
+        return num(v, digits) if isinstance(v, float) else str(v)
+    return esc(v)
+
+
+def _books(data: dict[str, Any]) -> tuple[Any, Any, dict[str, Any]]:
+    """Return (rows in, rows kept, {reason: count}) from a stage's metrics, as it names them."""
+    rin = next((data[k] for k in ("rows_in", "trials_in", "frames_in", "messages_in") if k in data),
+               None)
+    kept = next((data[k] for k in ("rows_kept", "kept", "rows_out") if k in data), None)
+    dropped = data.get("dropped")
+    return rin, kept, dropped if isinstance(dropped, dict) else {}
+
+
+def _reasons(dropped: dict[str, Any]) -> str:
+    parts = [f"{k}: {v}" for k, v in sorted(dropped.items()) if finite(v) and v]
+    return "; ".join(parts) if parts else "none"
+
+
+def dataset_section(inputs: Inputs) -> str:
+    """Summarise recordings, participants, trials, frames and the rows each stage dropped."""
+    out: list[str] = []
+    reach, motion = inputs.datasets.get("reach"), inputs.datasets.get("hand_motion")
+    frames = {"face_image": 0, "hand_image": 0, "glove": 0}
+    for m in inputs.manifests.values():
+        for role in frames:
+            frames[role] += int((m.get("roles") or {}).get(role, {}).get("rows") or 0)
+    participants = sorted({*(reach or {}).get("participants", []),
+                           *(motion or {}).get("participants", [])})
+    summary = [
+        ("recordings (ingested sessions)", len(inputs.manifests) if inputs.manifests else None),
+        ("participants", ", ".join(map(str, participants)) if participants else None),
+        ("reaching trials in the reach dataset", reach["trials"] if reach else None),
+        ("reach dataset rows (trial × observed fraction)", reach["rows"] if reach else None),
+        ("glove repetitions (pose × repetition)", motion["repetitions"] if motion else None),
+        ("hand-motion rows (10 fps steps)", motion["rows"] if motion else None),
+        ("face-camera frames", frames["face_image"] if inputs.manifests else None),
+        ("hand-camera frames", frames["hand_image"] if inputs.manifests else None),
+        ("glove frames (100 Hz)", frames["glove"] if inputs.manifests else None),
+    ]
+    out.append(table(["quantity", "value"], summary, cls="kv"))
+    if inputs.manifests:
+        rows: list[tuple[object, ...]] = []
+        for session, m in sorted(inputs.manifests.items()):
+            salvage = m.get("salvage") or {}
+            for role, info in sorted((m.get("roles") or {}).items()):
+                rows.append((
+                    session, role, info.get("topic"), info.get("messages"), info.get("rows"),
+                    info.get("rate_hz"), info.get("gaps"), info.get("duplicates"),
+                    info.get("out_of_order"), _reasons(info.get("dropped") or {}),
+                ))
+            if salvage.get("truncated"):
+                lost = {k: v for k, v in sorted(salvage.items()) if k != "truncated"}
+                rows.append((session, "(salvaged)", "truncated recording", None, None, None,
+                             None, None, None, ", ".join(f"{k}={v}" for k, v in lost.items())))
+            if m.get("roles_missing"):
+                rows.append((session, "(missing roles)", ", ".join(m["roles_missing"]),
+                             None, None, None, None, None, None, ""))
+        out.append("<h3>Ingest: messages per topic role</h3>")
+        out.append(table(["session", "role", "topic", "messages", "rows", "rate (Hz)", "gaps",
+                          "duplicates", "out of order", "dropped (reason: count)"], rows,
+                         cls="num"))
+    else:
+        out.append(not_available("no ingest manifests in data/interim/"))
+    if inputs.stage_metrics:
+        rows = []
+        for stage, item, data in inputs.stage_metrics:
+            rin, kept, dropped = _books(data)
+            rows.append((stage, item, rin, kept, sum(v for v in dropped.values() if finite(v)),
+                         _reasons(dropped)))
+        out.append("<h3>Rows dropped per stage</h3>")
+        out.append(table(["stage", "item", "in", "kept", "dropped", "reasons"], rows, cls="num"))
+    else:
+        out.append(not_available("no stage metrics (*.metrics.json) found"))
+    return "".join(out)
+
+
+def _lock_outs(lock: dict[str, Any]) -> list[tuple[str, str, str, Any, Any]]:
+    rows = []
+    for stage, entry in sorted((lock.get("stages") or {}).items()):
+        for out in (entry or {}).get("outs") or []:
+            digest = out.get("md5") or out.get("hash") or out.get("etag") or ""
+            rows.append((stage, out.get("path", ""), digest, out.get("size"), out.get("nfiles")))
+    return rows
+
+
+def identity_section(inputs: Inputs) -> str:
+    """Show the git commit, the DVC hashes of every stage output, and params.yaml."""
+    out = []
+    if inputs.git:
+        out.append(table(["", ""], [
+            ("git commit", Raw(f"<code>{esc(inputs.git['commit'])}</code>")),
+            ("commit subject", inputs.git.get("subject", "")),
+            ("code or params modified since the commit", inputs.git.get("modified", "")),
+        ], cls="kv"))
+    else:
+        out.append(not_available("not a git repository"))
+    if inputs.dvc_lock:
+        rows = [(s, Raw(f"<code>{esc(p)}</code>"), Raw(f"<code>{esc(h)}</code>"), size, n)
+                for s, p, h, size, n in _lock_outs(inputs.dvc_lock)]
+        out.append("<h3>Data versions (dvc.lock outputs)</h3>")
+        out.append(table(["stage", "path", "md5", "bytes", "files"], rows, cls="num"))
+    else:
+        out.append(not_available("no dvc.lock (the pipeline has not been run with dvc repro)"))
+    if inputs.params_text is not None:
+        out.append("<h3>params.yaml</h3>")
+        out.append(f'<pre class="params">{esc(inputs.params_text)}</pre>')
+    return "".join(out)
+
+
+def flatten(obj: Any, prefix: str = "") -> dict[str, float]:
+    """Flatten nested dicts and lists to {dotted.path: number} for the finite numbers only."""
+    out: dict[str, float] = {}
+    if isinstance(obj, dict):
+        for k in sorted(obj, key=str):
+            out.update(flatten(obj[k], f"{prefix}.{k}" if prefix else str(k)))
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            out.update(flatten(v, f"{prefix}[{i}]"))
+    elif finite(obj):
+        out[prefix] = float(obj)
+    return out
+
+
+def diff_rows(base: dict[str, Any], new: dict[str, Any]) -> list[tuple[str, Any, Any, Any]]:
+    """Return (path, baseline, current, current - baseline) for every number that differs."""
+    a, b = flatten(base), flatten(new)
+    rows = []
+    for path in sorted(set(a) | set(b)):
+        va, vb = a.get(path), b.get(path)
+        if va == vb:
+            continue
+        delta = vb - va if va is not None and vb is not None else None
+        rows.append((path, va, vb, delta))
+    return rows
+
+
+def against_section(inputs: Inputs, max_rows: int) -> str:
+    """Show how every metric moved against the --against revision."""
+    if not inputs.against:
+        return not_available("no baseline revision chosen (reachcast report --against REV)")
+    base = inputs.baseline or {}
+    out = [f"<p>Baseline revision <code>{esc(inputs.against)}</code>: "
+           f"reports/metrics/*.json read with <code>git show</code>.</p>"]
+    for model in sorted(set(base) | set(inputs.metrics)):
+        if model not in base:
+            out.append(f"<h3>{esc(model)}</h3><p>New since the baseline (no metrics there).</p>")
+            continue
+        if model not in inputs.metrics:
+            out.append(f"<h3>{esc(model)}</h3><p>Gone: metrics only at the baseline.</p>")
+            continue
+        rows = diff_rows(base[model], inputs.metrics[model])
+        out.append(f"<h3>{esc(model)}</h3>")
+        if not rows:
+            out.append("<p>No metric changed.</p>")
+            continue
+        shown = [(Raw(f"<code>{esc(p)}</code>"), a, b, Raw(_delta(d))) for p, a, b, d in
+                 rows[:max_rows]]
+        out.append(table(["metric", "baseline", "current", "Δ"], shown, cls="num diff"))
+        if len(rows) > max_rows:
+            out.append(f"<p>{len(rows) - max_rows} more changed metrics not shown "
+                       f"(report.max_diff_rows = {max_rows}).</p>")
+    return "".join(out)
+
+
+def _delta(d: float | None) -> str:
+    if d is None:
+        return "–"
+    sign = "+" if d > 0 else ""
+    return f'<span class="{"up" if d > 0 else "down"}">{sign}{num(d, 4)}</span>'
+
+
+def bench_section(inputs: Inputs) -> str:
+    """Show reports/bench.json as a table of its numbers."""
+    if not inputs.bench:
+        return not_available("no reports/bench.json (run make bench)")
+    rows = [(Raw(f"<code>{esc(k)}</code>"), v) for k, v in flatten(inputs.bench).items()]
+    return table(["measure", "value"], rows, cls="num")
