@@ -22,7 +22,7 @@ from stages.io.records import RawMessage
 _STORAGE_SUFFIXES = (".db3", ".mcap")
 # What rosbags' ROS 1 reader raises on a damaged bag besides its own ReaderError.
 _ROS1_ERRORS = (Ros1ReaderError, struct.error, ValueError, KeyError, IndexError, EOFError,
-                RuntimeError, OSError)
+                RuntimeError, OSError, AssertionError, TypeError)
 
 
 def _split_index(p: Path) -> tuple[int, str]:
@@ -59,7 +59,11 @@ class _Db3:
                 if not {"topics", "messages"} <= tables:
                     raise RecordingError(path, "sqlite file without rosbag2 topics/messages tables")
                 rows = con.execute("SELECT id, name, type, serialization_format FROM topics")
-                self.topics = {r[0]: (r[1], normalise_type(r[2]), r[3]) for r in rows}
+                self.topics = {}
+                for tid, name, msgtype, fmt in rows:
+                    if not all(isinstance(v, str) for v in (name, msgtype, fmt)):
+                        raise RecordingError(path, f"malformed row {tid!r} in the topics table")
+                    self.topics[tid] = (name, normalise_type(msgtype), fmt)
                 self.stats = {
                     r[0]: (r[1], r[2], r[3])
                     for r in con.execute(
@@ -69,8 +73,9 @@ class _Db3:
                 }
             finally:
                 con.close()
-        except sqlite3.Error as err:
+        except (sqlite3.Error, UnicodeDecodeError) as err:
             raise RecordingError(path, f"unreadable rosbag2 database: {err}") from err
+        self.orphans = sum(n for tid, (n, _, _) in self.stats.items() if tid not in self.topics)
 
     def _connect(self) -> sqlite3.Connection:
         return sqlite3.connect(self.path.resolve().as_uri() + "?immutable=1", uri=True)
@@ -88,20 +93,19 @@ class _Db3:
             return
         topics = self.topics
         query = "SELECT topic_id, timestamp, data FROM messages"
-        if wanted is not None:
-            query += f" WHERE topic_id IN ({','.join('?' * len(ids))})"
+        query += f" WHERE topic_id IN ({','.join('?' * len(ids))})"
         try:
             con = self._connect()
             try:
-                args = ids if wanted is not None else ()
-                rows = con.execute(query + " ORDER BY timestamp, id", args)
+                rows = con.execute(query + " ORDER BY timestamp, id", ids)
                 for tid, ts, data in rows:
-                    key = topics.get(tid)
-                    if key is not None:
-                        yield RawMessage(key[0], key[1], key[2], ts, ts, 0, bytes(data))
+                    key = topics[tid]
+                    if type(ts) is not int or type(data) is not bytes:
+                        raise RecordingError(self.path, f"malformed message row (topic id {tid})")
+                    yield RawMessage(key[0], key[1], key[2], ts, ts, 0, data)
             finally:
                 con.close()
-        except sqlite3.Error as err:
+        except (sqlite3.Error, UnicodeDecodeError) as err:
             raise RecordingError(self.path, f"rosbag2 database read failed: {err}") from err
 
 
@@ -162,6 +166,9 @@ class Rosbag2Recording(Recording):
             streams[0] if len(streams) == 1 else heapq.merge(*streams, key=attrgetter("log_time"))
         )
         s = self.salvage
+        for p in self._parts:
+            if isinstance(p, _Db3) and p.orphans:
+                s.note(f"{p.path.name}: {p.orphans} messages refer to no topic: not read")
         for m in merged:
             s.messages_read += 1
             if s.last_good_log_time is None or m.log_time > s.last_good_log_time:
