@@ -1,0 +1,137 @@
+"""Simulate the sample recordings: reaching sessions and glove-pose sessions, with truth."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, replace
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+from stages.core.errors import ParamsError
+from stages.core.params import from_dict, load_section, load_yaml
+from stages.io.roles import Roles
+from stages.sim.session import SessionSpec, SimConfig, simulate_session
+
+
+@dataclass(frozen=True)
+class SmallPreset:
+    """The --small preset: a tiny sample for tests."""
+
+    participants: int
+    trials: int
+    poses: int
+    repetitions: int
+
+
+@dataclass(frozen=True)
+class SampleParams:
+    """params.yaml `sample`."""
+
+    seed: int
+    participants: int
+    trials: int  # reaching trials in all, split as evenly as possible over participants
+    poses: int  # report poses per participant (1..5)
+    repetitions: int  # repetitions of each pose
+    workers: int  # worker processes; 0 = one per CPU core
+    start_unix_s: int  # session clock origin, seconds since the Unix epoch
+    fps: float  # camera frame rate
+    joint_rate_hz: float
+    glove_rate_hz: float
+    jpeg_quality: int
+    marker_id: int  # cv2.aruco DICT_4X4_50 id on the glove
+    marker_size_m: float  # side of the marker's black square
+    noise_sigma: float  # sensor noise, grey levels (1 sigma)
+    exposure_s: float  # shutter time: motion-blur length = image speed x exposure
+    robot_moved_fraction: float  # share of trials in which the robot moves during the reach
+    corrective_fraction: float  # share of (other) trials with a corrective sub-movement
+    small: SmallPreset
+
+
+def sessions(p: SampleParams) -> list[SessionSpec]:
+    """Return the session list: pNN-reach and pNN-poses per participant."""
+    if p.participants < 1 or p.trials < 0 or not 0 <= p.poses <= 5 or p.repetitions < 0:
+        raise ParamsError(
+            f"sample: need participants >= 1, trials >= 0, poses 0..5, repetitions >= 0 "
+            f"(got {p.participants}, {p.trials}, {p.poses}, {p.repetitions})"
+        )
+    out = []
+    for i in range(1, p.participants + 1):
+        n = p.trials // p.participants + (1 if i <= p.trials % p.participants else 0)
+        if n:
+            out.append(SessionSpec(f"p{i:02d}-reach", "reach", i, trials=n))
+        if p.poses and p.repetitions:
+            out.append(
+                SessionSpec(f"p{i:02d}-poses", "poses", i, poses=p.poses, repetitions=p.repetitions)
+            )
+    return out
+
+
+def config(p: SampleParams, roles: Roles) -> SimConfig:
+    """Return the simulator configuration of the params."""
+    return SimConfig(
+        seed=p.seed, start_unix_s=p.start_unix_s, fps=p.fps, joint_rate_hz=p.joint_rate_hz,
+        glove_rate_hz=p.glove_rate_hz, jpeg_quality=p.jpeg_quality, marker_id=p.marker_id,
+        marker_size_m=p.marker_size_m, noise_sigma=p.noise_sigma, exposure_s=p.exposure_s,
+        robot_moved_fraction=p.robot_moved_fraction, corrective_fraction=p.corrective_fraction,
+        roles=roles,
+    )  # fmt: skip
+
+
+def simulate(p: SampleParams, roles: Roles, out_dir: Path) -> list[dict[str, Any]]:
+    """Simulate every session into out_dir (in worker processes); return their summaries."""
+    specs = sessions(p)
+    cfg = config(p, roles)
+    workers = p.workers or os.cpu_count() or 1
+    workers = min(workers, len(specs))
+    # heavy (camera) sessions first so the pool finishes together
+    order = sorted(range(len(specs)), key=lambda i: (specs[i].kind != "reach", -specs[i].trials, i))
+    if workers <= 1:
+        return [simulate_session(specs[i], cfg, out_dir) for i in order]
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        futures = {i: pool.submit(simulate_session, specs[i], cfg, out_dir) for i in order}
+        return [futures[i].result() for i in range(len(specs))]
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Add the simulate command's arguments."""
+    parser.add_argument("out_dir", type=Path, help="output folder (e.g. data/raw/sample)")
+    parser.add_argument("--participants", type=int, help="number of participants")
+    parser.add_argument(
+        "--trials", type=int, help="reaching trials in all (split over participants)"
+    )
+    parser.add_argument("--seed", type=int, help="random seed")
+    parser.add_argument("--workers", type=int, help="worker processes (0: one per core)")
+    parser.add_argument("--small", action="store_true", help="a tiny preset for tests")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Simulate the sample into args.out_dir."""
+    p = load_section(SampleParams, "sample", args.params)
+    raw_roles = load_yaml(args.params).get("roles")
+    roles = from_dict(Roles, raw_roles, f"{args.params}:roles") if raw_roles else Roles()
+    if args.small:
+        s = p.small
+        p = replace(
+            p,
+            participants=s.participants,
+            trials=s.trials,
+            poses=s.poses,
+            repetitions=s.repetitions,
+        )
+    overrides = {k: getattr(args, k) for k in ("participants", "trials", "seed", "workers")}
+    p = replace(p, **{k: v for k, v in overrides.items() if v is not None})
+    t = time.perf_counter()
+    summaries = simulate(p, roles, args.out_dir)
+    wall = time.perf_counter() - t
+    total = sum(s["bytes"] for s in summaries)
+    for s in summaries:
+        n = sum(s["messages"].values())
+        print(f"{s['session']}: {s['duration_s']:.1f} s, {n} messages, {s['bytes'] / 1e6:.1f} MB")
+    print(f"simulated {len(summaries)} sessions into {args.out_dir} in {wall:.1f} s "
+          f"({total / 1e6:.1f} MB)", file=sys.stderr)  # fmt: skip
+    return 0

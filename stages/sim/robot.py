@@ -1,0 +1,66 @@
+"""The UR5: tool0 targets, IK, minimum-jerk joint-space moves, joint states at 125 Hz.
+
+Joint angles are radians in ur5.JOINT_NAMES order inside the simulator; JointState messages
+list them in the fixed shuffled order JOINT_ORDER, so consumers must match joints by name.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from stages.kinematics import ur5
+from stages.sim.human import Participant
+from stages.sim.layout import TARGET_HIGH, TARGET_LOW
+from stages.sim.motion import Submovements
+
+# message order: a fixed permutation of ur5.JOINT_NAMES (indices into it)
+JOINT_PERMUTATION = (2, 0, 5, 3, 1, 4)
+JOINT_ORDER = tuple(ur5.JOINT_NAMES[i] for i in JOINT_PERMUTATION)
+
+
+def draw_target(
+    rng: np.random.Generator, previous: np.ndarray | None, who: Participant
+) -> np.ndarray:
+    """Draw a tool0 target in the workspace box, 12 cm or more from the previous one and in reach."""
+    for _ in range(1000):
+        p = rng.uniform(TARGET_LOW, TARGET_HIGH)
+        if previous is not None and np.linalg.norm(p - previous) < 0.12:
+            continue
+        if np.linalg.norm(p - who.shoulder) > who.reach_limit_m - 0.03:
+            continue
+        if np.linalg.norm(p - who.shoulder) < 0.25:
+            continue
+        return p
+    raise RuntimeError("no reachable tool0 target found in 1000 draws")  # layout bug, not input
+
+
+def solve(target: np.ndarray, q_prev: np.ndarray) -> np.ndarray:
+    """Return IK joint angles for tool0 at `target`, unwrapped to lie near q_prev (rad)."""
+    q = ur5.ik(np.asarray(target, dtype=np.float64), q0=q_prev)
+    return q_prev + (q - q_prev + np.pi) % (2 * np.pi) - np.pi
+
+
+class RobotTrack:
+    """The arm's joint trajectory as minimum-jerk moves between IK solutions."""
+
+    def __init__(self, q_start: np.ndarray) -> None:
+        self.moves = Submovements(start=np.asarray(q_start, dtype=np.float64))
+
+    def goal(self) -> np.ndarray:
+        """Return the joint angles after every move so far."""
+        return self.moves.goal()
+
+    def move_to(self, target: np.ndarray, onset: float, duration: float) -> np.ndarray:
+        """Move tool0 to `target` (base_link m) from `onset` over `duration` s; return the goal q."""
+        q_prev = self.goal()
+        q = solve(target, q_prev)
+        self.moves.add(onset, duration, q - q_prev)
+        return q
+
+    def joints(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return positions (N, 6) rad and velocities (N, 6) rad/s at times t (N,) s."""
+        return self.moves.at(t), self.moves.velocity(t)
+
+    def tool0(self, t: np.ndarray) -> np.ndarray:
+        """Return tool0 positions (N, 3) in base_link, metres, at times t (N,) s."""
+        return ur5.fk(self.moves.at(t))

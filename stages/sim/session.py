@@ -1,0 +1,214 @@
+"""Simulate one session: plan it, render its frames, write the MCAP and the truth table.
+
+Every random draw comes from numpy Generators seeded from (seed, session name) (and, for the
+participant's traits, from (seed, participant)), so a session's bytes do not depend on which
+worker runs it or in what order.
+"""
+
+from __future__ import annotations
+
+import heapq
+import json
+import zlib
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from stages.core.geometry import matrix_to_quat
+from stages.core.schema import load_schema, write_table
+from stages.io.records import Record, Text, TFMessage, Transform
+from stages.io.roles import Roles
+from stages.io.writer import RecordingWriter
+from stages.sim import human, layout
+from stages.sim.frames import face_stream, glove_stream, hand_stream, joint_stream
+from stages.sim.plan import PlanParams, SessionPlan, plan_pose_session, plan_reach_session
+
+NS = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """What the simulator needs from params.yaml `sample`."""
+
+    seed: int
+    start_unix_s: int
+    fps: float
+    joint_rate_hz: float
+    glove_rate_hz: float
+    jpeg_quality: int
+    marker_id: int
+    marker_size_m: float
+    noise_sigma: float
+    exposure_s: float
+    robot_moved_fraction: float
+    corrective_fraction: float
+    roles: Roles
+
+
+@dataclass(frozen=True)
+class SessionSpec:
+    """One session to simulate."""
+
+    name: str  # "p01-reach" or "p01-poses"
+    kind: str  # "reach" or "poses"
+    participant: int  # 1-based
+    trials: int = 0  # reaching trials (reach)
+    poses: int = 0  # poses (poses)
+    repetitions: int = 0  # repetitions of each pose (poses)
+
+
+def session_rngs(seed: int, name: str, n: int) -> list[np.random.Generator]:
+    """Return n independent Generators for a session, from (seed, crc32(name))."""
+    ss = np.random.SeedSequence([seed, zlib.crc32(name.encode())])
+    return [np.random.default_rng(s) for s in ss.spawn(n)]
+
+
+def participant_of(seed: int, index: int) -> human.Participant:
+    """Return participant `index`'s traits (the same in both of their sessions)."""
+    return human.draw_participant(np.random.default_rng([seed, 7919, index]), index)
+
+
+def tf_static(stamp: int) -> TFMessage:
+    """Return base_link -> camera_a_optical and camera_b_optical."""
+    tfs = []
+    for cam in (layout.face_camera(), layout.hand_camera()):
+        q = matrix_to_quat(cam.rotation)
+        tfs.append(
+            Transform(
+                stamp=stamp,
+                parent=layout.BASE_FRAME,
+                child=cam.frame_id,
+                translation=tuple(float(v) for v in cam.position),  # type: ignore[arg-type]
+                rotation=tuple(float(v) for v in q),
+            )
+        )  # type: ignore[arg-type]
+    return TFMessage(stamp=stamp, log_time=stamp, transforms=tuple(tfs))
+
+
+def _trial_events(plan: SessionPlan, t0: int, rng: np.random.Generator) -> list[tuple[int, Text]]:
+    out = []
+    for tr in plan.trials:
+        for event, key in (("start", "start_s"), ("end", "end_s")):
+            msg: dict[str, Any] = {"trial": tr["trial"], "event": event}
+            if "pose" in tr:
+                msg["pose"], msg["repetition"] = tr["pose"], tr["repetition"]
+            log = t0 + round(tr[key] * NS) + int(rng.integers(100_000, 1_000_000))
+            out.append((log, Text(stamp=log, log_time=log, data=json.dumps(msg))))
+    return out
+
+
+def _trial_rows(
+    plan: SessionPlan, session: str, events: list[tuple[int, Text]], t0: int
+) -> pl.DataFrame:
+    """Return one truth row per trial; t0 is the session start (int ns)."""
+    starts = {json.loads(t.data)["trial"]: log for log, t in events if '"start"' in t.data}
+    ends = {json.loads(t.data)["trial"]: log for log, t in events if '"end"' in t.data}
+    rows = []
+    p = plan.participant
+    for tr in plan.trials:
+        row: dict[str, Any] = {"session": session, "stream": "trial", "time_ns": starts[tr["trial"]],
+                               "trial": tr["trial"], "trial_end_ns": ends[tr["trial"]],
+                               "head_gain": p.head_gain, "head_deadzone_deg": p.deadzone_deg,
+                               "pose": tr.get("pose"), "repetition": tr.get("repetition")}  # fmt: skip
+        if "onset_s" in tr:
+            row.update({
+                "head_onset_ns": t0 + round(tr["head_onset_s"] * NS),
+                "reach_onset_ns": t0 + round(tr["onset_s"] * NS),
+                "reach_end_ns": t0 + round(tr["reach_end_s"] * NS),
+                "label_x_m": tr["label"][0], "label_y_m": tr["label"][1], "label_z_m": tr["label"][2],
+                "end_x_m": tr["end_point"][0], "end_y_m": tr["end_point"][1], "end_z_m": tr["end_point"][2],
+                "robot_moved": tr["robot_moved"], "corrective": tr["corrective"],
+                "gaze_yaw_deg": tr["gaze_yaw_deg"], "gaze_pitch_deg": tr["gaze_pitch_deg"],
+                "head_turn_yaw_deg": tr["head_yaw_deg"], "head_turn_pitch_deg": tr["head_pitch_deg"],
+            })  # fmt: skip
+        rows.append(row)
+    return pl.DataFrame(rows, infer_schema_length=None)
+
+
+def _conform(frames: list[pl.DataFrame]) -> pl.DataFrame:
+    """Concatenate per-stream frames into the truth schema (absent columns null)."""
+    schema = load_schema("truth").polars()
+    parts = []
+    for f in frames:
+        cols = [
+            (pl.col(c).cast(dt) if c in f.columns else pl.lit(None, dtype=dt)).alias(c)
+            for c, dt in schema.items()
+        ]
+        parts.append(f.select(cols))
+    return pl.concat(parts, how="vertical")
+
+
+def _assign_trials(df: pl.DataFrame, trials: pl.DataFrame) -> pl.DataFrame:
+    """Fill `trial` for stream rows whose time lies within a trial's start..end."""
+    starts = trials["time_ns"].to_numpy()
+    ends = trials["trial_end_ns"].to_numpy()
+    ids = trials["trial"].to_numpy()
+    t = df["time_ns"].to_numpy()
+    i = np.searchsorted(starts, t, side="right") - 1
+    ok = (i >= 0) & (t <= ends[np.clip(i, 0, None)]) if ids.size else np.zeros(t.size, bool)
+    trial = np.where(ok, ids[np.clip(i, 0, max(ids.size - 1, 0))] if ids.size else 0, 0)
+    return df.with_columns(
+        pl.Series("trial", trial, dtype=pl.Int64).replace(0, None).alias("trial")
+    )
+
+
+def simulate_session(spec: SessionSpec, cfg: SimConfig, out_dir: Path) -> dict[str, Any]:
+    """Write out_dir/<name>.mcap and out_dir/truth/<name>.parquet; return a summary."""
+    rng_plan, rng_events, rng_a, rng_b, rng_j, rng_g = session_rngs(cfg.seed, spec.name, 6)
+    who = participant_of(cfg.seed, spec.participant)
+    if spec.kind == "reach":
+        pp = PlanParams(cfg.robot_moved_fraction, cfg.corrective_fraction)
+        plan = plan_reach_session(rng_plan, who, spec.trials, pp)
+    elif spec.kind == "poses":
+        plan = plan_pose_session(rng_plan, who, spec.poses, spec.repetitions)
+    else:
+        raise ValueError(f"unknown session kind {spec.kind!r}")
+    t0 = (
+        cfg.start_unix_s + 86_400 * spec.participant + (0 if spec.kind == "reach" else 7_200)
+    ) * NS
+    events = _trial_events(plan, t0, rng_events)
+    truth: list[pl.DataFrame] = []
+    streams: list[Iterator[tuple[int, int, int, str, Record]]] = []
+
+    def keyed(
+        rank: int, items: Iterator[tuple[int, str, Record]]
+    ) -> Iterator[tuple[int, int, int, str, Record]]:
+        for seq, (log, topic, rec) in enumerate(items):
+            yield log, rank, seq, topic, rec
+
+    streams.append(keyed(0, iter([(t0, "/tf_static", tf_static(t0))])))
+    streams.append(keyed(1, iter([(log, "/trial", rec) for log, rec in events])))
+    glove_items, glove_truth = glove_stream(plan, t0, cfg, rng_g)
+    streams.append(keyed(2, glove_items))
+    truth.append(glove_truth)
+    if spec.kind == "reach":
+        j_items, j_truth = joint_stream(plan, t0, cfg, rng_j)
+        streams.append(keyed(3, j_items))
+        truth.append(j_truth)
+        a_items, a_truth = face_stream(plan, t0, cfg, rng_a)
+        b_items, b_truth = hand_stream(plan, t0, cfg, rng_b)
+        streams.append(keyed(4, a_items))
+        streams.append(keyed(5, b_items))
+        truth += [a_truth, b_truth]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / f"{spec.name}.mcap"
+    tmp = path.with_suffix(".mcap.tmp")
+    counts: dict[str, int] = {}
+    with RecordingWriter(tmp) as w:
+        for log, _rank, _seq, topic, rec in heapq.merge(*streams):
+            w.write(topic, rec, log_time=log)
+            counts[topic] = counts.get(topic, 0) + 1
+    tmp.replace(path)
+    trials = _trial_rows(plan, spec.name, events, t0)
+    table = _conform([f.with_columns(pl.lit(spec.name).alias("session")) for f in truth] + [trials])
+    streams_only = table.filter(pl.col("stream") != "trial")
+    table = pl.concat(
+        [_assign_trials(streams_only, trials), table.filter(pl.col("stream") == "trial")]
+    )
+    write_table(table, "truth", out_dir / "truth" / f"{spec.name}.parquet")
+    return {"session": spec.name, "duration_s": round(plan.t_end, 3), "messages": counts,
+            "bytes": path.stat().st_size}  # fmt: skip
