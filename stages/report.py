@@ -11,6 +11,7 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from stages import report_forecast as rf
 from stages import report_models as rm
 from stages.core.params import from_dict, load_yaml
 from stages.plots.scatter3d import SCRIPT
@@ -38,7 +39,7 @@ class ReportParams:
         "fusion_mlp_oof": "Gaze, Traj-EE"})
     # our model -> the seed report's Table 3 column it reproduces
     report_columns: dict[str, str] = field(default_factory=lambda: {
-        "linear": "Linear", "stable_linear": "Stable Linear"})
+        "var": "Linear", "stable_var": "Stable Linear"})
 
 
 CSS = """
@@ -94,11 +95,11 @@ def sections(inputs: Inputs, p: ReportParams) -> list[tuple[str, str, str]]:
          rm.scatter_section(inputs, p.table_fraction, p.max_scatter_points)),
         ("loss", "Loss curves", rm.loss_section(inputs)),
         ("forecast", "Hand-motion forecasting: MAE over poses and horizons",
-         rm.forecast_section(inputs)),
+         rf.forecast_section(inputs)),
         ("spectral", "Spectral radius of the linear models (report Table 3)",
-         rm.spectral_section(inputs, p.report_columns)),
-        ("fingertip", "Fingertip errors", rm.fingertip_section(inputs)),
-        ("latency", "Inference latency", rm.latency_section(inputs)),
+         rf.spectral_section(inputs, p.report_columns)),
+        ("fingertip", "Fingertip errors", rf.fingertip_section(inputs)),
+        ("latency", "Inference latency", rf.latency_section(inputs)),
     ]
     if inputs.against:
         out.append(("against", f"Difference against {inputs.against}",

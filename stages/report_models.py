@@ -18,10 +18,10 @@ from collections.abc import Sequence
 from typing import Any
 
 from stages.plots.scatter3d import scatter3d
-from stages.plots.svg import Series, esc, finite, heatmap, line_chart, num
+from stages.plots.svg import Series, esc, finite, line_chart, num
 from stages.report_inputs import Inputs
 from stages.report_sections import Raw, Thesis, not_available, table
-from stages.report_seeds import REPORT_RNN_MAE_500MS_DEG, REPORT_TABLE3, THESIS_TABLE5_1
+from stages.report_seeds import THESIS_TABLE5_1
 
 PROTOCOLS = (("seed", "the seeds' random split"), ("lpo", "leave one participant out"))
 LATENCY_KEYS = ("p50", "p90", "p99", "mean", "max")
@@ -195,13 +195,30 @@ def scatter_section(inputs: Inputs, fraction: float, max_points: int) -> str:
     return '<div class="grid">' + "".join(figs) + "</div>"
 
 
-def _histories(h: Any, name: str) -> list[tuple[str, dict[str, Any]]]:
-    """Find every {'train': ..., 'val': ...} inside a history file, named by its path."""
-    if isinstance(h, dict) and isinstance(h.get("train"), list):
-        return [(name, h)]
-    if isinstance(h, dict):
-        return [x for k in sorted(h, key=str) for x in _histories(h[k], f"{name} {k}")]
-    return []
+def _loss_member(history: Any) -> tuple[str, dict[str, Any]] | None:
+    """Pick the member a history file is shown by: a seed-split one, the complete reach first."""
+    if isinstance(history, dict) and isinstance(history.get("train"), list):
+        return "", history
+    if not isinstance(history, dict):
+        return None
+    keys = sorted((k for k in history if isinstance(history[k], dict)), key=str)
+    pick = [k for k in keys if k.endswith("f100")] + [k for k in keys if "seed" in k] + keys
+    return (pick[0], history[pick[0]]) if pick else None
+
+
+def _loss_curves(inputs: Inputs, model: str) -> tuple[str, dict[str, list[float]]]:
+    """Return (member shown, {part: loss per epoch}) from loss.json records or history.json."""
+    recs = (inputs.plots.get(model) or {}).get("loss.json")
+    if isinstance(recs, list) and recs and all(isinstance(r, dict) for r in recs):
+        recs = sorted(recs, key=lambda r: r.get("epoch", 0))
+        parts = {p: _curve([r.get(p) for r in recs]) for p in ("train", "val", "test")}
+        return "", {p: v for p, v in parts.items() if any(finite(x) for x in v)}
+    picked = _loss_member(inputs.histories.get(model))
+    if picked is None:
+        return "", {}
+    member, h = picked
+    parts = {p: _curve(h.get(p) or []) for p in ("train", "val", "test", "monitor")}
+    return member, {p: v for p, v in parts.items() if any(finite(x) for x in v)}
 
 
 def _curve(values: Sequence[Any]) -> list[float]:
@@ -216,139 +233,35 @@ def _curve(values: Sequence[Any]) -> list[float]:
     return out
 
 
+MAX_LOSS_POINTS = 300  # epochs drawn per loss line (evenly spaced, first and last kept)
+
+
+def _decimate(name: str, values: list[float], limit: int) -> Series:
+    """Return a loss line over epochs 1..N with at most `limit` evenly spaced points."""
+    n = len(values)
+    idx = sorted({round(i * (n - 1) / (limit - 1)) for i in range(limit)}) if n > limit else \
+        list(range(n))
+    return Series(name, [i + 1 for i in idx], [values[i] for i in idx])
+
+
+PART_NAMES = {"train": "train", "val": "validation", "test": "test (recorded, never steers)",
+              "monitor": "test (recorded, never steers)"}
+
+
 def loss_section(inputs: Inputs) -> str:
     """Training and validation loss per epoch (the thesis's Fig. 5.1/5.4/5.7)."""
     figs = []
-    for model in sorted(inputs.histories):
-        series = []
-        for name, h in _histories(inputs.histories[model], model)[:4]:
-            for part in ("train", "val"):
-                ys = _curve(h.get(part) or [])
-                if ys:
-                    series.append(Series(f"{name} {part}", list(range(1, len(ys) + 1)), ys))
-        svg = line_chart(series, title=f"Loss: {model}", x_label="epoch",
-                         y_label="loss (mean over members)", log_y=True, height=260)
-        figs.append(_figure(svg, f"loss-{model}", f"{model}: training and validation loss "
-                            "(log scale; where a file holds several members, their mean)."))
+    for model in sorted(set(inputs.histories) | {m for m, p in inputs.plots.items()
+                                                 if "loss.json" in p}):
+        member, parts = _loss_curves(inputs, model)
+        series = [_decimate(PART_NAMES[p], v, MAX_LOSS_POINTS) for p, v in parts.items()]
+        svg = line_chart(series, title=f"Loss: {label(inputs, model)}", x_label="epoch",
+                         y_label="training loss", log_y=True, height=260)
+        shown = f" (member {member})" if member else ""
+        figs.append(_figure(svg, f"loss-{model}", f"{label(inputs, model)}{shown}: loss per "
+                            "epoch, log scale."))
     figs = [f for f in figs if f]
     if not figs:
-        return not_available("no data/models/<model>/history.json")
+        return not_available("no loss history (reports/plots/<model>/loss.json or "
+                             "data/models/<model>/history.json)")
     return '<div class="grid">' + "".join(figs) + "</div>"
-
-
-def _settings(m: dict[str, Any], protocol: str) -> dict[str, Any]:
-    p = _protocol(m, protocol)
-    s = dig(p, "settings")
-    return s if isinstance(s, dict) else {}
-
-
-def setting_label(name: str, setting: Any) -> str:
-    """Name a training setting by its poses, as the report does ('1,2,3'); else by its key."""
-    poses = dig(setting, "poses")
-    if isinstance(poses, list) and poses and all(isinstance(p, int) for p in poses):
-        return ",".join(str(p) for p in poses)
-    return name
-
-
-def _setting_order(settings: dict[str, Any]) -> list[str]:
-    def key(n: str) -> tuple[int, str]:
-        poses = dig(settings[n], "poses")
-        return (len(poses) if isinstance(poses, list) else 99, n)
-
-    return sorted(settings, key=key)
-
-
-def _horizons(settings: dict[str, Any]) -> list[str]:
-    hs = {h for s in settings.values() for h in (dig(s, "mae_deg") or {})}
-    return sorted(hs, key=lambda h: float(h) if h.replace(".", "", 1).isdigit() else math.inf)
-
-
-def forecast_section(inputs: Inputs) -> str:
-    """MAE heatmaps over pose settings and horizons per model (the report's Fig. 6)."""
-    models = models_of(inputs, "forecast")
-    if not models:
-        return not_available("no forecasting model metrics in reports/metrics/")
-    out = [f"<p>The seed report (section 5.2, Fig. 6) states an MAE of about "
-           f"{num(REPORT_RNN_MAE_500MS_DEG)} degrees at 500 ms over all joints for its RNNs "
-           "trained on all 5 poses; its Fig. 6 values are given only as a picture. Colours "
-           "share one scale per protocol; hover a cell for its value.</p>"]
-    for proto, desc in PROTOCOLS:
-        grids = {n: _settings(inputs.metrics[n], proto) for n in models}
-        vals = [v for g in grids.values() for s in g.values()
-                for v in (dig(s, "mae_deg") or {}).values() if finite(v)]
-        if not vals:
-            continue
-        vmin, vmax = min(vals), max(vals)
-        out.append(f"<h3>{esc(desc)} ({esc(proto)})</h3><div class=\"grid\">")
-        for n in models:
-            g = grids[n]
-            hs = _horizons(g)
-            rows = _setting_order(g)
-            values = [[dig(g[r], "mae_deg", h) for h in hs] for r in rows]
-            svg = heatmap(values, rows=[setting_label(r, g[r]) for r in rows], cols=hs,
-                          title=label(inputs, n),
-                          row_title="poses in training", col_title="horizon (ms)", unit="deg",
-                          vmin=vmin, vmax=vmax)
-            out.append(_figure(svg, f"mae-{proto}-{n}", f"{label(inputs, n)}: MAE (degrees)"))
-        out.append("</div>")
-    return "".join(out)
-
-
-def spectral_section(inputs: Inputs, names: dict[str, str]) -> str:
-    """Spectral radius of the linear models' companion matrices beside the report's Table 3."""
-    cols = [n for n in models_of(inputs, "forecast") if inputs.metrics[n].get("spectral_radius")]
-    if not cols:
-        return not_available("no spectral radius in the forecasting metrics")
-    settings = sorted({s for n in cols for s in inputs.metrics[n]["spectral_radius"]})
-    head = ["setting"]
-    for n in cols:
-        head += [f"{label(inputs, n)}", f"report Table 3 ({names.get(n, '–')})"]
-    rows = []
-    for s in settings:
-        row: list[object] = [s]
-        for n in cols:
-            row.append(dig(inputs.metrics[n]["spectral_radius"], s))
-            seed = REPORT_TABLE3.get(names.get(n, ""), {}).get(s)
-            row.append(Thesis(seed) if seed is not None else None)
-        rows.append(row)
-    return ("<p>A linear model's chain of forecasts is stable only when ρ(Γ) < 1. Report values: "
-            "the seed report's Table 3 (approximate, '~').</p>"
-            + table(head, rows, cls="num"))
-
-
-def fingertip_section(inputs: Inputs) -> str:
-    """Fingertip position error (mm) per horizon for each forecaster, all-poses setting."""
-    rows = []
-    hs: list[str] = []
-    for n in models_of(inputs, "forecast"):
-        g = _settings(inputs.metrics[n], "seed")
-        last = max(g, key=lambda s: (len(str(s)), str(s))) if g else None
-        ft = dig(g.get(last) if last else None, "fingertip_mm")
-        if isinstance(ft, dict):
-            hs = hs or sorted(ft, key=lambda h: float(h) if finite(_num(h)) else math.inf)
-            rows.append([label(inputs, n), last, *[dig(ft, h) for h in hs]])
-    if not rows:
-        return not_available("no fingertip errors in the forecasting metrics")
-    return table(["model", "setting", *[f"{h} ms (mm)" for h in hs]], rows, cls="num")
-
-
-def _num(s: str) -> float | None:
-    try:
-        return float(s)
-    except ValueError:
-        return None
-
-
-def latency_section(inputs: Inputs) -> str:
-    """Inference latency per model (batch 1, CPU)."""
-    rows = []
-    for n in sorted(inputs.metrics):
-        lat = inputs.metrics[n].get("latency_ms")
-        if isinstance(lat, dict):
-            rows.append([label(inputs, n), problem(inputs.metrics[n]),
-                         *[lat.get(k) for k in LATENCY_KEYS]])
-    if not rows:
-        return not_available("no latency in the model metrics")
-    keep = [i for i in range(len(LATENCY_KEYS)) if any(r[2 + i] is not None for r in rows)]
-    return table(["model", "problem", *[f"{LATENCY_KEYS[i]} (ms)" for i in keep]],
-                 [r[:2] + [r[2 + i] for i in keep] for r in rows], cls="num")

@@ -22,8 +22,9 @@ EVIL = "<script>alert(1)</script>"
 FRACTIONS = [round(0.1 * i, 1) for i in range(1, 11)]
 HORIZONS = ["100", "200", "300", "400", "500"]
 SETTINGS = ["poses1", "poses1-2", "poses1-3", "poses1-4", "poses1-5"]
+# Model names and file layouts as stages/evaluate.py writes them.
 REACH_MODELS = {"gaze_mlp": 30.0, "traj_mlp": 2.0, "fusion_mlp": 3.0, "last_point": 12.0}
-FORECASTERS = {"zero_velocity": 20.0, "linear": 14.0, "stable_linear": 15.0, "gru": 11.0}
+FORECASTERS = {"zero_velocity": 20.0, "var": 14.0, "stable_var": 15.0, "gru": 11.0}
 
 
 def _reach_metrics(name: str, base: float) -> dict:
@@ -34,13 +35,15 @@ def _reach_metrics(name: str, base: float) -> dict:
         for f in FRACTIONS:
             mean = round(base * (1.6 - f) * (1 + 0.3 * k), 4)
             fr[f"{f:.1f}"] = {
-                "train": {"mean_cm": round(mean * 0.6, 4), "max_cm": round(mean * 2.1, 4)},
-                "test": {"mean_cm": mean, "max_cm": round(mean * 3.2, 4),
-                         "mean_cm_ci95": [round(mean * 0.9, 4), round(mean * 1.1, 4)]},
+                "train": {"mean_cm": round(mean * 0.6, 4), "max_cm": round(mean * 2.1, 4),
+                          "mean_cm_ci95": [round(mean * 0.5, 4), round(mean * 0.7, 4)], "n": 9},
+                "test": {"mean_cm": mean, "max_cm": round(mean * 3.2, 4), "n": 3,
+                         "mean_cm_ci95": [round(mean * 0.9, 4), round(mean * 1.1, 4)],
+                         "per_participant_mean_cm": {EVIL: mean}},
             }
         protos[proto] = {"fractions": fr}
     return {"problem": "reach", "model": name, "baseline": name == "last_point",
-            "protocols": protos, "latency_ms": {"p50": 0.05, "p99": 0.09}}
+            "protocols": protos}
 
 
 def _forecast_metrics(name: str, base: float) -> dict:
@@ -49,13 +52,17 @@ def _forecast_metrics(name: str, base: float) -> dict:
     for i, s in enumerate(SETTINGS):
         mae = {h: round(base * (0.4 + 0.15 * j) * (1 + 0.05 * i), 3)
                for j, h in enumerate(HORIZONS)}
-        settings[s] = {"poses": list(range(1, i + 2)), "mae_deg": mae,
+        settings[s] = {"mae_deg": mae, "n_origins": 40, "n_sequences": 4,
+                       "mae_vs_zero_velocity": {h: round(base / 20.0, 3) for h in HORIZONS},
                        "fingertip_mm": {h: round(v * 1.7, 3) for h, v in mae.items()}}
+        if "var" in name:
+            settings[s]["spectral_radius"] = round((0.7 if "stable" in name else 1.5) - 0.05 * i,
+                                                   3)
     m = {"problem": "forecast", "model": name, "baseline": name == "zero_velocity",
-         "protocols": {"seed": {"settings": settings}}, "latency_ms": {"p50": 0.2, "p99": 0.4}}
-    if "linear" in name:
-        m["spectral_radius"] = {s: round((0.7 if "stable" in name else 1.5) - 0.05 * i, 3)
-                                for i, s in enumerate(SETTINGS)}
+         "protocols": {"seed": {"settings": settings}},
+         "latency_ms": {"p50": 0.2, "p99": 0.4, "mean": 0.25}}
+    if "var" in name:
+        m["spectral_radius"] = {s: settings[s]["spectral_radius"] for s in SETTINGS}
     return m
 
 
@@ -75,9 +82,13 @@ def write_fixture(root: Path, *, participant: str = EVIL, n_points: int = 24) ->
         plots = root / "reports" / "plots" / name
         plots.mkdir(parents=True)
         (plots / "endpoints.json").write_text(json.dumps(recs))
-        hist = {"train": [[1.0 / (e + 1), 1.2 / (e + 1)] for e in range(40)],
-                "val": [[1.1 / (e + 1) + 0.01, 1.3 / (e + 1)] for e in range(40)],
-                "monitor": [], "best_epoch": 39, "epochs_run": 40, "seconds": 1.0}
+        if name == "last_point":
+            continue  # a baseline: nothing trained, no loss
+        loss = [{"epoch": e + 1, "train": 1.0 / (e + 1), "test": 1.3 / (e + 1) + 0.01}
+                for e in range(40)]
+        (plots / "loss.json").write_text(json.dumps(loss))
+        hist = {f"seed/seed/f{round(f * 100):03d}": {"train": [1.0 / (e + 1) for e in range(30)],
+                                                     "val": [], "test": []} for f in FRACTIONS}
         (root / "data" / "models" / name).mkdir(parents=True)
         (root / "data" / "models" / name / "history.json").write_text(json.dumps(hist))
     for name, base in FORECASTERS.items():
@@ -135,7 +146,7 @@ def test_page_carries_thesis_and_our_numbers(page: str) -> None:
     assert "leave one participant out (lpo)" in page
     assert page.count('data-figure="endpoints-') == len(REACH_MODELS)
     assert page.count('data-figure="mae-seed-') == len(FORECASTERS)
-    assert page.count('data-figure="loss-') == len(REACH_MODELS)
+    assert page.count('data-figure="loss-') == len(REACH_MODELS) - 1  # baselines have no loss
     spectral = page.split('id="spectral"')[1].split("</section>")[0]
     assert '<td class="n seed">1.73</td>' in spectral  # the report's Table 3
     assert '<td class="n">1.5</td>' in spectral  # ours
@@ -175,7 +186,7 @@ def test_missing_inputs_are_noted(tmp_path: Path) -> None:
     (tmp_path / "params.yaml").write_text("{}\n")
     text = build(tmp_path)
     for what in ("no reach model metrics", "no ingest manifests", "no forecasting model",
-                 "no dvc.lock", "no data/models/&lt;model&gt;/history.json"):
+                 "no dvc.lock", "no loss history"):
         assert f"Not available: {what}" in text
     assert "<figure" not in text
 

@@ -182,7 +182,7 @@ def test_report_loads_offline_with_every_figure_drawn(browser: Browser, tmp_path
     _fixture.write_fixture(tmp_path)
     html = _fixture.build(tmp_path)
     expected = sorted(set(re.findall(r'data-figure="([^"]+)"', html)))
-    assert len(expected) >= 14
+    assert len(expected) >= 13  # 2 fraction, 4 end-point, 3 loss, 4 heatmap figures
     url = (tmp_path / "reports" / "index.html").as_uri()
     s = browser.open(url)
     figs = browser.evaluate(s, FIGURES_JS)

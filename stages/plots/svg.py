@@ -90,7 +90,7 @@ def line_chart(
     x_label: str,
     y_label: str,
     log_y: bool = False,
-    width: int = 600,
+    width: int = 540,
     height: int = 300,
 ) -> str:
     """Draw `series` as lines with markers; return '' when no series has a finite point."""
@@ -156,7 +156,7 @@ def line_chart(
                 f'<polyline points="{d}" fill="none" stroke="{colour}" '
                 f'stroke-width="2"{dash_attr}/>'
             )
-        if len(ps) <= 60:
+        if len(ps) <= 25:
             for x, y in ps:
                 out.append(
                     f'<circle cx="{num(sx(x))}" cy="{num(sy(y))}" r="3" fill="{colour}">'
