@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 from collections import Counter
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -12,14 +12,13 @@ import numpy as np
 import polars as pl
 
 from stages.core.errors import MissingRoleError
-from stages.core.params import load_section, load_yaml
-from stages.core.schema import empty, write_json, write_table
+from stages.core.params import load_section
+from stages.core.schema import write_json, write_table
 from stages.io.reader import open_recording
 from stages.io.records import JointState
 from stages.io.roles import Roles
 from stages.kinematics import ur5
 
-VERSION = "1"
 NONFINITE = "nonfinite_joint"
 OUT_OF_LIMITS = "out_of_limits"
 DUPLICATE = "duplicate_time"
@@ -118,20 +117,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-o", "--output", type=Path, required=True, help="OUT.parquet")
 
 
-def write(
-    recording: Path, out: Path, p: EeParams, roles: Roles, *, allow_missing: bool = False
-) -> dict[str, Any]:
-    """Label one recording into OUT.parquet and OUT.metrics.json; return the metrics.
-
-    With allow_missing, a recording without the joints topic gives an empty table whose metrics
-    say so (the DVC loop over sessions of which only some have the robot).
-    """
-    try:
-        df, metrics = ee_labels(recording, p, roles)
-    except MissingRoleError as err:
-        if not allow_missing:
-            raise
-        df, metrics = empty("ee"), {"recording": str(recording), "role_missing": str(err)}
+def write(recording: Path, out: Path, p: EeParams, roles: Roles) -> dict[str, Any]:
+    """Label one recording into OUT.parquet and OUT.metrics.json; return the metrics."""
+    df, metrics = ee_labels(recording, p, roles)
     write_table(df, "ee", out)
     write_json(metrics, metrics_path(out))
     return metrics
@@ -144,35 +132,3 @@ def run(args: argparse.Namespace) -> int:
     m = write(args.recording, args.output, p, roles)
     print(f"ee-labels: {m['states_kept']} of {m['states_in']} states -> {args.output}")
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """DVC entry: label every recording of dataset.raw_dir into OUT_DIR/<session>.parquet."""
-    from stages.cli import guarded
-    from stages.core.incremental import prune, run_each
-    from stages.core.recordings import find_recordings, session_name
-
-    ap = argparse.ArgumentParser(prog="python -m stages.ee_labels")
-    ap.add_argument("--params", default="params.yaml")
-    ap.add_argument("--out", type=Path, default=Path("data/features/ee"))
-    args = ap.parse_args(argv)
-
-    def body() -> int:
-        p = load_section(EeParams, "ee_labels", args.params)
-        roles = load_section(Roles, "roles", args.params)
-        recs = find_recordings(load_yaml(args.params)["dataset"]["raw_dir"])
-        cfg = {"ee_labels": asdict(p), "roles": asdict(roles)}
-
-        def work(rec: Path, out: Path) -> None:
-            write(rec, out, p, roles, allow_missing=True)
-
-        done = run_each(recs, lambda r: args.out / f"{session_name(r)}.parquet", cfg, VERSION, work)
-        prune(args.out, [session_name(r) for r in recs], suffix=".parquet")
-        print(f"ee_labels: {len(done['ran'])} labelled, {len(done['skipped'])} up to date")
-        return 0
-
-    return guarded(body)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 from collections import Counter
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from itertools import pairwise
 from pathlib import Path
 from typing import Any
@@ -25,15 +25,14 @@ import polars as pl
 from scipy.signal import resample_poly
 
 from stages.core.errors import MissingRoleError, ParamsError
-from stages.core.params import load_section, load_yaml
-from stages.core.schema import empty, write_json, write_table
+from stages.core.params import load_section
+from stages.core.schema import write_json, write_table
 from stages.io.reader import open_recording
 from stages.io.records import Text
 from stages.io.roles import Roles
 from stages.kinematics import rokoko
 from stages.kinematics.rokoko import SHADOW_JOINTS
 
-VERSION = "1"
 DUPLICATE = "duplicate_time"
 SHORT = "short_segment"  # a segment too short to hold one output sample
 _NS = 1_000_000_000
@@ -210,20 +209,9 @@ def metrics_path(out: str | Path) -> Path:
     return o.with_name(o.stem + ".metrics.json")
 
 
-def write(
-    recording: Path, out: Path, p: GloveParams, roles: Roles, *, allow_missing: bool = False
-) -> dict[str, Any]:
-    """Convert one recording into OUT.parquet and OUT.metrics.json; return the metrics.
-
-    With allow_missing, a recording without the glove topic gives an empty table whose metrics
-    say so (the DVC loop over sessions of which only some wear the glove).
-    """
-    try:
-        df, metrics = glove(recording, p, roles)
-    except MissingRoleError as err:
-        if not allow_missing:
-            raise
-        df, metrics = empty("glove"), {"recording": str(recording), "role_missing": str(err)}
+def write(recording: Path, out: Path, p: GloveParams, roles: Roles) -> dict[str, Any]:
+    """Convert one recording into OUT.parquet and OUT.metrics.json; return the metrics."""
+    df, metrics = glove(recording, p, roles)
     write_table(df, "glove", out)
     write_json(metrics, metrics_path(out))
     return metrics
@@ -246,37 +234,3 @@ def run(args: argparse.Namespace) -> int:
         f"{p.output_rate_hz:g} fps -> {args.output}"
     )
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """DVC entry: convert every recording of dataset.raw_dir into OUT_DIR/<session>.parquet."""
-    from stages.cli import guarded
-    from stages.core.incremental import prune, run_each
-    from stages.core.recordings import find_recordings, session_name
-
-    ap = argparse.ArgumentParser(prog="python -m stages.glove")
-    ap.add_argument("--params", default="params.yaml")
-    ap.add_argument("--out", type=Path, default=Path("data/features/glove"))
-    args = ap.parse_args(argv)
-
-    def body() -> int:
-        p = load_section(GloveParams, "glove", args.params)
-        p.periods_ns()
-        roles = load_section(Roles, "roles", args.params)
-        recs = find_recordings(load_yaml(args.params)["dataset"]["raw_dir"])
-        topics = {"glove": roles.glove, "time_source": roles.time_source}
-        cfg = {"glove": asdict(p), "roles": topics}
-
-        def work(rec: Path, out: Path) -> None:
-            write(rec, out, p, roles, allow_missing=True)
-
-        done = run_each(recs, lambda r: args.out / f"{session_name(r)}.parquet", cfg, VERSION, work)
-        prune(args.out, [session_name(r) for r in recs], suffix=".parquet")
-        print(f"glove: {len(done['ran'])} converted, {len(done['skipped'])} up to date")
-        return 0
-
-    return guarded(body)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -176,3 +176,26 @@ def test_command_on_a_recording(tmp_path: Path) -> None:
     assert m["frames_used"] + sum(m["dropped"].values()) == m["frames_in"]
     assert df.height == m["rows_out"] == 19
     assert df.columns[:3] == ["time_ns", "segment", "FF1_deg"]
+
+
+def test_accuracy_on_the_simulators_five_poses() -> None:
+    """The simulator's hand model (5 poses + natural variation), encoded as the sampler does."""
+    from stages.sim.glove import OPEN, GloveSignal, add_pose
+    from stages.sim.motion import Submovements
+
+    rng = np.random.default_rng(11)
+    sub, t = Submovements(start=OPEN.copy()), 0.3
+    for pose in range(1, 6):
+        t = add_pose(sub, rng, pose, t, 1.0) + 0.3
+    signal = GloveSignal(sub, rng, t + 0.5)
+    n = int(t * 100)
+    t_ns = T0 + np.arange(n, dtype=np.int64) * 10_000_000 + rng.integers(1_000_000, 3_000_000, n)
+    truth_at = lambda ns: signal.at((ns - T0) / NS)  # noqa: E731
+    frames = rokoko.encode_frames(np.round(truth_at(t_ns), 4), timestamps_s=(t_ns - T0) / NS)
+    _, deg, _ = parse_frames(frames, GloveParams())
+    rms_100 = np.sqrt(np.mean(wrap(deg - truth_at(t_ns)) ** 2))
+    df, drops = glove_table(t_ns, frames, GloveParams())
+    grid = df["time_ns"].to_numpy()
+    rms_10 = np.sqrt(np.mean(wrap(df.select(DEG).to_numpy() - truth_at(grid)) ** 2))
+    print(f"simulator poses: {rms_100:.2e} deg RMS at 100 fps, {rms_10:.3f} deg RMS at 10 fps")
+    assert not drops and rms_100 < 0.5 and rms_10 < 1.0
