@@ -131,7 +131,9 @@ def glove_table(
     unique[1:] = t[1:] != t[:-1]
     drops[DUPLICATE] += int((~unique).sum())
     t, deg = t[unique], deg[unique]
-    grids, values, seg_ids = [], [], []
+    grids: list[np.ndarray] = []
+    values: list[np.ndarray] = []
+    seg_ids: list[np.ndarray] = []
     for s in segments(t, round(p.max_gap_s * _NS)):
         g, v = resample_segment(t[s], deg[s], step_in, step_out)
         if len(g) == 0:

@@ -24,7 +24,10 @@ middle so both reported angles span (-180, 180]:
 
 X is FF (Index), MF (Middle), RF (Ring), LF (Little). Abduction is positive toward the thumb for FF
 and MF and away from it for RF and LF (the report: anti-clockwise vs clockwise positive). LF5 is 0
-as in the report. Angles are degrees in (-180, 180]; the glove stage unwraps them over time.
+as in the report. The residual (about a2) is not a Shadow joint and is discarded. Angles are
+degrees in (-180, 180]; the glove stage unwraps them over time. No public stream with gloves on
+exists to check signs against (tests/data/external/rokoko/SOURCES.md): the T-pose is real, the
+signs are this convention, and encode_frame is the parser's exact inverse.
 """
 
 from __future__ import annotations
@@ -172,7 +175,11 @@ def _side_axes(hand: Hand) -> dict[str, np.ndarray]:
 
 
 class _Tables:
-    """Per-hand constants: T-pose world rotations and the pair matrices L, Rm of the docstring."""
+    """Per-hand constants: per joint pair left = B^T R_parent0 and right = R_child0^T B.
+
+    B holds the pair's axes (a1, a2, a3) as columns (world, T-pose), R_*0 are T-pose rotations;
+    then left (R_parent^T R_child) right is D written in the basis B: Rx(first) Ry(res) Rz(third).
+    """
 
     def __init__(self, hand: Hand) -> None:
         if hand not in ("right", "left"):
