@@ -25,10 +25,14 @@ Decoder = Callable[[bytes, int], Record]
 _NS = 1_000_000_000
 
 
+_U32 = {"<": struct.Struct("<I").unpack_from, ">": struct.Struct(">I").unpack_from}
+_I32 = {"<": struct.Struct("<i").unpack_from, ">": struct.Struct(">i").unpack_from}
+
+
 class _Buf:
     """A read cursor over one payload: CDR (aligned, 4-byte encapsulation header) or ROS 1."""
 
-    __slots__ = ("cdr", "d", "e", "p")
+    __slots__ = ("_u32", "cdr", "d", "e", "p")
 
     def __init__(self, data: bytes, cdr: bool) -> None:
         self.d = data
@@ -42,20 +46,23 @@ class _Buf:
                 raise ValueError(f"unsupported CDR encapsulation 0x{data[:2].hex()}")
             self.e = "<" if data[1] == 1 else ">"
             self.p = 4
+        self._u32 = _U32[self.e]
 
     def _align(self, n: int) -> None:
         if self.cdr:
             self.p += (4 - self.p) % n  # CDR aligns relative to the byte after the header
 
     def u32(self) -> int:
-        self._align(4)
-        (v,) = struct.unpack_from(self.e + "I", self.d, self.p)
-        self.p += 4
+        p = self.p
+        if self.cdr:
+            p += (4 - p) & 3
+        (v,) = self._u32(self.d, p)
+        self.p = p + 4
         return int(v)
 
     def i32(self) -> int:
         self._align(4)
-        (v,) = struct.unpack_from(self.e + "i", self.d, self.p)
+        (v,) = _I32[self.e](self.d, self.p)
         self.p += 4
         return int(v)
 
@@ -74,10 +81,14 @@ class _Buf:
 
     def string(self) -> str:
         n = self.u32()
-        b = self.raw(n)
-        if self.cdr and b.endswith(b"\0"):
-            b = b[:-1]
-        return b.decode("utf-8")
+        p = self.p
+        end = p + n
+        if end > len(self.d):
+            raise ValueError(f"string of {n} bytes runs past the payload end ({len(self.d)} bytes)")
+        self.p = end
+        if self.cdr and n and self.d[end - 1] == 0:
+            end -= 1  # CDR strings carry their NUL terminator
+        return str(self.d[p:end], "utf-8")
 
     def strings(self) -> tuple[str, ...]:
         return tuple(self.string() for _ in range(self.u32()))

@@ -87,7 +87,10 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
             raise _Bad(f"zstd frame says {declared} bytes, chunk says {size}")
         out = zstandard.ZstdDecompressor().decompress(data, max_output_size=max(size, 1))
     elif compression == "lz4":
-        out = lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=max(size, 1))
+        dec = lz4.frame.LZ4FrameDecompressor()
+        out = dec.decompress(data, max_length=max(size, 1))
+        if not dec.eof:
+            raise _Bad(f"lz4 frame is longer than the {size} bytes the chunk declares")
     else:
         raise _Bad(f"unsupported chunk compression '{compression}'")
     if len(out) != size:
