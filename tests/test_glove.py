@@ -11,7 +11,7 @@ import pytest
 
 from stages import cli
 from stages.core.errors import ParamsError
-from stages.glove import GloveParams, fit_zscore, glove_table, parse_frames, zscore
+from stages.glove import GloveParams, fit_zscore, glove_table, parse_frames, read_glove, zscore
 from stages.io.records import Text
 from stages.io.writer import RecordingWriter
 from stages.kinematics import rokoko
@@ -199,3 +199,33 @@ def test_accuracy_on_the_simulators_five_poses() -> None:
     rms_10 = np.sqrt(np.mean(wrap(df.select(DEG).to_numpy() - truth_at(grid)) ** 2))
     print(f"simulator poses: {rms_100:.2e} deg RMS at 100 fps, {rms_10:.3f} deg RMS at 10 fps")
     assert not drops and rms_100 < 0.5 and rms_10 < 1.0
+
+
+def test_end_to_end_against_a_simulated_poses_session(tmp_path: Path, root: Path) -> None:
+    """`reachcast glove` on a recording from the simulator, against its truth/ table."""
+    from stages.core.params import load_section
+    from stages.io.roles import Roles
+    from stages.sample import SampleParams, config
+    from stages.sim.session import SessionSpec, simulate_session
+
+    sp = load_section(SampleParams, "sample", root / "params.yaml")
+    cfg = config(sp, load_section(Roles, "roles", root / "params.yaml"))
+    simulate_session(SessionSpec("p01-poses", "poses", 1, poses=2, repetitions=1), cfg, tmp_path)
+    out = tmp_path / "glove.parquet"
+    argv = ["glove", str(tmp_path / "p01-poses.mcap"), "-o", str(out)]
+    assert cli.main([*argv, "--params", str(root / "params.yaml")]) == 0
+    truth = pl.read_parquet(tmp_path / "truth/p01-poses.parquet").filter(pl.col("stream") == "glove")
+    truth = truth.sort("time_ns")
+    t_true = truth["time_ns"].to_numpy()
+    a_true = np.unwrap(np.array(truth["shadow_deg"].to_list()), period=360.0, axis=0)
+    t_ns, frames, _ = read_glove(tmp_path / "p01-poses.mcap", Roles())
+    idx, deg, drops = parse_frames(frames, GloveParams())
+    at = np.searchsorted(t_true, t_ns[idx])
+    assert not drops and np.array_equal(t_true[at], t_ns[idx])  # every frame has its truth row
+    rms_100 = np.sqrt(np.mean(wrap(deg - a_true[at]) ** 2))
+    df = pl.read_parquet(out)
+    grid = df["time_ns"].to_numpy()
+    ref = np.stack([np.interp(grid, t_true, a_true[:, j]) for j in range(24)], axis=1)
+    rms_10 = np.sqrt(np.mean(wrap(df.select(DEG).to_numpy() - ref) ** 2))
+    print(f"simulated session: {rms_100:.2e} deg RMS at 100 fps, {rms_10:.3f} deg RMS at 10 fps")
+    assert rms_100 < 0.5 and rms_10 < 1.0 and df.height > 30
