@@ -25,6 +25,7 @@ from stages.core.schema import empty, write_json, write_table
 from stages.core.timeseries import MIN_SPLINE_POINTS, NS_PER_S, asof_join, fit_spline, window_mean
 from stages.core.trials import (
     Movement,
+    Refine,
     SpeedCut,
     find_movements,
     hand_speed,
@@ -62,7 +63,10 @@ class ReachParams:
     speed_grid_s: float = 0.005
     max_gap_s: float = 0.5
     refine: str = "minimum_jerk"
-    refine_pad_s: float = 0.3
+    refine_pad_s: float = 0.5
+    max_submovements: int = 2
+    submovement_gain: float = 10.0
+    min_submovement_m: float = 0.01
     spline_lam: float = 1e-5
     context_s: float = 0.1
     hand_edge_tolerance_s: float = 0.07
@@ -72,6 +76,15 @@ class ReachParams:
     min_gaze_samples: int = 3
     label_tolerance_s: float = 0.02
     robot_still_m: float = 0.005
+
+    def refinement(self) -> Refine:
+        """Return the minimum-jerk refinement settings."""
+        return Refine(
+            pad_s=self.refine_pad_s,
+            max_submovements=self.max_submovements,
+            gain=self.submovement_gain,
+            min_amplitude_m=self.min_submovement_m,
+        )
 
     def speed_cut(self) -> SpeedCut:
         """Return the speed-cut thresholds."""
@@ -146,7 +159,7 @@ def cut_reaches(
     xyz = _xyz(hand)
     grid, speed = hand_speed(t, xyz, cut)
     raw = find_movements(grid, speed, cut)
-    moves = refine_all(t, xyz, raw, p.refine_pad_s) if p.refine == "minimum_jerk" else raw
+    moves = refine_all(t, xyz, raw, p.refinement()) if p.refine == "minimum_jerk" else raw
     tol = round(p.label_tolerance_s * NS_PER_S)
     toward = [_toward_robot(m, hand, s.ee, tol) for m in moves]
     windows, problems = pair_events(s.trials if s.trials is not None else pl.DataFrame())

@@ -35,8 +35,13 @@ def make_session(
     noise_m: float = 0.002,
     events: bool = True,
     fps: float = 30.0,
+    corrective: float = 0.0,
 ) -> tuple[SessionTables, list[dict]]:
-    """Return a synthetic session (hand 30 fps, head 30 fps, tool0 125 Hz) and its truth."""
+    """Return a synthetic session (hand 30 fps, head 30 fps, tool0 125 Hz) and its truth.
+
+    A share `corrective` of the reaches misses by 2.5 to 5 cm and ends with a corrective
+    sub-movement that starts before the primary one ends, as the simulator's do.
+    """
     rng = np.random.default_rng(seed)
     t_end = 2.0 + n_trials * 6.0
     th = np.arange(0.0, t_end, 1.0 / fps)
@@ -60,15 +65,22 @@ def make_session(
         a = minimum_jerk((th - t0) / dur)[:, None]
         b = minimum_jerk((th - t0 - dur - dwell) / back)[:, None]
         seg = (th >= t0) & (th < t0 + dur + dwell + back + 0.2)
-        hand[seg] = (REST + (end - REST) * a - (end - REST) * b)[seg]
+        reach_end = t0 + dur
+        if rng.random() < corrective:
+            err = rng.normal(0.0, 1.0, 3)
+            err *= rng.uniform(0.025, 0.05) / np.linalg.norm(err)
+            c_on, c_s = t0 + rng.uniform(0.75, 0.9) * dur, rng.uniform(0.25, 0.4)
+            hand += err * (a - minimum_jerk((th - c_on) / c_s)[:, None])
+            reach_end = max(reach_end, c_on + c_s)
+        hand += (end - REST) * (a - b)
         yaw = 25.0 * np.clip((th - (t0 - 0.4)) / 0.3, 0, 1) * (th < t0 + dur + dwell)
         head[:, 2] = np.where(seg | ((th >= t0 - 0.4) & (th < t0)), yaw, head[:, 2])
-        truth.append({"trial": k + 1, "onset_s": t0, "end_s": t0 + dur, "label": target})
+        truth.append({"trial": k + 1, "onset_s": t0, "end_s": reach_end, "label": target})
         ev += [
             (round((t0 - 0.4) * NS), k + 1, "start"),
             (round((t0 + dur + dwell) * NS), k + 1, "end"),
         ]
-        t0 += dur + dwell + back + rng.uniform(1.5, 2.5)
+        t0 = reach_end + dwell + back + rng.uniform(1.5, 2.5)
     hand = hand + rng.normal(0.0, noise_m, hand.shape)
     ht = np.round(th * NS).astype(np.int64)
     hand_df = pl.DataFrame(
@@ -135,7 +147,7 @@ def _errors_ms(rows: pl.DataFrame, truth: list[dict]) -> tuple[np.ndarray, np.nd
 
 
 def test_speed_cut_agrees_with_truth_within_100ms():
-    s, truth = make_session(n_trials=20, seed=3, noise_m=0.003, events=False)
+    s, truth = make_session(n_trials=20, seed=3, noise_m=0.003, events=False, corrective=0.3)
     df, metrics = build_reach([s], P)
     book = metrics["sessions"]["p01-reach"]
     assert book["cut"] == "speed"

@@ -17,6 +17,9 @@ import polars as pl
 
 from stages.core.timeseries import MIN_SPLINE_POINTS, NS_PER_S, crossing_time, fit_spline
 
+MIN_CORRECTION_S = 0.15  # s: the shortest corrective sub-movement the refinement fits
+MAX_CORRECTION_S = 1.0  # s: and the longest
+
 TRIAL_SCHEMA: dict[str, pl.DataType] = {
     "trial": pl.Int64(),
     "start_ns": pl.Int64(),
@@ -186,55 +189,106 @@ def minimum_jerk(tau: np.ndarray) -> np.ndarray:
     return x**3 * (10.0 + x * (-15.0 + 6.0 * x))
 
 
-def refine_minimum_jerk(
-    t_ns: np.ndarray, xyz: np.ndarray, move: Movement, lo_ns: int, hi_ns: int
-) -> Movement:
-    """Refit a movement's onset and stop as those of the best minimum-jerk reach (Flash & Hogan).
+@dataclass(frozen=True)
+class Refine:
+    """How a movement is refit as a sum of minimum-jerk sub-movements."""
 
-    The samples in [lo_ns, hi_ns] are fitted by p(t) = a + (b - a) * mj((t - t0) / T), with the
-    start and end positions a, b (metres) solved linearly for each (t0, T); threshold crossings
-    start late and stop early by the time a reach takes to speed up, this fit does not.
-    Returns `move` unchanged when the window has too few samples or the fit fails.
-    """
+    pad_s: float  # s: the fit sees the movement padded by this on each side
+    max_submovements: int  # 1: one minimum-jerk reach; 2: also a corrective sub-movement
+    gain: float  # a second sub-movement is kept when its F statistic (5 parameters) exceeds this
+    min_amplitude_m: float  # and moves the hand at least this far (m)
+
+
+def _basis(ts: np.ndarray, x: np.ndarray) -> np.ndarray:
+    cols = [np.ones_like(ts)]
+    cols += [minimum_jerk((ts - x[2 * k]) / x[2 * k + 1]) for k in range(len(x) // 2)]
+    return np.stack(cols, axis=1)
+
+
+def _fit_submovements(
+    ts: np.ndarray, y: np.ndarray, x0: np.ndarray, span: float
+) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """Least-squares fit of start + K sub-movements; return (times, coefficients, RSS)."""
     from scipy.optimize import least_squares
 
+    def residual(x: np.ndarray) -> np.ndarray:
+        b = _basis(ts, x)
+        coef, *_ = np.linalg.lstsq(b, y, rcond=None)
+        return (y - b @ coef).ravel()
+
+    k = len(x0) // 2
+    lo = np.tile([0.0, 0.05], k)
+    hi = np.tile([span, span], k)
+    lo[3::2] = MIN_CORRECTION_S  # a corrective sub-movement is neither a spike ...
+    hi[3::2] = max(min(MAX_CORRECTION_S, span), MIN_CORRECTION_S + 1e-6)  # ... nor long
+    try:
+        fit = least_squares(residual, np.clip(x0, lo + 1e-9, hi - 1e-9), bounds=(lo, hi))
+    except ValueError:
+        return None
+    if not fit.success:
+        return None
+    coef, *_ = np.linalg.lstsq(_basis(ts, fit.x), y, rcond=None)
+    return fit.x, coef, float(np.sum(fit.fun**2))
+
+
+def refine_minimum_jerk(
+    t_ns: np.ndarray, xyz: np.ndarray, move: Movement, lo_ns: int, hi_ns: int, r: Refine
+) -> Movement:
+    """Refit a movement's onset and stop from minimum-jerk sub-movements (Flash & Hogan).
+
+    The samples in [lo_ns, hi_ns] are fitted by p(t) = a + sum_k d_k mj((t - t0_k) / T_k), the
+    start a and displacements d_k (metres) solved linearly for each set of (t0_k, T_k): first
+    with one sub-movement, then with a corrective second one (MIN_CORRECTION_S to
+    MAX_CORRECTION_S long, ending inside the window), kept when the residual drop is significant
+    (F statistic of its 5 parameters above `r.gain`) and both sub-movements move at least
+    `r.min_amplitude_m`. Onset is the first
+    sub-movement's start, stop the last one's end. Threshold crossings start late and stop
+    early by the time a reach takes to speed up; this fit does not. Returns `move` unchanged
+    when the window has too few samples or the fit fails.
+    """
     t = np.asarray(t_ns, dtype=np.int64)
     sel = (t >= lo_ns) & (t <= hi_ns)
     if sel.sum() < 8:
         return move
     ts = (t[sel] - lo_ns) / NS_PER_S
     y = np.asarray(xyz, dtype=np.float64)[sel]
-
-    def residual(x: np.ndarray) -> np.ndarray:
-        m = minimum_jerk((ts - x[0]) / x[1])
-        basis = np.stack([1.0 - m, m], axis=1)
-        coef, *_ = np.linalg.lstsq(basis, y, rcond=None)
-        return (y - basis @ coef).ravel()
-
+    span = (hi_ns - lo_ns) / NS_PER_S
     dur0 = max((move.end_ns - move.onset_ns) / NS_PER_S, 0.2)
     t00 = (move.onset_ns - lo_ns) / NS_PER_S
-    span = (hi_ns - lo_ns) / NS_PER_S
-    x0 = np.array([max(t00 - 0.1 * dur0, 0.0), 1.2 * dur0])
-    x0[1] = min(x0[1], span)
-    try:
-        fit = least_squares(residual, x0, bounds=([0.0, 0.05], [span, span]), x_scale=[0.1, 0.1])
-    except ValueError:
+    one = _fit_submovements(ts, y, np.array([max(t00 - 0.1 * dur0, 0.0), 1.2 * dur0]), span)
+    if one is None:
         return move
-    if not fit.success:
-        return move
-    t0, dur = float(fit.x[0]), float(fit.x[1])
-    onset = lo_ns + round(t0 * NS_PER_S)
-    return Movement(onset, onset + round(dur * NS_PER_S), move.peak_speed)
+    best = one
+    if r.max_submovements >= 2:
+        (a0, a1), _, rss1 = one
+        for at in (0.5, 0.75, 0.95):
+            two = _fit_submovements(ts, y, np.array([a0, a1 * 0.9, a0 + at * a1, 0.35]), span)
+            if two is None or two[2] >= best[2]:
+                continue
+            # F statistic of the 5 parameters the second sub-movement adds (3 per sample).
+            dof = 3 * len(ts) - 11
+            if dof <= 0 or (rss1 - two[2]) / 5 < r.gain * two[2] / dof:
+                continue
+            if min(np.linalg.norm(two[1][1]), np.linalg.norm(two[1][2])) < r.min_amplitude_m:
+                continue
+            if two[0][2] + two[0][3] > span:  # a correction must end where it is seen
+                continue
+            best = two
+    x = best[0]
+    starts = x[0::2]
+    ends = x[0::2] + x[1::2]
+    onset = lo_ns + round(float(starts.min()) * NS_PER_S)
+    return Movement(onset, lo_ns + round(float(ends.max()) * NS_PER_S), move.peak_speed)
 
 
 def refine_all(
-    t_ns: np.ndarray, xyz: np.ndarray, moves: list[Movement], pad_s: float
+    t_ns: np.ndarray, xyz: np.ndarray, moves: list[Movement], r: Refine
 ) -> list[Movement]:
-    """Refine every movement by a minimum-jerk fit over its span padded by `pad_s` seconds.
+    """Refine every movement by minimum-jerk sub-movements over its span padded by `r.pad_s`.
 
     A window never reaches past the midpoint between a movement and its neighbours.
     """
-    pad = round(pad_s * NS_PER_S)
+    pad = round(r.pad_s * NS_PER_S)
     out = []
     for i, m in enumerate(moves):
         lo, hi = m.onset_ns - pad, m.end_ns + pad
@@ -242,5 +296,5 @@ def refine_all(
             lo = max(lo, (moves[i - 1].end_ns + m.onset_ns) // 2)
         if i + 1 < len(moves):
             hi = min(hi, (moves[i + 1].onset_ns + m.end_ns) // 2)
-        out.append(refine_minimum_jerk(t_ns, xyz, m, lo, hi))
+        out.append(refine_minimum_jerk(t_ns, xyz, m, lo, hi, r))
     return out
