@@ -42,7 +42,10 @@ reach_dataset:               # stages/reach_dataset.py (ReachParams); times s, s
   speed_grid_s: 0.005        # grid the speed is evaluated on
   max_gap_s: 0.5             # hand-detection gaps longer than this split the track
   refine: minimum_jerk       # minimum_jerk: refit onset/stop by a minimum-jerk fit; none: threshold crossings
-  refine_pad_s: 0.3          # the fit sees the movement padded by this on each side
+  refine_pad_s: 0.5          # the fit sees the movement padded by this on each side
+  max_submovements: 2        # 1: one minimum-jerk reach; 2: also fit a corrective sub-movement
+  submovement_gain: 10.0     # keep the corrective sub-movement when its F statistic exceeds this
+  min_submovement_m: 0.01    # and each sub-movement moves the hand at least this far
   spline_lam: 1.0e-5         # smoothing of the trajectory spline (s^3; make_smoothing_spline lam)
   context_s: 0.1             # hand samples this long before onset also steady the fit (past only)
   hand_edge_tolerance_s: 0.07  # a fraction needs hand samples within this of its start and end
@@ -202,3 +205,23 @@ hand_track:                  # stages/hand_track.py (HandTrackParams)
   jump_tolerance_m: 0.03     # measurement-noise allowance on top of the speed limit, metres
   reanchor_frames: 5         # this many mutually consistent rejected points restart the filter
   intrinsics: null           # [fx, fy, cx, cy] px, used only when the recording has no CameraInfo
+
+sample:                      # the simulated sample recordings (stage sample, DESIGN.md "sample")
+  seed: 20240611
+  participants: 5
+  trials: 330                # reaching trials in all (the thesis), split evenly over participants
+  poses: 5                   # the report's poses, each repeated `repetitions` times per participant
+  repetitions: 5
+  workers: 0                 # worker processes; 0 = one per CPU core (results do not depend on it)
+  start_unix_s: 1718000000   # session clock origin (2024-06-10)
+  fps: 30.0                  # both cameras, 640x480 JPEG
+  joint_rate_hz: 125.0       # UR5 joint states
+  glove_rate_hz: 100.0       # Rokoko frames
+  jpeg_quality: 85
+  marker_id: 7               # cv2.aruco DICT_4X4_50 id on the back of the glove
+  marker_size_m: 0.05        # side of the marker's black square
+  noise_sigma: 2.0           # sensor noise, grey levels
+  exposure_s: 0.008          # shutter time (motion blur = image speed x exposure)
+  robot_moved_fraction: 0.03 # trials in which the robot moves during the reach
+  corrective_fraction: 0.15  # other trials with a corrective sub-movement
+  small: {participants: 2, trials: 6, poses: 2, repetitions: 2}   # --small, for tests

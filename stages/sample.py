@@ -74,12 +74,20 @@ def sessions(p: SampleParams) -> list[SessionSpec]:
 def config(p: SampleParams, roles: Roles) -> SimConfig:
     """Return the simulator configuration of the params."""
     return SimConfig(
-        seed=p.seed, start_unix_s=p.start_unix_s, fps=p.fps, joint_rate_hz=p.joint_rate_hz,
-        glove_rate_hz=p.glove_rate_hz, jpeg_quality=p.jpeg_quality, marker_id=p.marker_id,
-        marker_size_m=p.marker_size_m, noise_sigma=p.noise_sigma, exposure_s=p.exposure_s,
-        robot_moved_fraction=p.robot_moved_fraction, corrective_fraction=p.corrective_fraction,
+        seed=p.seed,
+        start_unix_s=p.start_unix_s,
+        fps=p.fps,
+        joint_rate_hz=p.joint_rate_hz,
+        glove_rate_hz=p.glove_rate_hz,
+        jpeg_quality=p.jpeg_quality,
+        marker_id=p.marker_id,
+        marker_size_m=p.marker_size_m,
+        noise_sigma=p.noise_sigma,
+        exposure_s=p.exposure_s,
+        robot_moved_fraction=p.robot_moved_fraction,
+        corrective_fraction=p.corrective_fraction,
         roles=roles,
-    )  # fmt: skip
+    )
 
 
 def simulate(p: SampleParams, roles: Roles, out_dir: Path) -> list[dict[str, Any]]:
@@ -132,6 +140,9 @@ def run(args: argparse.Namespace) -> int:
     for s in summaries:
         n = sum(s["messages"].values())
         print(f"{s['session']}: {s['duration_s']:.1f} s, {n} messages, {s['bytes'] / 1e6:.1f} MB")
-    print(f"simulated {len(summaries)} sessions into {args.out_dir} in {wall:.1f} s "
-          f"({total / 1e6:.1f} MB)", file=sys.stderr)  # fmt: skip
+    print(
+        f"simulated {len(summaries)} sessions into {args.out_dir} in {wall:.1f} s "
+        f"({total / 1e6:.1f} MB)",
+        file=sys.stderr,
+    )
     return 0

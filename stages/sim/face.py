@@ -173,10 +173,10 @@ def draw_face(
 ) -> float:
     """Draw body, hair and textured face into `frame` (BGR, in place); return visible fraction.
 
-        r_head: head rotation (geometry.head_rotation), t_m: canonical-face origin in the camera
-        frame (metres), k: 3x3 intrinsics in pixels, torso_m: the top centre of the shoulders in
+    r_head: head rotation (geometry.head_rotation), t_m: canonical-face origin in the camera
+    frame (metres), k: 3x3 intrinsics in pixels, torso_m: the top centre of the shoulders in
     the camera frame (metres; None draws no body). The return value is the fraction of the 468
-        vertices that project inside the image in front of the camera.
+    vertices that project inside the image in front of the camera.
     """
     m = face_model()
     h, w = frame.shape[:2]
@@ -210,35 +210,26 @@ def draw_face(
     local = _fixed(pt - np.array([x0, y0]))
     for i in order.tolist():
         cv2.fillConvexPoly(ids, local[i], i, cv2.LINE_8, _SHIFT)
-    # per-triangle affine map: ROI pixel (x, y, 1) -> photo pixel
+    # per-triangle affine map ROI pixel (x, y, 1) -> photo pixel, and a Lambert shade factor
     src = np.concatenate([pt[order] - np.array([x0, y0]), np.ones((order.size, 3, 1))], axis=2)
     dst = m.tex_xy[tri[order]]  # (n, 3, 2)
-    aff = np.zeros((tri.shape[0], 2, 3))
-    aff[order] = np.transpose(np.linalg.solve(src, dst), (0, 2, 1))
-    # Lambert shading from a light above-left of the camera
+    table = np.zeros((tri.shape[0], 7), dtype=np.float32)
+    table[order, :6] = np.transpose(np.linalg.solve(src, dst), (0, 2, 1)).reshape(-1, 6)
     e1 = vc[tri[order, 1]] - vc[tri[order, 0]]
     e2 = vc[tri[order, 2]] - vc[tri[order, 0]]
     nrm = np.cross(e1, e2)
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True) + 1e-12
-    nrm *= -np.sign(nrm[:, 2:3] + 1e-12)  # face the camera
-    light = np.array([-0.35, -0.45, -0.82])
-    shade = np.ones(tri.shape[0], dtype=np.float32)
-    shade[order] = (0.72 + 0.33 * np.clip(nrm @ light, 0.0, 1.0)).astype(np.float32)
-
-    sel = ids >= 0
-    yy, xx = np.nonzero(sel)
-    tid = ids[yy, xx]
-    a = aff[tid]  # (P, 2, 3)
-    fx = xx.astype(np.float64)
-    fy = yy.astype(np.float64)
-    mapx = np.full(ids.shape, -1.0, dtype=np.float32)
-    mapy = np.full(ids.shape, -1.0, dtype=np.float32)
-    mapx[yy, xx] = a[:, 0, 0] * fx + a[:, 0, 1] * fy + a[:, 0, 2]
-    mapy[yy, xx] = a[:, 1, 0] * fx + a[:, 1, 1] * fy + a[:, 1, 2]
+    nrm *= -np.sign(nrm[:, 2:3] + 1e-12)  # toward the camera
+    light = np.array([-0.35, -0.45, -0.82])  # from above-left of the camera
+    table[order, 6] = 0.72 + 0.33 * np.clip(nrm @ light, 0.0, 1.0)
+    coef = table[np.maximum(ids, 0)]  # (H, W, 7)
+    xs = np.arange(x1 - x0, dtype=np.float32)[None, :]
+    ys = np.arange(y1 - y0, dtype=np.float32)[:, None]
+    mapx = coef[..., 0] * xs + coef[..., 1] * ys + coef[..., 2]
+    mapy = coef[..., 3] * xs + coef[..., 4] * ys + coef[..., 5]
     tex = cv2.remap(m.texture, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    roi = frame[y0:y1, x0:x1]
-    lit = (tex[yy, xx].astype(np.float32) * shade[tid][:, None]).clip(0, 255).astype(np.uint8)
-    roi[yy, xx] = lit
+    lit = (tex * coef[..., 6:7]).clip(0, 255).astype(np.uint8)
+    np.copyto(frame[y0:y1, x0:x1], lit, where=(ids >= 0)[..., None])
     return float(inside.mean())
 
 

@@ -40,11 +40,17 @@ def camera_info(cam: layout.Camera, stamp: int, log_time: int) -> CameraInfo:
     k = cam.k
     p = np.hstack([k, np.zeros((3, 1))])
     return CameraInfo(
-        stamp=stamp, log_time=log_time, frame_id=cam.frame_id, height=cam.height, width=cam.width,
-        distortion_model="plumb_bob", d=(0.0, 0.0, 0.0, 0.0, 0.0),
-        k=tuple(float(v) for v in k.ravel()), r=(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
+        stamp=stamp,
+        log_time=log_time,
+        frame_id=cam.frame_id,
+        height=cam.height,
+        width=cam.width,
+        distortion_model="plumb_bob",
+        d=(0.0, 0.0, 0.0, 0.0, 0.0),
+        k=tuple(float(v) for v in k.ravel()),
+        r=(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
         p=tuple(float(v) for v in p.ravel()),
-    )  # fmt: skip
+    )
 
 
 def _latency(rng: np.random.Generator, n: int, lo_us: int, hi_us: int) -> np.ndarray:
@@ -89,12 +95,20 @@ def face_stream(
         )
         boxes.append(_box(uv, cam.width, cam.height))
     torso = cam.to_camera(np.array([p.pivot[0], p.pivot[1], p.shoulder[2] + 0.04]))
-    truth = pl.DataFrame({
-        "stream": "face", "time_ns": stamps,
-        "head_roll_deg": angles[:, 0], "head_pitch_deg": angles[:, 1], "head_yaw_deg": angles[:, 2],
-        "face_in_view": frac >= 0.98, "face_x_m": t_cam[:, 0], "face_y_m": t_cam[:, 1], "face_z_m": t_cam[:, 2],
-        "blur_px": np.hypot(blur[:, 0], blur[:, 1]),
-    })  # fmt: skip
+    truth = pl.DataFrame(
+        {
+            "stream": "face",
+            "time_ns": stamps,
+            "head_roll_deg": angles[:, 0],
+            "head_pitch_deg": angles[:, 1],
+            "head_yaw_deg": angles[:, 2],
+            "face_in_view": frac >= 0.98,
+            "face_x_m": t_cam[:, 0],
+            "face_y_m": t_cam[:, 1],
+            "face_z_m": t_cam[:, 2],
+            "blur_px": np.hypot(blur[:, 0], blur[:, 1]),
+        }
+    )
 
     def messages() -> Messages:
         bg = render.wall_background(rng)
@@ -103,7 +117,9 @@ def face_stream(
             frame = bg.copy()
             face.draw_face(frame, r_head[i], t_cam[i], cam.k, torso_m=torso)
             render.blur_region(frame, boxes[i], render.line_kernel(*blur[i]))
-            frame = render.finish(frame, rng=rng, noise=bank, noise_sigma=cfg.noise_sigma)
+            frame = render.finish(
+                frame, rng=rng, noise=bank, noise_sigma=cfg.noise_sigma, box=boxes[i]
+            )
             s, lg = int(stamps[i]), int(logs[i])
             data = render.encode_jpeg(frame, cfg.jpeg_quality)
             yield lg, cfg.roles.face_image, CompressedImage(s, lg, cam.frame_id, "jpeg", data)
@@ -136,25 +152,43 @@ def hand_stream(
         inside = (c[:, 0] >= 0) & (c[:, 0] < cam.width) & (c[:, 1] >= 0) & (c[:, 1] < cam.height)
         in_view[i] = bool(inside.all() and r_cam[i][:, 2] @ t_cam[i] < 0)
     cosang = -np.sum(r_cam[:, :, 2] * t_cam, axis=1) / np.linalg.norm(t_cam, axis=1)
-    truth = pl.DataFrame({
-        "stream": "hand", "time_ns": stamps,
-        "marker_x_m": pos[:, 0], "marker_y_m": pos[:, 1], "marker_z_m": pos[:, 2],
-        "marker_cam_x_m": t_cam[:, 0], "marker_cam_y_m": t_cam[:, 1], "marker_cam_z_m": t_cam[:, 2],
-        "marker_u_px": centre[:, 0], "marker_v_px": centre[:, 1], "marker_in_view": in_view,
-        "view_angle_deg": np.degrees(np.arccos(np.clip(cosang, -1.0, 1.0))),
-        "blur_px": np.hypot(blur[:, 0], blur[:, 1]),
-    })  # fmt: skip
+    truth = pl.DataFrame(
+        {
+            "stream": "hand",
+            "time_ns": stamps,
+            "marker_x_m": pos[:, 0],
+            "marker_y_m": pos[:, 1],
+            "marker_z_m": pos[:, 2],
+            "marker_cam_x_m": t_cam[:, 0],
+            "marker_cam_y_m": t_cam[:, 1],
+            "marker_cam_z_m": t_cam[:, 2],
+            "marker_u_px": centre[:, 0],
+            "marker_v_px": centre[:, 1],
+            "marker_in_view": in_view,
+            "view_angle_deg": np.degrees(np.arccos(np.clip(cosang, -1.0, 1.0))),
+            "blur_px": np.hypot(blur[:, 0], blur[:, 1]),
+        }
+    )
 
     def messages() -> Messages:
         bg = render.table_background(rng)
         bank = render.NoiseBank(rng, cfg.noise_sigma)
         for i in range(t.size):
             frame = bg.copy()
-            box = marker.draw_hand(frame, r_cam[i], t_cam[i], cam.k, marker_id=cfg.marker_id,
-                                   size_m=cfg.marker_size_m, elbow_cam_m=elbow[i])  # fmt: skip
+            box = marker.draw_hand(
+                frame,
+                r_cam[i],
+                t_cam[i],
+                cam.k,
+                marker_id=cfg.marker_id,
+                size_m=cfg.marker_size_m,
+                elbow_cam_m=elbow[i],
+            )
             if box is not None:
                 render.blur_region(frame, box, render.line_kernel(*blur[i]))
-            frame = render.finish(frame, rng=rng, noise=bank, noise_sigma=cfg.noise_sigma)
+            frame = render.finish(
+                frame, rng=rng, noise=bank, noise_sigma=cfg.noise_sigma, box=box or (0, 0, 0, 0)
+            )
             s, lg = int(stamps[i]), int(logs[i])
             data = render.encode_jpeg(frame, cfg.jpeg_quality)
             yield lg, cfg.roles.hand_image, CompressedImage(s, lg, cam.frame_id, "jpeg", data)
@@ -175,8 +209,15 @@ def joint_stream(
     tool = ur5.fk(q)
     perm = list(JOINT_PERMUTATION)
     qm, dqm = q[:, perm], dq[:, perm]
-    truth = pl.DataFrame({"stream": "joints", "time_ns": stamps,
-                          "tool0_x_m": tool[:, 0], "tool0_y_m": tool[:, 1], "tool0_z_m": tool[:, 2]})  # fmt: skip
+    truth = pl.DataFrame(
+        {
+            "stream": "joints",
+            "time_ns": stamps,
+            "tool0_x_m": tool[:, 0],
+            "tool0_y_m": tool[:, 1],
+            "tool0_z_m": tool[:, 2],
+        }
+    )
 
     def messages() -> Messages:
         for i in range(t.size):
@@ -197,14 +238,24 @@ def glove_stream(
     rel, t = grid(plan.t_end, cfg.glove_rate_hz, offset_ns=3_000_000)
     logs = t0 + rel + _latency(rng, rel.size, 1_000, 3_000)
     angles = plan.glove.at(t)  # (N, 24) degrees
-    truth = pl.DataFrame({"stream": "glove", "time_ns": logs,
-                          "shadow_deg": pl.Series(angles).cast(pl.List(pl.Float64))})  # fmt: skip
+    truth = pl.DataFrame(
+        {
+            "stream": "glove",
+            "time_ns": logs,
+            "shadow_deg": pl.Series(angles).cast(pl.List(pl.Float64)),
+        }
+    )
 
     def messages() -> Messages:
         chunk = 500
         for a in range(0, t.size, chunk):
-            texts = rokoko.encode_frames(np.round(angles[a : a + chunk], 4), timestamps_s=np.round(t[a : a + chunk], 3),
-                                         actor="glove", has_gloves=True, fps=cfg.glove_rate_hz)  # fmt: skip
+            texts = rokoko.encode_frames(
+                np.round(angles[a : a + chunk], 4),
+                timestamps_s=np.round(t[a : a + chunk], 3),
+                actor="glove",
+                has_gloves=True,
+                fps=cfg.glove_rate_hz,
+            )
             for i, text in enumerate(texts, start=a):
                 lg = int(logs[i])
                 yield lg, cfg.roles.glove, Text(lg, lg, text)

@@ -29,11 +29,31 @@ def _vec(values: dict[str, float]) -> np.ndarray:
     return out
 
 
-OPEN = _vec({
-    "FF1": 3, "MF1": 3, "RF1": 4, "LF1": 4, "FF2": 5, "MF2": 6, "RF2": 6, "LF2": 7,
-    "FF3": 4, "MF3": 5, "RF3": 6, "LF3": 8, "FF4": -3, "MF4": 2, "RF4": -5, "LF4": -10,
-    "TH1": 5, "TH2": 8, "TH3": -8, "TH4": 15, "TH5": -20,
-})  # fmt: skip
+OPEN = _vec(
+    {
+        "FF1": 3,
+        "MF1": 3,
+        "RF1": 4,
+        "LF1": 4,
+        "FF2": 5,
+        "MF2": 6,
+        "RF2": 6,
+        "LF2": 7,
+        "FF3": 4,
+        "MF3": 5,
+        "RF3": 6,
+        "LF3": 8,
+        "FF4": -3,
+        "MF4": 2,
+        "RF4": -5,
+        "LF4": -10,
+        "TH1": 5,
+        "TH2": 8,
+        "TH3": -8,
+        "TH4": 15,
+        "TH5": -20,
+    }
+)
 # flexion (change from OPEN) of each finger when the hand closes
 _CLOSE = {
     "FF": {"FF1": 60, "FF2": 92, "FF3": 68, "FF4": 2},

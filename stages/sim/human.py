@@ -15,7 +15,7 @@ import numpy as np
 
 from stages.core.geometry import FRONTAL, head_angles
 
-# Neutral face frame in base_link: face x = the person's left (-y), y = up, z = out of the face (-x).
+# Neutral face frame in base_link: x = the person's left (-y), y = up, z = out of the face (-x).
 FACE_NEUTRAL = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 FACE_FROM_PIVOT = np.array(
     [0.0, 0.06, 0.075]

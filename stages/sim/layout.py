@@ -42,8 +42,13 @@ class Camera:
     def project(self, p_cam: np.ndarray) -> np.ndarray:
         """Project optical-frame points (N, 3) to pixels (N, 2)."""
         z = np.maximum(p_cam[:, 2], 1e-6)
-        return np.stack([self.k[0, 0] * p_cam[:, 0] / z + self.k[0, 2],
-                         self.k[1, 1] * p_cam[:, 1] / z + self.k[1, 2]], axis=-1)  # fmt: skip
+        return np.stack(
+            [
+                self.k[0, 0] * p_cam[:, 0] / z + self.k[0, 2],
+                self.k[1, 1] * p_cam[:, 1] / z + self.k[1, 2],
+            ],
+            axis=-1,
+        )
 
 
 def face_camera() -> Camera:

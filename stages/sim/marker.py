@@ -13,7 +13,7 @@ from functools import cache
 import cv2
 import numpy as np
 
-SUPERSAMPLE = 3
+SUPERSAMPLE = 2
 QUIET_M = 0.010  # white border around the black square, each side
 GLOVE_BGR = (48, 46, 44)
 SLEEVE_BGR = (120, 84, 60)

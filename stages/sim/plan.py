@@ -147,15 +147,29 @@ def plan_reach_session(
         back_s = float(rng.uniform(0.8, 1.1))
         hand.add(back, back_s, p.rest + rng.normal(0.0, [0.01, 0.01, 0.0]) - hand.goal())
         tilt.add(back, back_s, -tilt.goal())
-        head.add(t_end + float(rng.uniform(0.1, 0.3)), float(rng.uniform(0.6, 0.9)),
-                 rng.normal(0.0, [1.5, 1.0, 0.5]) - head.goal())  # fmt: skip
-        trials.append({
-            "trial": i, "start_s": start, "end_s": t_end, "head_onset_s": head_onset,
-            "onset_s": onset, "reach_end_s": reach_end, "label": np.asarray(label, dtype=float),
-            "end_point": end, "robot_moved": moved, "corrective": corrective,
-            "gaze_yaw_deg": gaze[0], "gaze_pitch_deg": gaze[1],
-            "head_yaw_deg": float(turn[0]), "head_pitch_deg": float(turn[1]),
-        })  # fmt: skip
+        head.add(
+            t_end + float(rng.uniform(0.1, 0.3)),
+            float(rng.uniform(0.6, 0.9)),
+            rng.normal(0.0, [1.5, 1.0, 0.5]) - head.goal(),
+        )
+        trials.append(
+            {
+                "trial": i,
+                "start_s": start,
+                "end_s": t_end,
+                "head_onset_s": head_onset,
+                "onset_s": onset,
+                "reach_end_s": reach_end,
+                "label": np.asarray(label, dtype=float),
+                "end_point": end,
+                "robot_moved": moved,
+                "corrective": corrective,
+                "gaze_yaw_deg": gaze[0],
+                "gaze_pitch_deg": gaze[1],
+                "head_yaw_deg": float(turn[0]),
+                "head_pitch_deg": float(turn[1]),
+            }
+        )
         robot_onset = back + float(rng.uniform(0.25, 0.45))
         if rng.random() < 0.1:  # an occasional longer rest
             robot_onset += float(rng.uniform(1.0, 2.5))

@@ -100,10 +100,22 @@ def finish(
     noise: NoiseBank | None,
     noise_sigma: float,
     defocus_sigma: float = 0.6,
+    box: tuple[int, int, int, int] | None = None,
 ) -> np.ndarray:
-    """Apply lens defocus (Gaussian, px) and sensor noise; return the degraded frame."""
+    """Apply lens defocus (Gaussian sigma, px) and sensor noise; return the degraded frame.
+
+    With `box` (x0, y0, x1, y1) only that region is defocused (the rest, a pre-blurred
+    background, already is).
+    """
     if defocus_sigma > 0:
-        frame = cv2.GaussianBlur(frame, (0, 0), defocus_sigma)
+        if box is None:
+            frame = cv2.GaussianBlur(frame, (0, 0), defocus_sigma)
+        else:
+            h, w = frame.shape[:2]
+            x0, y0 = max(box[0] - 4, 0), max(box[1] - 4, 0)
+            x1, y1 = min(box[2] + 4, w), min(box[3] + 4, h)
+            if x1 > x0 and y1 > y0:
+                frame[y0:y1, x0:x1] = cv2.GaussianBlur(frame[y0:y1, x0:x1], (0, 0), defocus_sigma)
     if noise is None and noise_sigma > 0:
         noise = NoiseBank(rng, noise_sigma, frame.shape[:2])
     return noise.apply(frame, rng) if noise is not None else frame
@@ -136,7 +148,7 @@ def wall_background(rng: np.random.Generator) -> np.ndarray:
     px = int(rng.integers(440, 520))
     cv2.rectangle(img, (px, 70), (px + 90, 190), (70, 110, 150), -1, cv2.LINE_AA)
     cv2.rectangle(img, (px + 8, 78), (px + 82, 150), (160, 190, 210), -1, cv2.LINE_AA)
-    return cv2.GaussianBlur(img, (0, 0), 1.2)
+    return cv2.GaussianBlur(img, (0, 0), 1.3)
 
 
 def table_background(rng: np.random.Generator) -> np.ndarray:
@@ -149,8 +161,12 @@ def table_background(rng: np.random.Generator) -> np.ndarray:
     img = (base + grain[..., None] * np.array([12, 15, 18], dtype=np.float32)).clip(0, 255)
     img = img.astype(np.uint8)
     x, y = int(rng.integers(30, 200)), int(rng.integers(280, 380))
-    cv2.fillConvexPoly(img, np.array([[x, y], [x + 150, y - 20], [x + 175, y + 90], [x + 25, y + 110]]),
-                       (228, 230, 232), cv2.LINE_AA)  # fmt: skip
+    cv2.fillConvexPoly(
+        img,
+        np.array([[x, y], [x + 150, y - 20], [x + 175, y + 90], [x + 25, y + 110]]),
+        (228, 230, 232),
+        cv2.LINE_AA,
+    )
     pts = np.array([[w - 10, 20], [w - 120, 140], [w - 90, 300], [w - 200, h - 5]], dtype=np.int32)
     cv2.polylines(img, [pts], False, (40, 40, 40), 5, cv2.LINE_AA)
     return cv2.GaussianBlur(img, (0, 0), 0.8)

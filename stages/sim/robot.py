@@ -21,7 +21,7 @@ JOINT_ORDER = tuple(ur5.JOINT_NAMES[i] for i in JOINT_PERMUTATION)
 def draw_target(
     rng: np.random.Generator, previous: np.ndarray | None, who: Participant
 ) -> np.ndarray:
-    """Draw a tool0 target in the workspace box, 12 cm or more from the previous one and in reach."""
+    """Draw a tool0 target in the workspace box, >= 12 cm from the previous one, within reach."""
     for _ in range(1000):
         p = rng.uniform(TARGET_LOW, TARGET_HIGH)
         if previous is not None and np.linalg.norm(p - previous) < 0.12:
@@ -51,7 +51,7 @@ class RobotTrack:
         return self.moves.goal()
 
     def move_to(self, target: np.ndarray, onset: float, duration: float) -> np.ndarray:
-        """Move tool0 to `target` (base_link m) from `onset` over `duration` s; return the goal q."""
+        """Move tool0 to `target` (base_link, m) from `onset` over `duration` s; return goal q."""
         q_prev = self.goal()
         q = solve(target, q_prev)
         self.moves.add(onset, duration, q - q_prev)

@@ -110,21 +110,37 @@ def _trial_rows(
     rows = []
     p = plan.participant
     for tr in plan.trials:
-        row: dict[str, Any] = {"session": session, "stream": "trial", "time_ns": starts[tr["trial"]],
-                               "trial": tr["trial"], "trial_end_ns": ends[tr["trial"]],
-                               "head_gain": p.head_gain, "head_deadzone_deg": p.deadzone_deg,
-                               "pose": tr.get("pose"), "repetition": tr.get("repetition")}  # fmt: skip
+        row: dict[str, Any] = {
+            "session": session,
+            "stream": "trial",
+            "time_ns": starts[tr["trial"]],
+            "trial": tr["trial"],
+            "trial_end_ns": ends[tr["trial"]],
+            "head_gain": p.head_gain,
+            "head_deadzone_deg": p.deadzone_deg,
+            "pose": tr.get("pose"),
+            "repetition": tr.get("repetition"),
+        }
         if "onset_s" in tr:
-            row.update({
-                "head_onset_ns": t0 + round(tr["head_onset_s"] * NS),
-                "reach_onset_ns": t0 + round(tr["onset_s"] * NS),
-                "reach_end_ns": t0 + round(tr["reach_end_s"] * NS),
-                "label_x_m": tr["label"][0], "label_y_m": tr["label"][1], "label_z_m": tr["label"][2],
-                "end_x_m": tr["end_point"][0], "end_y_m": tr["end_point"][1], "end_z_m": tr["end_point"][2],
-                "robot_moved": tr["robot_moved"], "corrective": tr["corrective"],
-                "gaze_yaw_deg": tr["gaze_yaw_deg"], "gaze_pitch_deg": tr["gaze_pitch_deg"],
-                "head_turn_yaw_deg": tr["head_yaw_deg"], "head_turn_pitch_deg": tr["head_pitch_deg"],
-            })  # fmt: skip
+            row.update(
+                {
+                    "head_onset_ns": t0 + round(tr["head_onset_s"] * NS),
+                    "reach_onset_ns": t0 + round(tr["onset_s"] * NS),
+                    "reach_end_ns": t0 + round(tr["reach_end_s"] * NS),
+                    "label_x_m": tr["label"][0],
+                    "label_y_m": tr["label"][1],
+                    "label_z_m": tr["label"][2],
+                    "end_x_m": tr["end_point"][0],
+                    "end_y_m": tr["end_point"][1],
+                    "end_z_m": tr["end_point"][2],
+                    "robot_moved": tr["robot_moved"],
+                    "corrective": tr["corrective"],
+                    "gaze_yaw_deg": tr["gaze_yaw_deg"],
+                    "gaze_pitch_deg": tr["gaze_pitch_deg"],
+                    "head_turn_yaw_deg": tr["head_yaw_deg"],
+                    "head_turn_pitch_deg": tr["head_pitch_deg"],
+                }
+            )
         rows.append(row)
     return pl.DataFrame(rows, infer_schema_length=None)
 
@@ -210,5 +226,9 @@ def simulate_session(spec: SessionSpec, cfg: SimConfig, out_dir: Path) -> dict[s
         [_assign_trials(streams_only, trials), table.filter(pl.col("stream") == "trial")]
     )
     write_table(table, "truth", out_dir / "truth" / f"{spec.name}.parquet")
-    return {"session": spec.name, "duration_s": round(plan.t_end, 3), "messages": counts,
-            "bytes": path.stat().st_size}  # fmt: skip
+    return {
+        "session": spec.name,
+        "duration_s": round(plan.t_end, 3),
+        "messages": counts,
+        "bytes": path.stat().st_size,
+    }
