@@ -214,8 +214,8 @@ def test_end_to_end_against_a_simulated_poses_session(tmp_path: Path, root: Path
     out = tmp_path / "glove.parquet"
     argv = ["glove", str(tmp_path / "p01-poses.mcap"), "-o", str(out)]
     assert cli.main([*argv, "--params", str(root / "params.yaml")]) == 0
-    truth = pl.read_parquet(tmp_path / "truth/p01-poses.parquet").filter(pl.col("stream") == "glove")
-    truth = truth.sort("time_ns")
+    truth = pl.read_parquet(tmp_path / "truth/p01-poses.parquet")
+    truth = truth.filter(pl.col("stream") == "glove").sort("time_ns")
     t_true = truth["time_ns"].to_numpy()
     a_true = np.unwrap(np.array(truth["shadow_deg"].to_list()), period=360.0, axis=0)
     t_ns, frames, _ = read_glove(tmp_path / "p01-poses.mcap", Roles())
