@@ -139,7 +139,8 @@ def spectral_section(inputs: Inputs, names: dict[str, str]) -> str:
 
 def fingertip_section(inputs: Inputs) -> str:
     """Fingertip position error (mm) per horizon for each forecaster, widest seed setting."""
-    rows, hs = [], []
+    rows: list[list[object]] = []
+    hs: list[str] = []
     for n in models_of(inputs, "forecast"):
         g = settings(inputs.metrics[n], "seed")
         order = setting_order(g)

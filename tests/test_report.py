@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import re
@@ -125,9 +126,12 @@ def write_fixture(root: Path, *, participant: str = EVIL, n_points: int = 24) ->
 
 
 def build(root: Path, *extra: str) -> str:
-    """Run `reachcast report` on `root` and return the page."""
-    assert main(["report", "--params", str(root / "params.yaml"), "--root", str(root),
-                 *extra]) == 0
+    """Run the report command's module on `root` and return the page."""
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--params")
+    report.configure(parser)
+    args = parser.parse_args(["--params", str(root / "params.yaml"), "--root", str(root), *extra])
+    assert report.run(args) == 0
     return (root / "reports" / "index.html").read_text()
 
 

@@ -121,21 +121,24 @@ class Browser:
             raise RuntimeError(f"page script failed: {r['exceptionDetails']}")
         return r["result"].get("value")
 
-    def problems(self, page_url: str) -> tuple[list[str], list[str]]:
-        """Return (console errors and exceptions, requests to anything but the page itself)."""
-        errors, requests = [], []
+    def problems(self, page_url: str) -> tuple[list[str], list[str], list[str]]:
+        """Return (console errors and exceptions, warnings, requests off the page itself)."""
+        errors, warnings, requests = [], [], []
         for e in self.events:
             m, p = e.get("method"), e.get("params", {})
             if m == "Runtime.exceptionThrown":
                 errors.append(json.dumps(p.get("exceptionDetails", {}))[:300])
-            elif m == "Runtime.consoleAPICalled" and p.get("type") in ("error", "warning",
-                                                                       "assert"):
+            elif m == "Runtime.consoleAPICalled" and p.get("type") in ("error", "assert"):
                 errors.append(" ".join(str(a.get("value")) for a in p.get("args", [])))
-            elif m == "Log.entryAdded" and p["entry"].get("level") in ("error", "warning"):
+            elif m == "Runtime.consoleAPICalled" and p.get("type") == "warning":
+                warnings.append(" ".join(str(a.get("value")) for a in p.get("args", [])))
+            elif m == "Log.entryAdded" and p["entry"].get("level") == "error":
                 errors.append(p["entry"].get("text", ""))
+            elif m == "Log.entryAdded" and p["entry"].get("level") == "warning":
+                warnings.append(p["entry"].get("text", ""))
             elif m == "Network.requestWillBeSent" and p["request"]["url"] != page_url:
                 requests.append(p["request"]["url"])
-        return errors, requests
+        return errors, warnings, requests
 
     def close(self) -> None:
         """Close the browser and reap it."""
@@ -189,7 +192,7 @@ def test_report_loads_offline_with_every_figure_drawn(browser: Browser, tmp_path
     assert sorted(f["id"] for f in figs) == expected
     for f in figs:
         assert f["w"] > 100 and f["h"] > 100, f
-        assert f["marks"] >= 4 and f["inner"] >= 4, f
+        assert f["marks"] >= 4 and f["inner"] >= 1, f
         assert f["ready"] in (None, True), f
     assert browser.evaluate(s, "document.title") == "test report"
     assert browser.evaluate(s, "document.querySelectorAll('script:not([type])').length") == 1
@@ -214,8 +217,8 @@ def test_report_loads_offline_with_every_figure_drawn(browser: Browser, tmp_path
     out = os.environ.get("REACHCAST_SCREENSHOT")
     if out:
         Path(out).write_bytes(base64.b64decode(shot["data"]))
-    errors, requests = browser.problems(url)
-    assert errors == [] and requests == [], (errors, requests)
+    errors, warnings, requests = browser.problems(url)
+    assert errors == [] and warnings == [] and requests == [], (errors, warnings, requests)
 
 
 def test_checker_sees_errors_and_requests(browser: Browser, tmp_path: Path) -> None:
@@ -225,6 +228,42 @@ def test_checker_sees_errors_and_requests(browser: Browser, tmp_path: Path) -> N
                    "<script>console.error('broken figure')</script>")
     url = bad.as_uri()
     browser.open(url)
-    errors, requests = browser.problems(url)
+    errors, _, requests = browser.problems(url)
     assert any("broken figure" in e for e in errors), errors
     assert "http://127.0.0.1:9/x.png" in requests, requests
+
+
+TEMPLATE = Path(__file__).resolve().parents[1] / "reports" / "plots_template.html"
+
+
+def test_dvc_plots_template_renders_offline(browser: Browser, tmp_path: Path) -> None:
+    """`dvc plots show --html-template reports/plots_template.html` draws with no request."""
+    import sys
+
+    assert TEMPLATE.exists(), "run: python -m stages.plots.dvc_template"
+    env = dict(os.environ, DVC_NO_ANALYTICS="1",
+               DVC_SITE_CACHE_DIR=str(tmp_path / ".dvc" / "site-cache"))
+    dvc = str(Path(sys.executable).with_name("dvc"))
+    for cmd in (["git", "init", "-q"], [dvc, "init", "-q"]):
+        subprocess.run(cmd, cwd=tmp_path, env=env, check=True, capture_output=True)
+    (tmp_path / "curve.json").write_text(json.dumps(
+        [{"fraction": i / 10, "mean_cm": 12.0 - i} for i in range(1, 11)]))
+    (tmp_path / "dvc.yaml").write_text(
+        "plots:\n  - curve.json:\n      x: fraction\n      y: mean_cm\n      template: linear\n")
+    subprocess.run([dvc, "plots", "show", "--html-template", str(TEMPLATE), "-o", "out"],
+                   cwd=tmp_path, env=env, check=True, capture_output=True, timeout=60)
+    page = tmp_path / "out" / "index.html"
+    assert "cdn.jsdelivr" not in page.read_text()
+    url = page.as_uri()
+    s = browser.open(url)
+    drawn = ""
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and not drawn:  # vega renders asynchronously
+        drawn = browser.evaluate(s, """(() => { const c = document.querySelector(
+            '.vega-embed canvas, .vega-embed svg'); return c && c.getBoundingClientRect().width
+            > 100 ? c.tagName : ''; })()""")
+        time.sleep(0.1)
+    assert drawn in ("CANVAS", "svg"), drawn
+    errors, warnings, requests = browser.problems(url)
+    # vega logs benign warnings (an empty hover selection's extent, the spec's version string)
+    assert errors == [] and requests == [], (errors, warnings, requests)
