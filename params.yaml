@@ -225,3 +225,17 @@ sample:                      # the simulated sample recordings (stage sample, DE
   robot_moved_fraction: 0.03 # trials in which the robot moves during the reach
   corrective_fraction: 0.15  # other trials with a corrective sub-movement
   small: {participants: 2, trials: 6, poses: 2, repetitions: 2}   # --small, for tests
+
+report:                      # stages/report.py (ReportParams): reports/index.html
+  title: reachcast report
+  table_fraction: 1.0        # observed fraction of the Table 5.1 comparison (the thesis used complete reaches)
+  max_scatter_points: 300    # test end-points drawn per 3D figure (first N in evaluate's order)
+  max_diff_rows: 200         # changed metrics listed per model by `reachcast report --against REV`
+  thesis_columns:            # our model -> the thesis's Table 5.1 column it reproduces
+    gaze_mlp: Gaze-EE
+    traj_mlp: Traj-EE
+    fusion_mlp: Gaze, Traj-EE
+    fusion_mlp_oof: Gaze, Traj-EE
+  report_columns:            # our model -> the seed report's Table 3 column it reproduces
+    var: Linear
+    stable_var: Stable Linear
