@@ -34,6 +34,8 @@ def open_recording(path: str | Path) -> Recording:
     p = Path(path)
     if not p.exists():
         raise RecordingError(p, "no such file or directory")
+    if p.name == "metadata.yaml":  # a rosbag2 bag named by its metadata file
+        p = p.parent
     if p.is_dir():
         from stages.io.bags import Rosbag2Recording
 

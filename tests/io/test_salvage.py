@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import io
+import shutil
 import struct
 from pathlib import Path
 
@@ -177,3 +178,20 @@ def test_decompression_bomb_is_refused(tmp_path: Path, size: int, compression: s
     assert s.skipped_chunks == 1 and not s.truncated
     assert s.lost_time_ranges == [(1, 2)]
     assert len(s.problems) == 1 and "chunk at byte" in s.problems[0]
+
+
+def test_truncated_storage_file_inside_a_rosbag2_folder(tmp_path: Path) -> None:
+    src = Path(__file__).resolve().parents[1] / "data/external/ros-bags/ros2-rosbag2"
+    bag = tmp_path / "wbag"
+    shutil.copytree(src / "rosbag2_py/test/resources/mcap/wbag", bag)
+    part = bag / "wbag_2.mcap"
+    with open(part, "rb") as f:
+        (chunk,) = make_reader(f).get_summary().chunk_indexes  # type: ignore[union-attr]
+    part.write_bytes(part.read_bytes()[: chunk.chunk_start_offset + chunk.chunk_length // 2])
+    with open_recording(bag / "metadata.yaml") as rec:
+        n = len(list(rec.messages()))
+        s = rec.salvage
+    assert n == 6074 - 1240  # wbag_2.mcap is one chunk of 1240 messages: cut, so lost
+    assert s.lost_time_ranges == [(chunk.message_start_time, chunk.message_end_time)]
+    assert s.truncated and "wbag_2.mcap: file ends inside" in (s.reason or "")
+    assert s.messages_read == n and s.bytes_unread > 0
