@@ -37,14 +37,15 @@ def dh_fk(q: np.ndarray) -> np.ndarray:
     return np.stack([-p[:, 0], -p[:, 1], p[:, 2]], axis=1)
 
 
-def _best(fn: Callable[[], Any], repeats: int) -> float:
-    """Return the shortest wall time (s) of `repeats` calls."""
-    best = np.inf
+def _best(fns: Sequence[Callable[[], Any]], repeats: int) -> list[float]:
+    """Return each function's shortest wall time (s) over `repeats` interleaved rounds."""
+    best = [np.inf] * len(fns)
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return float(best)
+        for k, fn in enumerate(fns):  # interleaved, so load from other processes hits both alike
+            t0 = time.perf_counter()
+            fn()
+            best[k] = min(best[k], time.perf_counter() - t0)
+    return [float(b) for b in best]
 
 
 def bench_fk(arg: Path | int | None = None, *, repeats: int = 3) -> dict[str, Any]:
@@ -54,12 +55,11 @@ def bench_fk(arg: Path | int | None = None, *, repeats: int = 3) -> dict[str, An
     n = arg if isinstance(arg, int) else 1_000_000
     q = np.random.default_rng(0).uniform(-np.pi, np.pi, (n, 6))
     ur5.fk(q[:10])  # build the model outside the timing
-    t_fk = _best(lambda: ur5.fk(q), repeats)
-    t_dh = _best(lambda: dh_fk(q), repeats)
+    t_fk, t_dh = _best([lambda: ur5.fk(q), lambda: dh_fk(q)], repeats)
     sample = q[: min(n, 200)]
     data = ur5.model().createData()
     pin_ref = np.stack([ur5.fk_pinocchio(x, data) for x in sample])
-    t_pin = _best(lambda: [ur5.fk_pinocchio(x, data) for x in sample], 1)
+    (t_pin,) = _best([lambda: [ur5.fk_pinocchio(x, data) for x in sample]], 1)
     return {
         "configs": n,
         "fk_configs_per_s": round(n / t_fk),
@@ -86,7 +86,7 @@ def sample_frames(count: int = 2000, seed: int = 0) -> list[str]:
     return rokoko.encode_frames(angles, timestamps_s=t)
 
 
-def bench_glove(arg: Path | Sequence[str] | None = None, *, repeats: int = 3) -> dict[str, Any]:
+def bench_glove(arg: Path | Sequence[str] | None = None, *, repeats: int = 5) -> dict[str, Any]:
     """Return frames/s of parse + convert (glove.parse_frames) beside a bare json.loads loop."""
     from stages.glove import GloveParams, parse_frames
 
@@ -98,9 +98,8 @@ def bench_glove(arg: Path | Sequence[str] | None = None, *, repeats: int = 3) ->
         for f in frames:  # parse and discard, as parse_frames does with each document
             json.loads(f)
 
-    t_json = _best(bare, repeats)
     kept, _, drops = parse_frames(frames, p)
-    t_parse = _best(lambda: parse_frames(frames, p), repeats)
+    t_json, t_parse = _best([bare, lambda: parse_frames(frames, p)], repeats)
     return {
         "frames": len(frames),
         "frame_bytes_mean": round(float(np.mean([len(f) for f in frames])), 1),
