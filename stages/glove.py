@@ -228,7 +228,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """`reachcast glove RECORDING -o OUT.parquet` (+ OUT.metrics.json)."""
     p = load_section(GloveParams, "glove", args.params)
-    p.periods_ns()
+    try:
+        p.periods_ns()
+    except ParamsError as err:
+        raise ParamsError(f"{args.params}: {err}") from err
     roles = load_section(Roles, "roles", args.params)
     m = write(args.recording, args.output, p, roles)
     print(
