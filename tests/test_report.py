@@ -148,6 +148,10 @@ def test_page_carries_thesis_and_our_numbers(page: str) -> None:
     # traj_mlp, seed protocol, fraction 1.0: test mean = 2.0 * 0.6 = 1.2 cm, CI [1.08, 1.32]
     assert '<td class="n">1.2 <span class="ci">[1.08, 1.32]</span></td>' in page
     assert "leave one participant out (lpo)" in page
+    seed_table = page.split("random split (seed)</h3>")[1].split("</thead>")[0]
+    assert re.findall(r"<th>(.*?)</th>", seed_table) == [
+        "Errors", "thesis Gaze-EE", "gaze_mlp", "thesis Traj-EE", "traj_mlp",
+        "thesis Gaze, Traj-EE", "fusion_mlp", "last_point"]  # Table 5.1's order, then baselines
     assert page.count('data-figure="endpoints-') == len(REACH_MODELS)
     assert page.count('data-figure="mae-seed-') == len(FORECASTERS)
     assert page.count('data-figure="loss-') == len(REACH_MODELS) - 1  # baselines have no loss
@@ -265,3 +269,32 @@ def test_gather_sorts_dataset_books_from_model_metrics(tmp_path: Path) -> None:
     assert ("reach_dataset", "all sessions") in [(s, i) for s, i, _ in inputs.stage_metrics]
     assert inputs.datasets["reach"]["trials"] == 2
     assert inputs.datasets["hand_motion"]["repetitions"] == 2
+
+
+def test_reads_what_evaluate_writes(tmp_path: Path) -> None:
+    """Metrics and plot records made by evaluate's own reach_metrics land in the table and 3D."""
+    from stages.core.schema import write_json
+    from stages.models.reach_eval import reach_metrics
+
+    rows = []
+    for proto, split, n in (("seed", "train", 6), ("seed", "test", 4), ("lpo", "test", 4)):
+        for i in range(n):
+            for f in (0.5, 1.0):
+                err = (0.02 if split == "test" else 0.01) * (i + 1) / f  # metres along x
+                rows.append({"protocol": proto, "fold": "seed" if proto == "seed" else "lpo-p01",
+                             "split": split, "fraction": f, "participant": "p01",
+                             "session": "s01", "trial": i, "label_x": 0.4, "label_y": 0.1,
+                             "label_z": 0.2, "pred_x": 0.4 + err, "pred_y": 0.1, "pred_z": 0.2})
+    metrics, plots = reach_metrics(pl.DataFrame(rows), seed=0, n_boot=50, level=0.95)
+    write_json({"model": "traj_mlp", "baseline": False, **metrics},
+               tmp_path / "reports/metrics/traj_mlp.json")
+    for name, recs in plots.items():
+        write_json(recs, tmp_path / "reports/plots/traj_mlp" / name)
+    (tmp_path / "params.yaml").write_text("{}\n")
+    page = build(tmp_path)
+    # seed test at fraction 1.0: errors 2, 4, 6, 8 cm -> mean 5, max 8; train 1..6 cm -> 3.5, 6
+    t51 = page.split('id="reach-table"')[1].split("leave one participant out")[0]
+    for v in ("5", "8", "3.5", "6"):
+        assert re.search(rf'<td class="n">{v}( <span class="ci">\[[0-9.]+, [0-9.]+\]</span>)?'
+                         r"</td>", t51), v
+    assert page.count('class="p"') == 4  # the four seed test end-points at fraction 1.0
