@@ -92,3 +92,14 @@ def test_joint_vector_by_name() -> None:
         ur5.joint_vector(("shoulder_pan_joint",), (0.0,))
     with pytest.raises(ur5.KinematicsError, match="2 names but 1"):
         ur5.joint_vector(("a", "b"), (0.0,))
+
+
+def test_rotation_about_an_unaligned_axis_is_rodrigues() -> None:
+    k = np.array([1.0, 2.0, 2.0]) / 3.0
+    angle = np.array([0.3, -1.2])
+    v = [np.array([0.1, 0.5]), np.array([-0.4, 0.2]), np.array([0.9, 0.0])]
+    got = np.stack(ur5._rotate(k, np.cos(angle), np.sin(angle), v), axis=1)
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    for i, a in enumerate(angle):
+        r = np.eye(3) + np.sin(a) * kx + (1 - np.cos(a)) * kx @ kx
+        np.testing.assert_allclose(got[i], r @ np.array([x[i] for x in v]), atol=1e-15)
