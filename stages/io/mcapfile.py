@@ -19,7 +19,8 @@ from stages.io.base import ChannelInfo, Recording, Salvage, normalise_type
 from stages.io.records import RawMessage
 
 MAGIC = b"\x89MCAP0\r\n"
-MAX_CHUNK_BYTES = 1 << 30  # refuse chunks that claim more (decompression bomb guard)
+MAX_CHUNK_BYTES = 1 << 30  # refuse chunks or records that claim more (bomb guard)
+MAX_SUMMARY_BYTES = 64 << 20  # a larger "summary" means a corrupt footer: stream instead
 
 _HDR = struct.Struct("<BQ")  # opcode, record length
 _MSG = struct.Struct("<HIQQ")  # channel_id, sequence, log_time (ns), publish_time (ns)
@@ -148,7 +149,7 @@ class McapRecording(Recording):
         footer_pos = self.size - _FOOTER_LEN
         if start == 0:
             return True
-        if not 8 <= start <= footer_pos:
+        if not 8 <= start <= footer_pos or footer_pos - start > MAX_SUMMARY_BYTES:
             return False
         f.seek(start)
         summary = f.read(footer_pos - start)
@@ -332,6 +333,11 @@ class McapRecording(Recording):
                     f.seek(length, 1)
                     pos += 9 + length
                     continue
+                if length > MAX_CHUNK_BYTES:
+                    s.truncated = True
+                    s.bytes_unread += size - pos
+                    s.reason = f"record at byte {pos} claims {length} bytes: refused; stopped"
+                    return
                 body = f.read(length)
                 where, pos = pos, pos + 9 + length
                 try:
