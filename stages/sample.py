@@ -123,13 +123,13 @@ def run(args: argparse.Namespace) -> int:
     raw_roles = load_yaml(args.params).get("roles")
     roles = from_dict(Roles, raw_roles, f"{args.params}:roles") if raw_roles else Roles()
     if args.small:
-        s = p.small
+        small = p.small
         p = replace(
             p,
-            participants=s.participants,
-            trials=s.trials,
-            poses=s.poses,
-            repetitions=s.repetitions,
+            participants=small.participants,
+            trials=small.trials,
+            poses=small.poses,
+            repetitions=small.repetitions,
         )
     overrides = {k: getattr(args, k) for k in ("participants", "trials", "seed", "workers")}
     p = replace(p, **{k: v for k, v in overrides.items() if v is not None})

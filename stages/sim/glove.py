@@ -10,6 +10,8 @@ finger. Angles follow SHADOW_JOINTS (report Table 2 order) and stay inside Table
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 
 from stages.kinematics.rokoko import SHADOW_JOINTS, SHADOW_RANGES_DEG
@@ -22,7 +24,7 @@ HIGH = np.array([SHADOW_RANGES_DEG[n][1] for n in SHADOW_JOINTS], dtype=np.float
 FINGERS = ("FF", "MF", "RF", "LF")
 
 
-def _vec(values: dict[str, float]) -> np.ndarray:
+def _vec(values: Mapping[str, float]) -> np.ndarray:
     out = np.zeros(len(SHADOW_JOINTS))
     for k, v in values.items():
         out[_IDX[k]] = v

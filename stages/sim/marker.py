@@ -30,7 +30,7 @@ def glove_texture(marker_id: int, size_m: float, ppm: float) -> np.ndarray:
     def px(x: float, y: float) -> tuple[int, int]:
         return round((x - x0) * ppm * 16), round((y1 - y) * ppm * 16)
 
-    mask = np.zeros((h, w), dtype=np.uint8)
+    mask: np.ndarray = np.zeros((h, w), dtype=np.uint8)
     r = int(0.012 * ppm)
     palm = (px(-0.046, 0.052), px(0.046, -0.060))
     cv2.rectangle(mask, palm[0], palm[1], 255, -1, cv2.LINE_8, 4)

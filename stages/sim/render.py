@@ -45,7 +45,7 @@ def line_kernel(dx_px: float, dy_px: float) -> np.ndarray | None:
         return None
     n = math.ceil(length) | 1
     size = n + 2
-    k = np.zeros((size * 4, size * 4), dtype=np.float32)
+    k: np.ndarray = np.zeros((size * 4, size * 4), dtype=np.float32)
     c = (size * 4 - 1) / 2.0
     ux, uy = dx_px / length * 2.0, dy_px / length * 2.0
     p0 = (round((c - ux * length) * 16), round((c - uy * length) * 16))

@@ -82,10 +82,14 @@ def tf_static(stamp: int) -> TFMessage:
                 stamp=stamp,
                 parent=layout.BASE_FRAME,
                 child=cam.frame_id,
-                translation=tuple(float(v) for v in cam.position),  # type: ignore[arg-type]
-                rotation=tuple(float(v) for v in q),
+                translation=(
+                    float(cam.position[0]),
+                    float(cam.position[1]),
+                    float(cam.position[2]),
+                ),
+                rotation=(float(q[0]), float(q[1]), float(q[2]), float(q[3])),
             )
-        )  # type: ignore[arg-type]
+        )
     return TFMessage(stamp=stamp, log_time=stamp, transforms=tuple(tfs))
 
 

@@ -62,9 +62,7 @@ def test_face_is_textured_with_the_photo_at_the_landmarks() -> None:
     # colours at projected landmarks match the photo at the same landmarks (texture mapping)
     pick = [1, 4, 33, 61, 133, 152, 199, 263, 291, 362]  # nose, eye corners, mouth, chin
     got = np.array([img[round(v), round(u)] for u, v in uv[pick]], dtype=float)
-    want = np.array(
-        [m.texture[round(y), round(x)] for x, y in m.tex_xy[pick]], dtype=float
-    )
+    want = np.array([m.texture[round(y), round(x)] for x, y in m.tex_xy[pick]], dtype=float)
     assert np.median(np.abs(got - want)) < 25
     assert img[5, 5].tolist() != got[0].tolist()
 
