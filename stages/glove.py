@@ -108,7 +108,8 @@ def resample_segment(
     unwrapped = np.unwrap(deg, period=360.0, axis=0)
     x = np.stack([np.interp(rel_g, rel_t, unwrapped[:, j]) for j in range(deg.shape[1])], 1)
     factor = step_out // step_in
-    y = resample_poly(x, 1, factor, axis=0, padtype="line") if factor > 1 else x
+    filtered = factor > 1 and len(x) > 1  # one sample: nothing to filter, a line fit undefined
+    y = resample_poly(x, 1, factor, axis=0, padtype="line") if filtered else x
     return first + np.arange(len(y), dtype=np.int64) * step_out, np.asarray(y)
 
 

@@ -130,6 +130,18 @@ def test_drops_books_and_segments() -> None:
     assert not gap.any()  # nothing interpolated across the gap
 
 
+@pytest.mark.parametrize("n", [1, 2, 11])
+def test_short_segments_on_the_grid_are_finite(n: int) -> None:
+    t_ns = 17 * NS + np.arange(n, dtype=np.int64) * 10_000_000
+    angles = np.full((n, 24), 12.5)
+    angles[:, SHADOW_JOINTS.index("LF5")] = 0.0  # always 0, as in the report
+    frames = rokoko.encode_frames(angles, timestamps_s=np.zeros(n))
+    df, drops = glove_table(t_ns, frames, GloveParams())
+    assert not drops and df.height == 1 + (n - 1) // 10
+    expected = np.broadcast_to(angles[0], (df.height, 24))
+    np.testing.assert_allclose(df.select(DEG).to_numpy(), expected, atol=1e-9)
+
+
 def test_real_tpose_frames_give_neutral_rows() -> None:
     doc = json.loads(TPOSE_FILE.read_text())
     doc["scene"]["actors"][0]["meta"].update(hasGloves=True, hasRightGlove=True)
