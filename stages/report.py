@@ -73,7 +73,9 @@ svg.s3d .axis { stroke: #777; } svg.s3d .axl { font-size: 11px; fill: #333; }
 svg.s3d line.e { stroke: #999; stroke-width: 0.8; }
 @media print {
   body { max-width: none; font-size: 11pt; } nav { display: none; }
-  h2 { break-before: auto; break-after: avoid; } figure.fig, table { break-inside: avoid; }
+  h2, h3 { break-after: avoid; page-break-after: avoid; }
+  figure.fig, table, tr { break-inside: avoid; page-break-inside: avoid; }
+  .grid { display: block; } svg .hint { display: none; }
   svg.s3d { cursor: auto; } a { color: inherit; text-decoration: none; }
 }
 """

@@ -120,7 +120,22 @@ def reach_table_section(inputs: Inputs, columns: dict[str, str], fraction: float
             rows.append(row)
         out.append(f"<h3>{esc(desc)} ({esc(proto)})</h3>")
         out.append(table(head, rows, cls="num t51"))
+        out.append(_participant_table(inputs, models, proto, fraction))
     return "".join(out)
+
+
+def _participant_table(inputs: Inputs, models: list[str], proto: str, fraction: float) -> str:
+    """Mean test error per participant (under lpo: each one unseen in training)."""
+    per = {n: reach_stat(inputs.metrics[n], proto, fraction, "test", "per_participant_mean_cm")
+           for n in models}
+    people = sorted({p for d in per.values() if isinstance(d, dict) for p in d})
+    if not people:
+        return ""
+    rows = [[p, *[dig(per[n], p) if isinstance(per[n], dict) else None for n in models]]
+            for p in people]
+    return ("<p>Mean test error (cm) per participant"
+            + (", each held out of its own fold's training" if proto == "lpo" else "") + ":</p>"
+            + table(["participant", *[label(inputs, n) for n in models]], rows, cls="num"))
 
 
 def _with_ci(v: Any, ci: Any) -> str:

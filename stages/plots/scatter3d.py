@@ -135,7 +135,7 @@ def scatter3d(
     out.append(
         f'<text x="8" y="{size - 24}" class="lg" fill="{PALETTE[0]}">● actual (label)</text>'
         f'<text x="8" y="{size - 8}" class="lg" fill="{PALETTE[1]}">● predicted</text>'
-        f'<text x="{size - 8}" y="{size - 8}" class="tk" text-anchor="end">drag or arrow keys '
+        f'<text x="{size - 8}" y="{size - 8}" class="tk hint" text-anchor="end">drag or arrow keys '
         "to rotate</text></svg>"
     )
     data = {"a": na, "p": np_, "axes": axes, "azim": azim, "elev": elev, "c": c, "r": r}
