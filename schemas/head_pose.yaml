@@ -6,9 +6,12 @@ description: >
   y down, z forward), relative to the frontal pose in which the face looks straight into the
   camera. Signs, as the camera sees the person: pitch > 0 turns the face down (chin toward the
   chest), yaw > 0 turns the face toward the image's left (the person's own right), roll > 0
-  tilts the head clockwise in the image. roll/pitch/yaw are the turn away from the participant's
-  neutral pose (R @ R_neutral^T, R_neutral from the median angles of a calibration window,
-  params head_pose.neutral), so looking straight at the camera reads zero; *_raw are before that.
+  tilts the head clockwise in the image. *_raw are these angles as measured (zero = facing the
+  camera squarely). roll/pitch/yaw are the turn away from the participant's neutral pose:
+  angles of R @ R_neutral^T, R_neutral from the median raw angles of the calibration window
+  (head_pose.neutral: the frames before the first /trial start, or the first
+  head_pose.neutral_window_s seconds); a participant whose neutral pose looks straight at the
+  camera reads zero in both. The metrics JSON gives the neutral angles used.
 columns:
   - {name: time_ns, dtype: Int64, unit: ns, description: "frame time (header stamp or log time, per roles.time_source)"}
   - {name: face_found, dtype: Boolean, unit: "", description: "landmarks found and the pose solved"}

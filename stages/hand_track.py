@@ -56,7 +56,7 @@ def _process_chunk(chunk: list[stream.Frame]) -> list[tuple[Any, ...]]:
     p = _WORKER["p"]
     out: list[tuple[Any, ...]] = []
     for t, i, rec in chunk:
-        img, reason = frames.decode(rec)
+        img, reason = frames.decode(rec, gray=True)  # the detector works on grey
         if img is None:
             out.append(("drop", reason))
             continue

@@ -13,7 +13,7 @@ import numpy as np
 import polars as pl
 
 from stages.core import geometry
-from stages.core.errors import MissingRoleError, RecordingError
+from stages.core.errors import MissingRoleError, ParamsError, RecordingError
 from stages.core.parallel import resolve_workers
 from stages.core.params import load_section
 from stages.core.schema import write_json, write_table
@@ -28,18 +28,19 @@ class HeadPoseParams:
     """params.yaml `head_pose`."""
 
     workers: int = 0  # worker processes; 0: every core
-    chunk_frames: int = (
-        32  # frames per task; tracking restarts per chunk, so workers never change output
-    )
+    chunk_frames: int = 64  # frames per task; tracking restarts per chunk (workers-independent)
     track_score: float = 0.5  # face score (0..1) below which tracking is lost and the detector runs
     detect_score: float = 0.6  # BlazeFace score threshold
     jump_deg: float = 15.0  # a frame this far (any angle) from its neighbours' median is a jump
     jump_window: int = 2  # neighbours on each side for the jump test
-    neutral: str = "first_seconds"  # first_seconds | before_first_trial | none
-    neutral_window_s: float = 2.0  # length of the first_seconds calibration window
+    neutral: str = (
+        "before_first_trial"  # before_first_trial (else first_seconds) | first_seconds | none
+    )
+    neutral_window_s: float = 2.0  # first_seconds window length (also the fallback), seconds
     intrinsics: tuple[float, ...] | None = None  # [fx, fy, cx, cy] px, used only without CameraInfo
 
 
+NEUTRAL_METHODS = ("before_first_trial", "first_seconds", "none")
 _F, _B = pl.Float64, pl.Boolean
 # one worker result row: (time ns, arrival index, found, angles deg, error px, score, ..., metres)
 _ROW = {
@@ -150,13 +151,12 @@ def head_pose_table(
     found = df["face_found"].to_numpy().astype(bool)
     jump = jump_flags(angles, found, p.jump_deg, p.jump_window)
     t = df["time_ns"].to_numpy()
-    if p.neutral == "first_seconds" and t.size:
-        window = t < t[0] + round(p.neutral_window_s * 1e9)
-    elif p.neutral == "before_first_trial" and first_trial_ns is not None:
-        window = t < first_trial_ns
-    else:
-        window = np.zeros(t.size, dtype=bool)
-    usable = window & found & ~jump
+    good = found & ~jump
+    method, usable = "none", np.zeros(t.size, dtype=bool)
+    if p.neutral == "before_first_trial" and first_trial_ns is not None:
+        method, usable = p.neutral, good & (t < first_trial_ns)
+    if p.neutral != "none" and not usable.any() and t.size:  # no trial events: first seconds
+        method, usable = "first_seconds", good & (t < t[0] + round(p.neutral_window_s * 1e9))
     r_n = neutral_rotation(angles, usable)
     rel = angles if r_n is None else relative_angles(angles, r_n)
     n_angles = geometry.head_angles(r_n) if r_n is not None else (0.0, 0.0, 0.0)
@@ -167,7 +167,7 @@ def head_pose_table(
         pl.Series("jump", jump),
     )
     summary = {
-        "method": p.neutral if r_n is not None else "none",
+        "method": method if r_n is not None else "none",
         "frames": int(usable.sum()),
         "roll_deg": n_angles[0],
         "pitch_deg": n_angles[1],
@@ -211,6 +211,8 @@ def _camera(
 
 def head_pose(path: Path, p: HeadPoseParams, roles: Roles) -> tuple[pl.DataFrame, dict[str, Any]]:
     """Run the stage on one recording; return (table, metrics)."""
+    if p.neutral not in NEUTRAL_METHODS:
+        raise ParamsError(f"head_pose.neutral must be one of {', '.join(NEUTRAL_METHODS)}")
     counts: Counter[str] = Counter()
     with open_recording(path) as rec:
         topics = [c.topic for c in rec.channels()]

@@ -10,8 +10,8 @@ import polars as pl
 import pytest
 
 from stages import head_pose as hp
-from stages.core.errors import MissingRoleError
-from stages.io.records import CameraInfo, CompressedImage, Image
+from stages.core.errors import MissingRoleError, ParamsError
+from stages.io.records import CameraInfo, CompressedImage, Image, Text
 from stages.io.roles import Roles
 from stages.io.writer import RecordingWriter
 from stages.sim import render
@@ -43,12 +43,15 @@ def _info(k: np.ndarray, t: int) -> CameraInfo:
     )
 
 
-def _write(path: Path, *, with_info: bool = True) -> Path:
+def _write(path: Path, *, with_info: bool = True, trial_at: int | None = None) -> Path:
     rng = np.random.default_rng(3)
     k = render.camera_matrix()
     with RecordingWriter(path) as w:
         if with_info:
             w.write("/camera_a/camera_info", _info(k, T0))
+        if trial_at is not None:
+            ev = json.dumps({"trial": 1, "event": "start"})
+            w.write("/trial", Text(trial_at, trial_at, ev), log_time=trial_at)
         t = T0
         for roll, pitch, yaw in POSES:
             img = render.face_image(roll, pitch, yaw, distance_m=0.7, k=k, rng=rng)
@@ -91,7 +94,7 @@ def test_rows_drops_and_neutral(recording: Path) -> None:
     rel = df.select("roll", "pitch", "yaw").to_numpy()[: len(POSES)]
     assert np.all(np.abs(rel[:4]) < 1.5)
     assert abs(rel[5, 2] - 20.0) < 3.0 and abs(rel[5, 1] - 5.0) < 3.0
-    assert m["neutral"]["frames"] == 4
+    assert m["neutral"]["frames"] == 4 and m["neutral"]["method"] == "first_seconds"
     assert abs(m["neutral"]["yaw_deg"] - (-1.0)) < 2.0
     assert df["reproj_err_px"].drop_nulls().max() < 5.0
 
@@ -177,3 +180,12 @@ def test_real_webcam_face_in_a_bag() -> None:
         assert m["dropped"] == {} and df["face_found"].to_list() == [True]
         assert df["reproj_err_px"][0] < 5.0
         assert abs(df["yaw_raw"][0]) < 30.0 and abs(df["pitch_raw"][0]) < 30.0
+
+
+def test_neutral_before_first_trial(tmp_path: Path) -> None:
+    rec = _write(tmp_path / "trial.mcap", trial_at=T0 + 2 * FPS_NS + FPS_NS // 2)
+    df, m = hp.head_pose(rec, _params(neutral_window_s=10.0), Roles())
+    assert m["neutral"]["method"] == "before_first_trial" and m["neutral"]["frames"] == 3
+    assert np.all(np.abs(df.select("roll", "pitch", "yaw").to_numpy()[:3]) < 1.5)
+    with pytest.raises(ParamsError, match="neutral"):
+        hp.head_pose(rec, _params(neutral="mean"), Roles())

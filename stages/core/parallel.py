@@ -23,10 +23,14 @@ def resolve_workers(workers: int | None) -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _context() -> multiprocessing.context.BaseContext:
-    # fork after OpenCV/torch threads have started can deadlock; forkserver starts clean children.
-    methods = multiprocessing.get_all_start_methods()
-    return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+def _context(preload: list[str]) -> multiprocessing.context.BaseContext:
+    # fork after OpenCV/polars threads have started can deadlock; forkserver forks clean children
+    # from a server that imported `preload` once, so later pools start in milliseconds.
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return multiprocessing.get_context("spawn")
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(preload)  # takes effect only before the server's first start
+    return ctx
 
 
 def parallel_map(
@@ -55,8 +59,9 @@ def parallel_map(
         return
     limit = max(n, max_pending if max_pending is not None else 2 * n)
     pending: deque[Future[R]] = deque()
+    preload = sorted({f.__module__ for f in (fn, initializer) if f is not None} - {"__main__"})
     with ProcessPoolExecutor(
-        max_workers=n, mp_context=_context(), initializer=initializer, initargs=initargs
+        max_workers=n, mp_context=_context(preload), initializer=initializer, initargs=initargs
     ) as pool:
         try:
             for item in items:

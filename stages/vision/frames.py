@@ -24,12 +24,12 @@ _CHANNELS = {
 }
 
 
-def decode_compressed(data: bytes) -> tuple[np.ndarray | None, str | None]:
-    """Return (BGR uint8 (H, W, 3), None) for JPEG/PNG bytes, or (None, reason)."""
+def decode_compressed(data: bytes, *, gray: bool = False) -> tuple[np.ndarray | None, str | None]:
+    """Return (BGR (H, W, 3) or grey (H, W) uint8, None) for JPEG/PNG bytes, or (None, reason)."""
     buf = np.frombuffer(data, dtype=np.uint8)
     if buf.size == 0:
         return None, CORRUPT_COMPRESSED
-    img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+    img = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE if gray else cv2.IMREAD_COLOR)
     if img is None or img.size == 0:
         return None, CORRUPT_COMPRESSED
     return img, None
@@ -57,8 +57,13 @@ def decode_raw(img: Image) -> tuple[np.ndarray | None, str | None]:
     return np.ascontiguousarray(arr), None
 
 
-def decode(record: CompressedImage | Image) -> tuple[np.ndarray | None, str | None]:
-    """Return (BGR uint8 image, None) or (None, drop reason) for either image record type."""
+def decode(
+    record: CompressedImage | Image, *, gray: bool = False
+) -> tuple[np.ndarray | None, str | None]:
+    """Return (BGR or grey uint8 image, None) or (None, drop reason) for either record type."""
     if isinstance(record, CompressedImage):
-        return decode_compressed(record.data)
-    return decode_raw(record)
+        return decode_compressed(record.data, gray=gray)
+    img, reason = decode_raw(record)
+    if img is None or not gray:
+        return img, reason
+    return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), None

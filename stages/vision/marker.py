@@ -48,6 +48,12 @@ def detect(detector: cv2.aruco.ArucoDetector, image: np.ndarray) -> dict[int, np
     return out
 
 
+_EDGE_T = np.linspace(0.15, 0.85, 24)  # where along each side edge points are taken
+_EDGE_U = np.linspace(-1.0, 1.0, 25)  # samples across the edge, in units of the half-window
+_PREV = np.array([3, 0, 1, 2])  # corner j is where side j-1 meets side j
+_NEXT = np.array([1, 2, 3, 0])
+
+
 def refine_by_edges(
     gray: np.ndarray, corners: np.ndarray, *, passes: int = 2, max_half_px: float = 4.0
 ) -> np.ndarray:
@@ -56,57 +62,57 @@ def refine_by_edges(
     cornerSubPix on a blurred L-shaped corner is pulled into the square (about 0.3 px with
     0.6 px defocus), which biases depth by ~1 % at 1 m. An edge's gradient centroid is unbiased
     under any symmetric blur (defocus, motion), so sub-pixel edge points sampled across the middle
-    70 % of each side, fitted with lines, give corners without that bias.
+    70 % of each side, fitted with lines, give corners without that bias. Falls back to the
+    given corners when the marker is tiny or the lines disagree with them by over 3 px.
     """
-    img = gray.astype(np.float32)
-    c = np.asarray(corners, dtype=np.float64).reshape(4, 2).copy()
+    c0 = np.asarray(corners, dtype=np.float64).reshape(4, 2)
+    h, w = gray.shape[:2]
+    pad = int(max_half_px) + 3
+    lo = (np.floor(c0.min(axis=0)).astype(int) - pad).clip(0)
+    hi = np.ceil(c0.max(axis=0)).astype(int) + pad
+    sub = gray[lo[1] : min(hi[1], h), lo[0] : min(hi[0], w)].astype(np.float32)
+    c = c0 - lo
     for _ in range(passes):
-        centre = c.mean(axis=0)
-        lines = []
-        for j in range(4):
-            p0, p1 = c[j], c[(j + 1) % 4]
-            length = float(np.linalg.norm(p1 - p0))
-            if length < 8.0:
-                return c
-            u = (p1 - p0) / length
-            n = np.array([u[1], -u[0]])
-            if np.dot(n, (p0 + p1) / 2.0 - centre) < 0:
-                n = -n  # outward normal: black inside, light outside
-            half = float(np.clip(length / 12.0, 1.5, max_half_px))  # half a bit cell, at most
-            ts = np.linspace(0.15, 0.85, int(np.clip(length, 8, 64)))
-            offs = np.arange(-half, half + 1e-9, 0.25)
-            pts = p0 + ts[:, None] * (p1 - p0)  # (N, 2)
-            grid = pts[:, None, :] + offs[None, :, None] * n  # (N, M, 2)
-            prof = cv2.remap(
-                img,
-                grid[..., 0].astype(np.float32),
-                grid[..., 1].astype(np.float32),
-                cv2.INTER_LINEAR,
-                borderMode=cv2.BORDER_REPLICATE,
-            )
-            g = np.clip(np.diff(prof.astype(np.float64), axis=1), 0.0, None)  # rising outward
-            mids = (offs[:-1] + offs[1:]) / 2.0
-            w = g.sum(axis=1)
-            ok = w > 1e-6
-            if ok.sum() < 4:
-                return c
-            s = (g[ok] * mids).sum(axis=1) / w[ok]
-            edge = pts[ok] + s[:, None] * n
-            mean = edge.mean(axis=0)
-            _, _, vt = np.linalg.svd(edge - mean)
-            lines.append((mean, vt[0]))
-        new = np.empty_like(c)
-        for j in range(4):
-            (a, da), (b, db) = lines[(j - 1) % 4], lines[j]
-            m = np.column_stack([da, -db])
-            if abs(np.linalg.det(m)) < 1e-9:
-                return c
-            k = np.linalg.solve(m, b - a)
-            new[j] = a + k[0] * da
-        if np.max(np.abs(new - c)) > 3.0:
-            return c  # lines disagree with the detection: keep cornerSubPix's corners
+        side = c[_NEXT] - c  # side j runs from corner j to corner j+1
+        length = np.sqrt((side**2).sum(axis=1))
+        if length.min() < 8.0:
+            break
+        n = np.column_stack([side[:, 1], -side[:, 0]]) / length[:, None]
+        if np.sum(n[0] * (c[0] + c[1] - 2.0 * c.mean(axis=0))) < 0:
+            n = -n  # outward (corner order is consistent, so one test fixes all four)
+        half = np.minimum(np.maximum(length / 12.0, 1.5), max_half_px)  # <= half a bit cell
+        pts = c[:, None, :] + _EDGE_T[None, :, None] * side[:, None, :]  # (4, S, 2)
+        offs = _EDGE_U[None, :] * half[:, None]  # (4, O)
+        grid = pts[:, :, None, :] + offs[:, None, :, None] * n[:, None, None, :]  # (4, S, O, 2)
+        grid = grid.reshape(-1, _EDGE_U.size, 2).astype(np.float32)
+        prof = cv2.remap(
+            sub, grid[..., 0], grid[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+        ).reshape(4, _EDGE_T.size, -1)
+        g = np.maximum(prof[..., 1:] - prof[..., :-1], 0.0)  # intensity rising outward
+        mids = (offs[:, :-1] + offs[:, 1:]) * 0.5  # (4, O-1)
+        wsum = g.sum(axis=2)  # (4, S)
+        if (wsum > 1e-6).sum(axis=1).min() < 4:
+            break
+        shift = (g * mids[:, None, :]).sum(axis=2) / np.maximum(wsum, 1e-6)
+        edge = pts + shift[..., None] * n[:, None, :]  # (4, S, 2) sub-pixel edge points
+        wt = (wsum > 1e-6)[..., None]
+        mean = (edge * wt).sum(axis=1) / wt.sum(axis=1)
+        d = (edge - mean[:, None, :]) * wt
+        sxx, syy = (d[..., 0] ** 2).sum(axis=1), (d[..., 1] ** 2).sum(axis=1)
+        sxy = (d[..., 0] * d[..., 1]).sum(axis=1)
+        ang = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # total-least-squares direction per side
+        dx, dy = np.cos(ang), np.sin(ang)
+        # corner j: mean[p] + k dir[p] = mean[j] + l dir[j], p = j - 1 (Cramer's rule for k)
+        det = dx[_PREV] * -dy + dx * dy[_PREV]
+        if np.abs(det).min() < 1e-9:
+            break
+        r = mean - mean[_PREV]
+        k = (-dy * r[:, 0] + dx * r[:, 1]) / det
+        new = mean[_PREV] + k[:, None] * np.column_stack([dx[_PREV], dy[_PREV]])
+        if np.abs(new - c).max() > 3.0:
+            break  # the lines disagree with the detection: keep what we have
         c = new
-    return c
+    return c + lo
 
 
 def object_points(size_m: float) -> np.ndarray:
