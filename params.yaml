@@ -18,13 +18,13 @@ ingest:
 
 head_pose:                   # stages/head_pose.py (HeadPoseParams)
   workers: 0                 # worker processes; 0: every core
-  chunk_frames: 32           # frames per task; tracking restarts per chunk (output independent of workers)
+  chunk_frames: 64           # frames per task; tracking restarts per chunk (output independent of workers)
   track_score: 0.5           # FaceMesh face score below which tracking is lost and the detector runs
   detect_score: 0.6          # BlazeFace detection score threshold
   jump_deg: 15.0             # temporal-consistency flag threshold, degrees from the neighbours' median
   jump_window: 2             # neighbours on each side for the jump test
-  neutral: first_seconds     # first_seconds | before_first_trial | none
-  neutral_window_s: 2.0      # calibration window length for first_seconds
+  neutral: before_first_trial  # neutral pose = median before the first /trial start (else first_seconds) | first_seconds | none
+  neutral_window_s: 2.0      # first_seconds window length (also the fallback), seconds
   intrinsics: null           # [fx, fy, cx, cy] px, used only when the recording has no CameraInfo
 
 reach_dataset:               # stages/reach_dataset.py (ReachParams); times s, speeds m/s, positions m
