@@ -110,6 +110,7 @@ def plan_reach_session(
             while (
                 np.linalg.norm(label - target) < 0.04
                 or np.linalg.norm(label - p.shoulder) > p.reach_limit_m
+                or not robot.robot_can_reach(label)
             ):
                 label = target + rng.normal(0.0, 0.05, 3)
             rm_onset = onset + 0.25 * dur

@@ -18,6 +18,15 @@ JOINT_PERMUTATION = (2, 0, 5, 3, 1, 4)
 JOINT_ORDER = tuple(ur5.JOINT_NAMES[i] for i in JOINT_PERMUTATION)
 
 
+ROBOT_SHOULDER = np.array([0.0, 0.0, 0.089159])  # UR5 shoulder_lift axis height, base_link
+ROBOT_REACH_M = 0.80  # keep targets inside the UR5's 0.85 m reach, away from singularities
+
+
+def robot_can_reach(p: np.ndarray) -> bool:
+    """Return whether tool0 can comfortably reach p (base_link, m)."""
+    return bool(np.linalg.norm(np.asarray(p) - ROBOT_SHOULDER) < ROBOT_REACH_M)
+
+
 def draw_target(
     rng: np.random.Generator, previous: np.ndarray | None, who: Participant
 ) -> np.ndarray:
@@ -28,7 +37,7 @@ def draw_target(
             continue
         if np.linalg.norm(p - who.shoulder) > who.reach_limit_m - 0.03:
             continue
-        if np.linalg.norm(p - who.shoulder) < 0.25:
+        if np.linalg.norm(p - who.shoulder) < 0.25 or not robot_can_reach(p):
             continue
         return p
     raise RuntimeError("no reachable tool0 target found in 1000 draws")  # layout bug, not input
