@@ -298,3 +298,33 @@ def test_reads_what_evaluate_writes(tmp_path: Path) -> None:
         assert re.search(rf'<td class="n">{v}( <span class="ci">\[[0-9.]+, [0-9.]+\]</span>)?'
                          r"</td>", t51), v
     assert page.count('class="p"') == 4  # the four seed test end-points at fraction 1.0
+
+
+def test_reads_what_motion_evaluation_writes(tmp_path: Path) -> None:
+    """Forecast metrics from evaluate's setting_metrics fill the heatmap and the ratio table."""
+    import numpy as np
+
+    from stages.core.schema import write_json
+    from stages.models.baselines import ConstantVelocity
+    from stages.models.motion import Setting
+    from stages.models.motion_eval import setting_metrics
+
+    t = np.arange(30)[:, None] / 10.0
+    seq = np.sin(t * np.linspace(0.5, 2.0, 24)[None, :]) / 4  # (30, 24) normalized
+    settings = {}
+    for k in (1, 2):
+        st = Setting("seed", f"poses1-{k}" if k > 1 else "poses1", [], [], ["s/1/1"])
+        entry, _, _ = setting_metrics(ConstantVelocity(), st, [seq * k], horizon=5,
+                                      first_origin=9, mean=np.zeros(24),
+                                      std=np.full(24, 360.0), fingertips=None)
+        settings[st.name] = entry
+    write_json({"model": "constant_velocity", "baseline": True, "problem": "forecast",
+                "protocols": {"seed": {"settings": settings}}},
+               tmp_path / "reports/metrics/constant_velocity.json")
+    (tmp_path / "params.yaml").write_text("{}\n")
+    page = build(tmp_path)
+    fig = page.split('data-figure="mae-seed-constant_velocity"')[1].split("</figure>")[0]
+    assert fig.count('<g class="cell">') == 10 and ">n/a<" not in fig  # 2 settings x 5 horizons
+    mae500 = settings["poses1-2"]["mae_deg"]["500"]
+    assert f"horizon (ms) 500: {num(mae500, 1)} deg" in fig
+    assert "MAE divided by the zero-velocity baseline" in page
