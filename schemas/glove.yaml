@@ -8,7 +8,7 @@ description: >
   series into segments, each resampled on its own; no row is interpolated across a gap.
   <J>_deg are degrees (unwrapped, so they may leave (-180, 180]); <J> are <J>_deg / glove.scale_deg
   (360: the report's normalization). Z-scoring needs training-split statistics and is done later
-  by motion_dataset on the _deg columns (stages/glove.py: fit_zscore, zscore).
+  by motion_dataset on the _deg columns (params motion_dataset.normalization).
 columns:
   - {name: time_ns, dtype: Int64, unit: ns, description: "grid time (a multiple of the output period)"}
   - {name: segment, dtype: Int32, unit: "", description: "contiguous stretch without gaps, numbered from 0 in time order"}

@@ -7,7 +7,7 @@ the input-rate grid, low-pass filtered and decimated by scipy's resample_poly (z
 FIR, cutoff at the output Nyquist rate) onto the output grid, whose times are multiples of the
 output period in integer ns. The table holds both the degrees and degrees / scale_deg (the
 report's normalization). Z-scoring needs statistics of the training split, so it belongs to the
-dataset stage: fit_zscore and zscore here are the pure functions it calls on the _deg columns.
+dataset stage (motion_dataset.normalization), which works from the _deg columns.
 """
 
 from __future__ import annotations
@@ -154,18 +154,6 @@ def glove_table(
     df = pl.DataFrame(cols, schema={**{c: pl.Float64 for c in cols}, "time_ns": pl.Int64,
                                     "segment": pl.Int32})  # fmt: skip
     return df, {k: v for k, v in sorted(drops.items()) if v}
-
-
-def fit_zscore(deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Return per-joint (mean, std) of (N, 24) training-split degrees; std 0 becomes 1."""
-    d = np.asarray(deg, dtype=np.float64)
-    mean, std = d.mean(axis=0), d.std(axis=0)
-    return mean, np.where(std > 0, std, 1.0)
-
-
-def zscore(deg: np.ndarray, mean: np.ndarray, std: np.ndarray) -> np.ndarray:
-    """Return (deg - mean) / std, with statistics from fit_zscore on the training split."""
-    return (np.asarray(deg, dtype=np.float64) - mean) / std
 
 
 def read_glove(path: Path, roles: Roles) -> tuple[np.ndarray, list[str], Counter[str]]:

@@ -11,7 +11,7 @@ import pytest
 
 from stages import cli
 from stages.core.errors import ParamsError
-from stages.glove import GloveParams, fit_zscore, glove_table, parse_frames, read_glove, zscore
+from stages.glove import GloveParams, glove_table, parse_frames, read_glove
 from stages.io.records import Text
 from stages.io.writer import RecordingWriter
 from stages.kinematics import rokoko
@@ -158,15 +158,6 @@ def test_deterministic_and_params_checked() -> None:
     assert a.equals(b)
     with pytest.raises(ParamsError):
         glove_table(t_ns, frames, GloveParams(output_rate_hz=30.0))
-
-
-def test_zscore_uses_given_statistics() -> None:
-    train = np.random.default_rng(0).normal(10, 2, (500, 24))
-    train[:, 16] = 0.0  # LF5 constant
-    mean, std = fit_zscore(train)
-    z = zscore(train, mean, std)
-    np.testing.assert_allclose(z.mean(0), 0, atol=1e-12)
-    assert std[16] == 1.0 and np.allclose(z[:, :16].std(0), 1)
 
 
 def test_command_on_a_recording(tmp_path: Path) -> None:
