@@ -50,6 +50,7 @@ class ReachParams:
     """params.yaml `reach_dataset`: see the comments there for units."""
 
     n_points: int = 20
+    hand_max_reproj_px: float | None = None
     fractions: tuple[float, ...] = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
     session_regex: str = ""
     participant_separator: str = "-"
@@ -118,9 +119,14 @@ class Reach(NamedTuple):
     end_ns: int
 
 
-def valid_hand(hand: pl.DataFrame) -> pl.DataFrame:
-    """Return the detected, non-outlier hand samples sorted by time, one per stamp."""
-    ok = pl.col("detected") & ~pl.col("outlier")
+def valid_hand(hand: pl.DataFrame, max_reproj_px: float | None = None) -> pl.DataFrame:
+    """Return the detected, non-rejected hand samples sorted by time, one per stamp.
+
+    With `max_reproj_px`, detections whose reprojection error exceeds it (pixels) are left out.
+    """
+    ok = pl.col("detected") & ~pl.col("rejected")
+    if max_reproj_px is not None:
+        ok = ok & (pl.col("reproj_err_px") <= max_reproj_px)
     cols = ["time_ns", "x", "y", "z"]
     h = hand.filter(ok & pl.all_horizontal(pl.col(c).is_not_null() for c in cols))
     return h.select(cols).sort("time_ns").unique("time_ns", keep="first", maintain_order=True)
@@ -139,10 +145,14 @@ def _xyz(df: pl.DataFrame) -> np.ndarray:
 
 
 def _toward_robot(move: Movement, hand: pl.DataFrame, ee: pl.DataFrame, tol_ns: int) -> bool:
-    """Return whether a movement ends nearer tool0 (at its end) than it started."""
+    """Return whether a movement ends nearer tool0 than it started, tool0 taken at its onset.
+
+    tool0 at onset, not at the end: the robot leaves for its next target while the hand
+    returns, so at the end of a return tool0 may be anywhere.
+    """
     probe = pl.DataFrame({"time_ns": [move.onset_ns, move.end_ns]}, schema={"time_ns": pl.Int64})
     h = asof_join(probe, hand, tolerance_ns=10**12)
-    e = asof_join(probe.tail(1), ee.select("time_ns", "x", "y", "z"), tolerance_ns=tol_ns)
+    e = asof_join(probe.head(1), ee.select("time_ns", "x", "y", "z"), tolerance_ns=tol_ns)
     if h["x"].null_count() or e["x"].null_count():
         return True  # cannot tell: keep it, the label check decides
     p = _xyz(h)
@@ -159,9 +169,12 @@ def cut_reaches(
     xyz = _xyz(hand)
     grid, speed = hand_speed(t, xyz, cut)
     raw = find_movements(grid, speed, cut)
-    moves = refine_all(t, xyz, raw, p.refinement()) if p.refine == "minimum_jerk" else raw
     tol = round(p.label_tolerance_s * NS_PER_S)
-    toward = [_toward_robot(m, hand, s.ee, tol) for m in moves]
+    toward = [_toward_robot(m, hand, s.ee, tol) for m in raw]  # returns are not reaches
+    if p.refine == "minimum_jerk":
+        moves = refine_all(t, xyz, raw, p.refinement(), only=toward)
+    else:
+        moves = raw
     windows, problems = pair_events(s.trials if s.trials is not None else pl.DataFrame())
     dropped: Counter[str] = Counter()
     reaches: list[Reach] = []
@@ -211,7 +224,7 @@ def trajectory(
 
 def build_session(s: SessionTables, p: ReachParams) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """Build the rows of one session and its books (trials in, kept, dropped by reason)."""
-    hand = valid_hand(s.hand)
+    hand = valid_hand(s.hand, p.hand_max_reproj_px)
     head = valid_head(s.head, p.gaze_drop_jumps)
     ee = s.ee.select("time_ns", "x", "y", "z").sort("time_ns")
     reaches, dropped, info = cut_reaches(s, hand, p)

@@ -17,6 +17,7 @@ from stages.reach_dataset import (
     ReachParams,
     SessionTables,
     build_reach,
+    cut_reaches,
     run,
     trajectory,
     valid_hand,
@@ -90,7 +91,8 @@ def make_session(
             "y": hand[:, 1],
             "z": hand[:, 2],
             "detected": np.ones(len(th), bool),
-            "outlier": np.zeros(len(th), bool),
+            "rejected": np.zeros(len(th), bool),
+            "reproj_err_px": np.full(len(th), 0.3),
         }
     )
     head_df = pl.DataFrame(
@@ -273,3 +275,55 @@ def test_stage_writes_identical_bytes(tmp_path: Path):
     assert df["traj"].list.len().unique().to_list() == [36]
     assert json.loads(outs[0][1])["kept"] == 4
     write_table(df, "reach", tmp_path / "again.parquet")  # round trip through the schema
+
+
+@pytest.mark.parametrize("events", [True, False])
+def test_cut_agrees_with_the_simulators_truth(events: bool):
+    """The simulator's own plans: reach onset and end (corrections included) within 100 ms."""
+    from stages.sim.plan import PlanParams, plan_reach_session
+    from stages.sim.session import participant_of as sim_participant
+
+    rng = np.random.default_rng(21)
+    n = 30
+    plan = plan_reach_session(rng, sim_participant(21, 1), n, PlanParams(0.1, 0.3))
+    th, te = np.arange(0, plan.t_end, 1 / 30), np.arange(0, plan.t_end, 1 / 125)
+    pos = plan.hand_position(th) + rng.normal(0, 0.0015, (len(th), 3))  # hand_track's noise
+    assert plan.robot is not None
+    tool = plan.robot.tool0(te)
+    hand = pl.DataFrame(
+        {
+            "time_ns": np.round(th * NS).astype(np.int64),
+            "x": pos[:, 0],
+            "y": pos[:, 1],
+            "z": pos[:, 2],
+            "detected": np.ones(len(th), bool),
+            "rejected": np.zeros(len(th), bool),
+            "reproj_err_px": np.zeros(len(th)),
+        }
+    )
+    ee = pl.DataFrame(
+        {
+            "time_ns": np.round(te * NS).astype(np.int64),
+            "x": tool[:, 0],
+            "y": tool[:, 1],
+            "z": tool[:, 2],
+        }
+    )
+    ev = [
+        (round(tr[k + "_s"] * NS), tr["trial"], k) for tr in plan.trials for k in ("start", "end")
+    ]
+    trials = pl.DataFrame(ev, schema=["time_ns", "trial", "event"], orient="row").with_columns(
+        pl.lit(None, pl.Int64).alias("pose"), pl.lit(None, pl.Int64).alias("repetition")
+    )
+    s = SessionTables("p21-reach", trials if events else None, hand, pl.DataFrame(), ee)
+    reaches, dropped, info = cut_reaches(s, valid_hand(hand), P)
+    assert info["cut"] == ("events" if events else "speed") and not dropped
+    assert len(reaches) == n
+    err = np.array(
+        [
+            [r.onset_ns / NS - tr["onset_s"], r.end_ns / NS - tr["reach_end_s"]]
+            for r, tr in zip(reaches, plan.trials, strict=True)
+        ]
+    )
+    assert np.mean(np.all(np.abs(err) < 0.1, axis=1)) >= 0.95
+    assert np.median(np.abs(err[:, 0])) < 0.01  # onset: 10 ms

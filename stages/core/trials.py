@@ -222,7 +222,9 @@ def _fit_submovements(
     lo[3::2] = MIN_CORRECTION_S  # a corrective sub-movement is neither a spike ...
     hi[3::2] = max(min(MAX_CORRECTION_S, span), MIN_CORRECTION_S + 1e-6)  # ... nor long
     try:
-        fit = least_squares(residual, np.clip(x0, lo + 1e-9, hi - 1e-9), bounds=(lo, hi))
+        fit = least_squares(
+            residual, np.clip(x0, lo + 1e-9, hi - 1e-9), bounds=(lo, hi), xtol=1e-5, ftol=1e-6
+        )
     except ValueError:
         return None
     if not fit.success:
@@ -282,15 +284,23 @@ def refine_minimum_jerk(
 
 
 def refine_all(
-    t_ns: np.ndarray, xyz: np.ndarray, moves: list[Movement], r: Refine
+    t_ns: np.ndarray,
+    xyz: np.ndarray,
+    moves: list[Movement],
+    r: Refine,
+    only: list[bool] | None = None,
 ) -> list[Movement]:
-    """Refine every movement by minimum-jerk sub-movements over its span padded by `r.pad_s`.
+    """Refine movements by minimum-jerk sub-movements over their span padded by `r.pad_s`.
 
-    A window never reaches past the midpoint between a movement and its neighbours.
+    A window never reaches past the midpoint between a movement and its neighbours; with
+    `only`, the movements whose flag is false are returned as they are.
     """
     pad = round(r.pad_s * NS_PER_S)
     out = []
     for i, m in enumerate(moves):
+        if only is not None and not only[i]:
+            out.append(m)
+            continue
         lo, hi = m.onset_ns - pad, m.end_ns + pad
         if i > 0:
             lo = max(lo, (moves[i - 1].end_ns + m.onset_ns) // 2)
