@@ -29,6 +29,7 @@ head_pose:                   # stages/head_pose.py (HeadPoseParams)
 
 reach_dataset:               # stages/reach_dataset.py (ReachParams); times s, speeds m/s, positions m
   n_points: 20               # N trajectory points per observed part (thesis 4.1.2: 20; 4.2.2: 190)
+  hand_max_reproj_px: null   # leave out marker detections with a larger reprojection error (px); null: keep all
   fractions: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]  # observed fractions of each reach
   session_regex: ""          # only sessions whose name matches (re.search); "" = every reaching session
   participant_separator: "-" # participant = the session name before this ("p01-reach" -> "p01")
