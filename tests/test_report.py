@@ -328,3 +328,24 @@ def test_reads_what_motion_evaluation_writes(tmp_path: Path) -> None:
     mae500 = settings["poses1-2"]["mae_deg"]["500"]
     assert f"horizon (ms) 500: {num(mae500, 1)} deg" in fig
     assert "MAE divided by the zero-velocity baseline" in page
+
+
+def test_dvc_template_checks_integrity_and_placeholders(tmp_path: Path) -> None:
+    """The committed template has the plot placeholder and no CDN tag; tarballs are checked."""
+    import base64
+    import hashlib
+
+    from stages.core.errors import ReachcastError
+    from stages.plots.dvc_template import PACKAGES, check_integrity
+
+    page = (Path(__file__).resolve().parents[1] / "reports/plots_template.html").read_text()
+    assert page.count("{plot_divs}") == 1 and "{scripts}" not in page
+    assert "cdn.jsdelivr" not in page and "default-src 'none'" in page
+    for package, version, member, _ in PACKAGES:
+        assert f"/* {package} {version} ({member}) */" in page
+    blob = tmp_path / "x.tgz"
+    blob.write_bytes(b"vega")
+    good = "sha512-" + base64.b64encode(hashlib.sha512(b"vega").digest()).decode()
+    check_integrity(blob, good)
+    with pytest.raises(ReachcastError, match="wrong or tampered"):
+        check_integrity(blob, PACKAGES[0][3])
