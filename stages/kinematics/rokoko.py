@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import json
 from functools import cache
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 
@@ -343,7 +343,7 @@ def encode_frames(
         raise GloveError(f"encode_frames expects (N, 24) finite angles in degrees, got {a.shape}")
     if stamps.shape != (a.shape[0],):
         raise GloveError(f"need one timestamp per frame, got {stamps.shape} for {a.shape[0]}")
-    posed: list[list[tuple[str, np.ndarray, np.ndarray]]] = [[] for _ in range(a.shape[0])]
+    dynamic: dict[str, np.ndarray] = {}  # joint -> (N, 7) position m + quaternion xyzw
     for hand in ("right", "left"):
         names, parents, bones = _hand_joints(hand)
         rest = quat_to_matrix(np.array([TPOSE[n][1] for n in names]))  # (22, 3, 3)
@@ -356,27 +356,40 @@ def encode_frames(
             back = world[:, parents[k]] @ rest[parents[k]].T  # parent's turn from its T-pose
             world[:, k] = bone_rot[:, bones[k]] if bones[k] >= 0 else back @ rest[k]  # Tip: rigid
             pos[:, k] = pos[:, parents[k]] + back @ (p0[k] - p0[parents[k]])
-        quat = _matrix_to_quat(world)
-        for i in range(a.shape[0]):
-            posed[i] += [(n, pos[i, k], quat[i, k]) for k, n in enumerate(names) if k > 0]
-    base = _tpose_body()
+        both = np.concatenate([pos, _matrix_to_quat(world)], axis=-1)
+        dynamic.update({n: both[:, k] for k, n in enumerate(names) if k > 0})
     meta = {"hasGloves": has_gloves, "hasLeftGlove": has_gloves, "hasRightGlove": has_gloves,
             "hasBody": True, "hasFace": False}  # fmt: skip
+    actor_head = json.dumps({"name": actor, "color": _TPOSE_ACTOR["color"], "meta": meta,
+                             "dimensions": _TPOSE_ACTOR["dimensions"]}, separators=(",", ":"))
+    head = f'{{"version":3.0,"timecode":0.0,"fps":{float(fps)!r},"scene":{{"timestamp":'
+    tail = f',"props":[],"actors":[{actor_head[:-1]},"body":{{'
+    # The text json.dumps(separators=(",", ":")) would give, built from pre-serialised pieces.
+    fixed = _tpose_pieces()
+    order = list(TPOSE)
+    values = {n: v.tolist() for n, v in dynamic.items()}
     out = []
-    for i in range(a.shape[0]):
-        body = dict(base)
-        for n, p, q in posed[i]:
-            body[n] = {"position": {"x": float(p[0]), "y": float(p[1]), "z": float(p[2])},
-                       "rotation": {"x": float(q[0]), "y": float(q[1]), "z": float(q[2]),
-                                    "w": float(q[3])}}  # fmt: skip
-        doc = {
-            "version": 3.0, "timecode": 0.0, "fps": fps,
-            "scene": {"timestamp": float(stamps[i]), "props": [], "actors": [
-                {"name": actor, "color": _TPOSE_ACTOR["color"], "meta": meta,
-                 "dimensions": _TPOSE_ACTOR["dimensions"], "body": body}]},
-        }  # fmt: skip
-        out.append(json.dumps(doc, separators=(",", ":")))
+    for i, t in enumerate(stamps.tolist()):
+        body = ",".join(_JOINT.format(n, *values[n][i]) if n in values else fixed[n] for n in order)
+        out.append(f"{head}{t!r}{tail}{body}}}}}]}}}}")
     return out
+
+
+_JOINT = (
+    '"{}":{{"position":{{"x":{!r},"y":{!r},"z":{!r}}},'
+    '"rotation":{{"x":{!r},"y":{!r},"z":{!r},"w":{!r}}}}}'
+)
+
+
+@cache
+def _tpose_pieces() -> dict[str, str]:
+    """Return each T-pose joint serialised as `"name":{...}` (compact JSON)."""
+    return {
+        n: json.dumps({n: {"position": dict(zip("xyz", p, strict=True)),
+                           "rotation": dict(zip("xyzw", q, strict=True))}},
+                      separators=(",", ":"))[1:-1]
+        for n, (p, q) in TPOSE.items()
+    }  # fmt: skip
 
 
 def encode_frame(
@@ -394,13 +407,3 @@ def encode_frame(
     return encode_frames(
         a[None], timestamps_s=np.array([timestamp_s]), actor=actor, has_gloves=has_gloves, fps=fps
     )[0]
-
-
-@cache
-def _tpose_body() -> dict[str, Any]:
-    """Return the T-pose body as parsed JSON (shared: callers copy before changing it)."""
-    return {
-        n: {"position": dict(zip("xyz", p, strict=True)),
-            "rotation": dict(zip("xyzw", q, strict=True))}
-        for n, (p, q) in TPOSE.items()
-    }

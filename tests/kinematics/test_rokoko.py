@@ -77,7 +77,9 @@ def test_round_trip_within_table_2_ranges(hand: str) -> None:
     back = rokoko.to_shadow(quats, hand=hand)
     assert np.abs(wrap(back - angles)).max() < 1e-9
     assert np.all(back > -180.0) and np.all(back <= 180.0)
-    assert np.array_equal(rokoko.encode_frame(angles[0], timestamp_s=0.0), frames[0])
+    assert rokoko.encode_frame(angles[0], timestamp_s=0.0) == frames[0]
+    for f in frames[:20]:  # the text is exactly what json.dumps would write for its document
+        assert json.dumps(json.loads(f), separators=(",", ":")) == f
 
 
 def _direction(b: dict, start: str, end: str) -> np.ndarray:
