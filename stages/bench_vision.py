@@ -111,7 +111,9 @@ def bench_hand_track(work: Path, n: int = 600, repeats: int = 3) -> dict[str, An
 
     def bare() -> None:  # the same decode the stage does: straight to grey
         for data in jpegs:
-            det.detectMarkers(cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE))
+            img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE)
+            if img is not None:
+                det.detectMarkers(img)
 
     roles = Roles()
     t_bare, t1, t2 = _best(
@@ -128,7 +130,7 @@ def bench_hand_track(work: Path, n: int = 600, repeats: int = 3) -> dict[str, An
         "stage_2_workers_fps": round(n / t2, 1),
         "throughput_vs_bare_1_worker": round(t_bare / t1, 3),
         "speedup_2_over_1_workers": round(t1 / t2, 3),
-        "detected_fraction": round(float(df["detected"].mean()), 4),
+        "detected_fraction": round(float(df["detected"].to_numpy().mean()), 4),
     }
 
 
@@ -139,6 +141,7 @@ def bench_head_pose(work: Path, n: int = 90, repeats: int = 2) -> dict[str, Any]
     cv2.setNumThreads(1)
     tracker = face.FaceTracker()
     first = cv2.imdecode(np.frombuffer(jpegs[0], np.uint8), cv2.IMREAD_COLOR)
+    assert first is not None
     tracker.step(first)
     roi = tracker._roi  # a fixed crop: the bare loop does no tracking or detection
     assert roi is not None
@@ -146,7 +149,8 @@ def bench_head_pose(work: Path, n: int = 90, repeats: int = 2) -> dict[str, Any]
     def bare() -> None:
         for data in jpegs:
             img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
-            tracker.landmarks_in(img, roi)
+            if img is not None:
+                tracker.landmarks_in(img, roi)
 
     roles = Roles()
     t_bare, t1, t2 = _best(

@@ -240,7 +240,9 @@ def hand_track(path: Path, p: HandTrackParams, roles: Roles) -> tuple[pl.DataFra
         "detected": n_det,
         "detected_fraction": round(n_det / df.height, 6) if df.height else 0.0,
         "rejected_by_speed_limit": int(df["rejected"].sum()) if df.height else 0,
-        "median_reproj_err_px": (round(float(df["reproj_err_px"].median()), 4) if n_det else None),
+        "median_reproj_err_px": (
+            round(float(np.nanmedian(df["reproj_err_px"].to_numpy())), 4) if n_det else None
+        ),
         "intrinsics_source": source,
     }
     return df, metrics

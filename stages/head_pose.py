@@ -247,7 +247,9 @@ def head_pose(path: Path, p: HeadPoseParams, roles: Roles) -> tuple[pl.DataFrame
         "face_found_fraction": round(found / df.height, 6) if df.height else 0.0,
         "redetections": int(df["redetected"].sum()) if df.height else 0,
         "jumps": int(df["jump"].sum()) if df.height else 0,
-        "median_reproj_err_px": (round(float(df["reproj_err_px"].median()), 4) if found else None),
+        "median_reproj_err_px": (
+            round(float(np.nanmedian(df["reproj_err_px"].to_numpy())), 4) if found else None
+        ),
         "intrinsics_source": source,
         "neutral": {
             key: (round(v, 4) if isinstance(v, float) else v) for key, v in neutral.items()
