@@ -1,6 +1,7 @@
 table: hand_track
 description: >
-  Glove marker track per camera-b frame (stage hand_track), one row per decodable frame, sorted by
+  Glove marker track per camera-b frame (stage hand_track), one row per decodable frame (a repeated
+  stamp keeps its first frame), sorted by
   time; frames without the marker are rows with detected = false. Marker: cv2.aruco
   (hand_track.dictionary, id hand_track.marker_id, side hand_track.marker_size_m) with sub-pixel
   corners, pose by cv2.solvePnP SOLVEPNP_IPPE_SQUARE; x, y, z is the marker centre in the UR5

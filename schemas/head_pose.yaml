@@ -1,6 +1,7 @@
 table: head_pose
 description: >
-  Head pose per camera-a frame (stage head_pose), one row per decodable frame, sorted by time;
+  Head pose per camera-a frame (stage head_pose), one row per decodable frame, sorted by time
+  (a repeated stamp keeps its first frame; metrics count the rest as duplicate_stamp);
   frames without a face are rows with face_found = false and null angles. Convention
   (stages/core/geometry.py): R = Rz(roll) Ry(yaw) Rx(pitch) in the camera optical frame (x right,
   y down, z forward), relative to the frontal pose in which the face looks straight into the

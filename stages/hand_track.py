@@ -230,6 +230,9 @@ def hand_track(path: Path, p: HandTrackParams, roles: Roles) -> tuple[pl.DataFra
                 counts["dropped:" + res[1]] += 1
             else:
                 rows.append(res[1:])
+    rows, dupes = stream.time_ordered(rows)
+    if dupes:
+        counts["dropped:" + stream.DUPLICATE_STAMP] += dupes
     df = hand_track_table(rows, t_base_cam, p)
     n_det = int(df["detected"].sum()) if df.height else 0
     metrics = {

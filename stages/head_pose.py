@@ -236,6 +236,9 @@ def head_pose(path: Path, p: HeadPoseParams, roles: Roles) -> tuple[pl.DataFrame
                 counts["dropped:" + res[1]] += 1
             else:
                 rows.append(res[1:])
+    rows, dupes = stream.time_ordered(rows)
+    if dupes:
+        counts["dropped:" + stream.DUPLICATE_STAMP] += dupes
     df, neutral = head_pose_table(rows, p, first_trial)
     found = int(df["face_found"].sum()) if df.height else 0
     metrics = {

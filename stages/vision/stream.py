@@ -21,6 +21,7 @@ Frame = tuple[int, int, CompressedImage | Image]  # (time ns, arrival index, ima
 
 DECODE_FAILED = "undecodable_message"
 NOT_AN_IMAGE = "not_an_image_message"
+DUPLICATE_STAMP = "duplicate_stamp"
 
 
 def intrinsics_from_info(info: CameraInfo) -> tuple[np.ndarray, np.ndarray] | None:
@@ -89,6 +90,19 @@ def process_frames(
         initargs=initargs,
     ):
         yield from out
+
+
+def time_ordered(rows: list[tuple[Any, ...]]) -> tuple[list[tuple[Any, ...]], int]:
+    """Sort (time ns, arrival index, ...) rows by time; drop repeated stamps (first arrival wins).
+
+    Returns (rows, number dropped as duplicates).
+    """
+    out: list[tuple[Any, ...]] = []
+    for r in sorted(rows, key=lambda r: (r[0], r[1])):
+        if out and out[-1][0] == r[0]:
+            continue
+        out.append(r)
+    return out, len(rows) - len(out)
 
 
 def metrics_path(out: str | Path) -> Path:

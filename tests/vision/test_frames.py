@@ -87,3 +87,9 @@ def test_image_frames_counts_and_times() -> None:
     logs = list(stream.image_frames(items[:1], time_source="log", counts=Counter()))
     assert logs[0][0] == 9
     assert stream.metrics_path("out/s1.parquet").as_posix() == "out/s1.metrics.json"
+
+
+def test_time_ordered_drops_repeated_stamps() -> None:
+    rows = [(30, 2, "c"), (10, 0, "a"), (30, 1, "b"), (20, 3, "d")]
+    out, dupes = stream.time_ordered(rows)
+    assert out == [(10, 0, "a"), (20, 3, "d"), (30, 1, "b")] and dupes == 1
