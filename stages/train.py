@@ -80,7 +80,8 @@ def train_model(name: str, tp: TrainParams, datasets: Path, models_dir: Path,
                           device=device, traj_cfg=traj_cfg, traj_preds=traj_preds)
         for tag, mlp in res.models.items():
             save_checkpoint(out / f"{tag}.pt", "mlp", config_dict(cfg), mlp,
-                            {"n_in": res.n_in, "inputs": s.inputs, "tag": tag})
+                            {"n_in": res.n_in, "inputs": s.inputs, "tag": tag,
+                             "anchor": mlp.anchor, "center": mlp.center})
         write_table(res.predictions, "reach_predictions", out / "predictions.parquet")
         meta["reach"] = config_dict(tp.reach)
         history = res.history

@@ -165,9 +165,12 @@ def save_checkpoint(path: Path, family: str, config: dict[str, Any], model: nn.M
 
 def load_checkpoint(path: Path) -> dict[str, Any]:
     """Load a checkpoint with torch.load(weights_only=True): tensors and plain types only."""
+    import pickle
+
     from stages.core.errors import ReachcastError
 
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
-    except (OSError, RuntimeError) as err:
-        raise ReachcastError(f"{path}: cannot load checkpoint ({err})") from err
+    except (OSError, RuntimeError, pickle.UnpicklingError) as err:
+        reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise ReachcastError(f"{path}: cannot load checkpoint ({reason[:200]})") from err

@@ -23,6 +23,7 @@ class MLPConfig:
     patience: int = 0  # early stopping on validation loss; 0: off (reproduces the thesis)
     standardize: bool = True  # z-score inputs and labels with training-set statistics
     val_fraction: float = 0.0  # share of training trials held out for validation/early stopping
+    relative: bool = False  # predict an offset from an anchor point in the input (see reach.anchor)
 
 
 def _check_activation(name: str) -> type[nn.Module]:
@@ -36,9 +37,12 @@ def _check_activation(name: str) -> type[nn.Module]:
 class MLP(nn.Module):
     """A tanh MLP with its own input/label standardization buffers (SI units in and out)."""
 
-    def __init__(self, n_in: int, hidden: tuple[int, ...], n_out: int = 3, activation: str = "tanh"):
+    def __init__(self, n_in: int, hidden: tuple[int, ...], n_out: int = 3, activation: str = "tanh",
+                 anchor: int = -1, center: bool = False):
         super().__init__()
         act = _check_activation(activation)
+        self.anchor = anchor  # first column of a 3-vector the output is an offset from; -1: none
+        self.center = center  # also express every input 3-vector relative to the anchor
         sizes = (n_in, *hidden, n_out)
         layers: list[nn.Module] = []
         for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
@@ -53,8 +57,20 @@ class MLP(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Map raw features (B, n_in) to predictions (B, n_out) in label units (metres)."""
+        x, base = anchored(x, self.anchor, self.center)
         z = self.net((x - self.x_mean) / self.x_std)
-        return z * self.y_std + self.y_mean
+        return z * self.y_std + self.y_mean + base
+
+
+def anchored(x: torch.Tensor, anchor: int, center: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    """Return inputs (re-expressed relative to the anchor when center) and the anchor (.., 3)."""
+    if anchor < 0:
+        return x, torch.zeros((), dtype=x.dtype, device=x.device)
+    base = x[..., anchor : anchor + 3]
+    if center:
+        reps = x.shape[-1] // 3
+        x = x - base.repeat(*([1] * (x.dim() - 1)), reps)
+    return x, base
 
 
 class StackedMLP(nn.Module):
@@ -68,8 +84,11 @@ class StackedMLP(nn.Module):
         n_out: int = 3,
         activation: str = "tanh",
         generator: torch.Generator | None = None,
+        anchor: int = -1,
+        center: bool = False,
     ):
         super().__init__()
+        self.anchor, self.center = anchor, center
         self.act = _check_activation(activation)()
         self.sizes = (n_in, *hidden, n_out)
         self.weights = nn.ParameterList()
@@ -86,8 +105,8 @@ class StackedMLP(nn.Module):
         self.register_buffer("y_std", torch.ones(members, 1, n_out))
 
     def forward_z(self, x: torch.Tensor) -> torch.Tensor:
-        """Map raw features (M, B, n_in) to standardized outputs (M, B, n_out)."""
-        h = (x - self.x_mean) / self.x_std
+        """Map raw features (M, B, n_in) to standardized offsets from the anchor (M, B, n_out)."""
+        h = (anchored(x, self.anchor, self.center)[0] - self.x_mean) / self.x_std
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             h = torch.baddbmm(b, h, w)
@@ -97,10 +116,17 @@ class StackedMLP(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Map raw features (M, B, n_in) to predictions (M, B, n_out) in label units."""
-        return self.forward_z(x) * self.y_std + self.y_mean
+        base = anchored(x, self.anchor, self.center)[1]
+        return self.forward_z(x) * self.y_std + self.y_mean + base
+
+    def targets(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        """Return what the network fits before standardization: labels minus the anchor."""
+        return y - anchored(x, self.anchor, self.center)[1]
 
     def set_standardization(self, x: torch.Tensor, y: torch.Tensor, mask: torch.Tensor) -> None:
         """Fit per-member z-score statistics on the masked rows of x (M,B,in) and y (M,B,out)."""
+        y = self.targets(x, y)
+        x = anchored(x, self.anchor, self.center)[0]
         w = mask.unsqueeze(-1).to(x.dtype)
         n = w.sum(dim=1, keepdim=True).clamp_min(1.0)
         for data, mean_buf, std_buf in ((x, self.x_mean, self.x_std), (y, self.y_mean, self.y_std)):
@@ -112,7 +138,7 @@ class StackedMLP(nn.Module):
     def member(self, i: int, activation: str = "tanh") -> MLP:
         """Return member i as a plain MLP with identical weights and standardization."""
         n_in, *hidden, n_out = self.sizes
-        mlp = MLP(n_in, tuple(hidden), n_out, activation)
+        mlp = MLP(n_in, tuple(hidden), n_out, activation, self.anchor, self.center)
         linears = [m for m in mlp.net if isinstance(m, nn.Linear)]
         with torch.no_grad():
             for lin, w, b in zip(linears, self.weights, self.biases, strict=True):

@@ -79,7 +79,8 @@ def sequences(df: pl.DataFrame, keys: list[str]) -> list[np.ndarray]:
 
 
 def train_forecaster(model: Forecaster, cfg: Any, train: list[np.ndarray], val: list[np.ndarray],
-                     *, seed: int, device: torch.device, label: str) -> History:
+                     *, seed: int, device: torch.device, label: str,
+                     progress_s: float = 30.0) -> History:
     """Fit `model` in place: next-step L1 (report eq. 3), Adam, batches of cfg.batch_size sequences."""
     x, m = pad_sequences(train)
     x, m = x.to(device), m.to(device)
@@ -95,7 +96,8 @@ def train_forecaster(model: Forecaster, cfg: Any, train: list[np.ndarray], val: 
         vx, vm = vx.to(device), vm.to(device)
         val_fn = lambda mod: next_step_l1(mod, vx, vm)  # noqa: E731
     spec = FitSpec(cfg.epochs, cfg.lr, cfg.batch_size, cfg.patience)
-    hist = fit(model, len(train), loss_fn, spec, seed=seed, val_fn=val_fn, label=label)
+    hist = fit(model, len(train), loss_fn, spec, seed=seed, val_fn=val_fn, label=label,
+               progress_s=progress_s)
     model.cpu()
     return hist
 

@@ -100,10 +100,12 @@ def _masked_mse(z: torch.Tensor, y: torch.Tensor, m: torch.Tensor) -> torch.Tens
 
 def fit_mlps(xs: list[np.ndarray], ys: list[np.ndarray], cfg: MLPConfig, *, seed: int,
              device: torch.device, label: str, monitor: tuple[list[np.ndarray], list[np.ndarray]]
-             | None = None) -> tuple[StackedMLP, History]:
+             | None = None, progress_s: float = 30.0, anchor: int = -1, center: bool = False
+             ) -> tuple[StackedMLP, History]:
     """Train one MLP per (xs[i], ys[i]) at once (MSE on standardized labels, Adam).
 
     `monitor` (inputs, labels) per member is scored every epoch for the loss curves only.
+    With cfg.relative, the MLP fits label - x[anchor:anchor+3] (inputs relative to it if center).
     With cfg.val_fraction > 0 a seeded share of each member's rows is held out for early stopping.
     """
     rng = np.random.default_rng(seed)
@@ -119,12 +121,14 @@ def fit_mlps(xs: list[np.ndarray], ys: list[np.ndarray], cfg: MLPConfig, *, seed
     x, m = _pad(tr_x)
     y, _ = _pad(tr_y)
     gen = torch.Generator().manual_seed(seed)
-    model = StackedMLP(len(xs), x.shape[-1], cfg.hidden, 3, cfg.activation, generator=gen)
+    model = StackedMLP(len(xs), x.shape[-1], cfg.hidden, 3, cfg.activation, generator=gen,
+                       anchor=anchor if cfg.relative else -1,
+                       center=center and cfg.relative)
     if cfg.standardize:
         model.set_standardization(x, y, m)
     model.to(device)
     x, y, m = x.to(device), y.to(device), m.to(device)
-    yz = (y - model.y_mean) / model.y_std
+    yz = (model.targets(x, y) - model.y_mean) / model.y_std
 
     def loss_fn(mod: torch.nn.Module, idx: torch.Tensor) -> torch.Tensor:
         idx = idx.to(device)
@@ -134,14 +138,14 @@ def fit_mlps(xs: list[np.ndarray], ys: list[np.ndarray], cfg: MLPConfig, *, seed
         px, pm = _pad(sx)
         py, _ = _pad(sy)
         px, py, pm = px.to(device), py.to(device), pm.to(device)
-        pyz = (py - model.y_mean) / model.y_std
+        pyz = (model.targets(px, py) - model.y_mean) / model.y_std
         return lambda mod: _masked_mse(mod.forward_z(px), pyz, pm)
 
     val_fn = scorer(va_x, va_y) if cfg.val_fraction > 0 else None
     mon_fn = scorer(*monitor) if monitor is not None else None
     spec = FitSpec(cfg.epochs, cfg.lr, cfg.batch_size, cfg.patience)
     hist = fit(model, x.shape[1], loss_fn, spec, seed=seed, val_fn=val_fn, monitor_fn=mon_fn,
-               label=label)
+               label=label, progress_s=progress_s)
     return model.cpu(), hist
 
 

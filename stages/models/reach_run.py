@@ -11,6 +11,7 @@ import torch
 
 from stages.core.errors import ReachcastError
 from stages.models import reach as R
+from stages.models.loop import History
 from stages.models.mlp import MLP, MLPConfig
 from stages.models.registry import spec
 
@@ -34,12 +35,12 @@ class ReachResult:
     history: dict[str, Any]
 
 
-def _hist(h: R.History, tags: list[str]) -> dict[str, Any]:
+def _hist(h: History, tags: list[str]) -> dict[str, Any]:
     arr = {k: np.asarray(getattr(h, k)) for k in ("train", "val", "monitor")}
     out = {}
     for i, tag in enumerate(tags):
-        out[tag] = {k: [float(f"{v:.6g}") for v in a[:, i]] if a.size else []
-                    for k, a in arr.items()}
+        out[tag] = {("test" if k == "monitor" else k): [float(f"{v:.6g}") for v in a[:, i]]
+                    if a.size else [] for k, a in arr.items()}
         out[tag]["seconds_all_members"] = round(h.seconds, 3)
     return out
 
@@ -53,9 +54,7 @@ def train_reach(name: str, df: pl.DataFrame, splits: dict[str, Any], rp: ReachPa
         raise ReachcastError(f"train.reach.gaze must be one of {sorted(R.GAZE)}, got '{rp.gaze}'")
     mems = R.members(df, splits, rp.protocols)
     if not s.torch:
-        rows = [R.prediction_rows(m, name, R.baseline_predict(name, m.train, cfg),
-                                  R.baseline_predict(name, m.test, cfg)) for m in mems]
-        return ReachResult(pl.concat(rows), {}, 0, {})
+        return ReachResult(_baseline(name, df, mems, cfg), {}, 0, {})
     if s.inputs == "gaze":
         return _train_gaze(name, mems, rp, cfg, seed, device)
     if s.inputs == "traj":
@@ -76,14 +75,45 @@ def train_reach(name: str, df: pl.DataFrame, splits: dict[str, Any], rp: ReachPa
                                                                                     strict=True)]
     ys_tr = [R.labels(m.train) for m in mems]
     ys_te = [R.labels(m.test) for m in mems]
+    anchor, center = anchor_of(s.inputs, xs_tr[0].shape[1])
     model, hist = R.fit_mlps(xs_tr, ys_tr, cfg, seed=seed, device=device, label=name,
-                             monitor=(xs_te, ys_te))
+                             monitor=(xs_te, ys_te), anchor=anchor, center=center)
     p_tr, p_te = R.predict_mlps(model, xs_tr), R.predict_mlps(model, xs_te)
     preds = pl.concat([R.prediction_rows(m, name, a, b)
                        for m, a, b in zip(mems, p_tr, p_te, strict=True)])
     tags = [m.tag for m in mems]
     mlps = {t: model.member(i, cfg.activation) for i, t in enumerate(tags)}
     return ReachResult(preds, mlps, xs_tr[0].shape[1], _hist(hist, tags))
+
+
+def _baseline(name: str, df: pl.DataFrame, mems: list[R.Member], cfg: Any) -> pl.DataFrame:
+    """Apply a closed-form baseline once per (trial, fraction) row, then lay it out per member."""
+    rows = df.select("session", "trial", "fraction", "traj", "t_obs_s")
+    pred = R.baseline_predict(name, rows, cfg)
+    table = rows.select("session", "trial", "fraction").with_columns(
+        **{c: pl.Series(pred[:, i]) for i, c in enumerate(R.PRED)})
+    out = []
+    for m in mems:
+        got = []
+        for part in (m.train, m.test):
+            j = part.select("session", "trial", "fraction").join(
+                table, on=["session", "trial", "fraction"], how="left", maintain_order="left")
+            got.append(j.select(R.PRED).to_numpy())
+        out.append(R.prediction_rows(m, name, got[0], got[1]))
+    return pl.concat(out)
+
+
+def anchor_of(inputs: str, n_in: int) -> tuple[int, bool]:
+    """Return the anchor column and centring a relative MLP uses for its inputs.
+
+    traj: the last observed point, every point re-expressed relative to it (translation
+    invariance); fusion: the trajectory MLP's prediction (columns 3..5), inputs unchanged.
+    """
+    if inputs == "traj":
+        return n_in - 3, True
+    if inputs in ("fusion", "fusion_oof"):
+        return 3, False
+    return -1, False
 
 
 def _train_gaze(name: str, mems: list[R.Member], rp: ReachParams, cfg: MLPConfig, seed: int,
@@ -131,8 +161,9 @@ def _oof(mems: list[R.Member], k: int, traj_cfg: MLPConfig, seed: int, device: t
             xs.append(x[ids != j])
             ys.append(y[ids != j])
             where.append((i, j))
+    anchor, center = anchor_of("traj", xs[0].shape[1])
     model, _ = R.fit_mlps(xs, ys, traj_cfg, seed=R.stable_seed(seed, name, "oof"), device=device,
-                          label=f"{name}:oof-traj")
+                          label=f"{name}:oof-traj", anchor=anchor, center=center)
     held = [R.traj_features(mems[i].train)[ids_all[i] == j] for i, j in where]
     preds = R.predict_mlps(model, held)
     out = [np.zeros((len(m.train), 3)) for m in mems]

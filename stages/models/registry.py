@@ -64,9 +64,10 @@ def config_dict(cfg: Any) -> dict[str, Any]:
     return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(cfg).items()}
 
 
-def build_mlp(config: dict[str, Any], n_in: int) -> MLP:
-    """Rebuild a reach MLP from its checkpoint config."""
-    return MLP(n_in, tuple(config["hidden"]), 3, config["activation"])
+def build_mlp(config: dict[str, Any], extra: dict[str, Any]) -> MLP:
+    """Rebuild a reach MLP from its checkpoint config and extra (n_in, anchor, center)."""
+    return MLP(extra["n_in"], tuple(config["hidden"]), 3, config["activation"],
+               extra.get("anchor", -1), extra.get("center", False))
 
 
 def build_forecaster(family: str, config: dict[str, Any], n_features: int) -> Forecaster:

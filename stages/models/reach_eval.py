@@ -1,0 +1,81 @@
+"""Reach metrics from a predictions table: thesis eq. 4.1/4.2 per protocol, fraction, participant."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from stages.models.metrics import bootstrap_ci, distances_cm
+from stages.models.reach import LABEL, PRED, stable_seed
+
+
+def _fkey(f: float) -> str:
+    return f"{f:.1f}"
+
+
+def _summary(rows: pl.DataFrame, seed: int, n_boot: int, level: float) -> dict[str, Any]:
+    d = distances_cm(rows.select(PRED).to_numpy(), rows.select(LABEL).to_numpy())
+    if d.size == 0:
+        return {"n": 0}
+    lo, hi = bootstrap_ci(d, seed=seed, n_boot=n_boot, level=level)
+    return {"max_cm": float(d.max()), "mean_cm": float(d.mean()), "mean_cm_ci95": [lo, hi],
+            "n": int(d.size)}
+
+
+def reach_metrics(preds: pl.DataFrame, *, seed: int, n_boot: int, level: float
+                  ) -> tuple[dict[str, Any], dict[str, list[dict[str, Any]]]]:
+    """Return the metrics dict and plot records of one reach model's predictions.
+
+    Errors pool the rows of every fold of a protocol: each trial is tested once under lpo; train
+    rows count once per fold they trained in. The interval is a percentile bootstrap over trials.
+    """
+    protocols: dict[str, Any] = {}
+    curve, per_part = [], []
+    for protocol in sorted(preds["protocol"].unique().to_list()):
+        pp = preds.filter(pl.col("protocol") == protocol)
+        fracs: dict[str, Any] = {}
+        for f in sorted(pp["fraction"].unique().to_list()):
+            pf = pp.filter(pl.col("fraction") == f)
+            entry: dict[str, Any] = {}
+            for split in ("train", "test"):
+                rows = pf.filter(pl.col("split") == split)
+                s = _summary(rows, stable_seed(seed, protocol, f, split), n_boot, level)
+                entry[split] = s
+                if s["n"]:
+                    curve.append({"protocol": protocol, "split": split, "fraction": f,
+                                  "mean_cm": s["mean_cm"], "max_cm": s["max_cm"],
+                                  "ci_lo": s["mean_cm_ci95"][0], "ci_hi": s["mean_cm_ci95"][1]})
+            test = pf.filter(pl.col("split") == "test")
+            parts = {}
+            for part in sorted(test["participant"].unique().to_list()):
+                rows = test.filter(pl.col("participant") == part)
+                d = distances_cm(rows.select(PRED).to_numpy(), rows.select(LABEL).to_numpy())
+                parts[part] = float(d.mean())
+                per_part.append({"protocol": protocol, "fraction": f, "participant": part,
+                                 "mean_cm": float(d.mean()), "max_cm": float(d.max()),
+                                 "n": int(d.size)})
+            entry["test"]["per_participant_mean_cm"] = parts
+            fracs[_fkey(f)] = entry
+        protocols[protocol] = {"fractions": fracs}
+    plots = {"error_vs_fraction.json": curve, "per_participant.json": per_part,
+             "endpoints.json": _endpoints(preds)}
+    return {"problem": "reach", "protocols": protocols}, plots
+
+
+def _endpoints(preds: pl.DataFrame) -> list[dict[str, Any]]:
+    """Return actual vs predicted end-points (m, base_link) for the seed split, all fractions."""
+    sel = preds.filter(pl.col("protocol") == "seed")
+    if sel.is_empty():
+        sel = preds.filter(pl.col("split") == "test")
+    out = sel.select(
+        "protocol", "fold", "split", "fraction", "participant", "session", "trial",
+        *[pl.col(c).alias(c.replace("label", "actual")) for c in LABEL], *PRED,
+    ).sort("protocol", "fold", "fraction", "split", "session", "trial")
+    recs = out.to_dicts()
+    for r in recs:
+        for k, v in r.items():
+            if isinstance(v, float):
+                r[k] = float(np.round(v, 6))
+    return recs
