@@ -105,6 +105,7 @@ train:                       # stages/train.py (TrainParams); one subsection per
       patience: 0            # no early stopping: 1500 epochs as the thesis
       standardize: true      # z-score inputs and labels on the training set (not in the thesis)
       val_fraction: 0.0
+      relative: false        # no anchor point in gaze input
     traj_mlp:                # thesis 4.2.2: 3N -> 350,200,75,25,5 -> 3
       hidden: [350, 200, 75, 25, 5]
       activation: tanh
@@ -114,6 +115,7 @@ train:                       # stages/train.py (TrainParams); one subsection per
       patience: 0
       standardize: true
       val_fraction: 0.0
+      relative: true         # inputs and label relative to the last observed point (false: the thesis)
     fusion_mlp:              # thesis 4.2.3: (gaze, traj_mlp training-set prediction) 6 -> 15,30,50,25,10,5 -> 3
       hidden: [15, 30, 50, 25, 10, 5]
       activation: tanh
@@ -123,6 +125,7 @@ train:                       # stages/train.py (TrainParams); one subsection per
       patience: 0
       standardize: true
       val_fraction: 0.0
+      relative: true         # label as an offset from the trajectory MLP's prediction (false: the thesis)
     fusion_mlp_oof:          # as fusion_mlp, trained on out-of-fold trajectory predictions
       hidden: [15, 30, 50, 25, 10, 5]
       activation: tanh
@@ -132,6 +135,7 @@ train:                       # stages/train.py (TrainParams); one subsection per
       patience: 0
       standardize: true
       val_fraction: 0.0
+      relative: true         # as fusion_mlp
     min_jerk:
       t_max_s: 3.0           # longest reach duration the fit may choose, s
       grid: 60               # durations tried before the joint least-squares refinement
