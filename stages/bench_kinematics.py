@@ -50,12 +50,16 @@ def _best(fns: Sequence[Callable[[], Any]], repeats: int) -> list[float]:
 
 def bench_fk(arg: Path | int | None = None, *, repeats: int = 3) -> dict[str, Any]:
     """Return configs/s of ur5.fk and of the numpy DH loop over the same configurations."""
+    from stages.ee_labels import EeParams, ee_table
     from stages.kinematics import ur5
 
     n = arg if isinstance(arg, int) else 1_000_000
     q = np.random.default_rng(0).uniform(-np.pi, np.pi, (n, 6))
+    times = np.arange(n, dtype=np.int64) * 8_000_000  # 125 Hz joint states
     ur5.fk(q[:10])  # build the model outside the timing
-    t_fk, t_dh = _best([lambda: ur5.fk(q), lambda: dh_fk(q)], repeats)
+    t_fk, t_dh, t_table = _best(
+        [lambda: ur5.fk(q), lambda: dh_fk(q), lambda: ee_table(times, q, EeParams())], repeats
+    )
     sample = q[: min(n, 200)]
     data = ur5.model().createData()
     pin_ref = np.stack([ur5.fk_pinocchio(x, data) for x in sample])
@@ -64,6 +68,7 @@ def bench_fk(arg: Path | int | None = None, *, repeats: int = 3) -> dict[str, An
         "configs": n,
         "fk_configs_per_s": round(n / t_fk),
         "numpy_dh_configs_per_s": round(n / t_dh),
+        "ee_table_configs_per_s": round(n / t_table),  # checks, sort, FK, table: the stage's core
         "ratio_fk_to_numpy_dh": round(t_dh / t_fk, 3),
         "pinocchio_loop_configs_per_s": round(len(sample) / t_pin),
         "max_abs_diff_fk_vs_dh_m": float(np.abs(ur5.fk(q) - dh_fk(q)).max()),
