@@ -35,3 +35,79 @@ stages:
     outs:
       - data/interim:
           persist: true
+
+  head_pose:
+    cmd: >-
+      python -m stages.per_recording head-pose --out data/features/head_pose
+      --sections roles head_pose --code stages/head_pose.py stages/vision
+    deps:
+      - ${dataset.raw_dir}
+      - stages/head_pose.py
+      - stages/per_recording.py
+      - stages/vision
+      - stages/io
+      - schemas/head_pose.yaml
+    params:
+      - dataset.raw_dir
+      - roles
+      - head_pose
+    outs:
+      - data/features/head_pose:
+          persist: true
+
+  hand_track:
+    cmd: >-
+      python -m stages.per_recording hand-track --out data/features/hand_track
+      --sections roles hand_track --code stages/hand_track.py stages/vision
+    deps:
+      - ${dataset.raw_dir}
+      - stages/hand_track.py
+      - stages/per_recording.py
+      - stages/vision
+      - stages/io
+      - schemas/hand_track.yaml
+    params:
+      - dataset.raw_dir
+      - roles
+      - hand_track
+    outs:
+      - data/features/hand_track:
+          persist: true
+
+  ee_labels:
+    cmd: >-
+      python -m stages.per_recording ee-labels --out data/features/ee
+      --sections roles ee_labels --code stages/ee_labels.py stages/kinematics
+    deps:
+      - ${dataset.raw_dir}
+      - stages/ee_labels.py
+      - stages/per_recording.py
+      - stages/kinematics
+      - stages/io
+      - schemas/ee.yaml
+    params:
+      - dataset.raw_dir
+      - roles
+      - ee_labels
+    outs:
+      - data/features/ee:
+          persist: true
+
+  glove:
+    cmd: >-
+      python -m stages.per_recording glove --out data/features/glove
+      --sections roles glove --code stages/glove.py stages/kinematics
+    deps:
+      - ${dataset.raw_dir}
+      - stages/glove.py
+      - stages/per_recording.py
+      - stages/kinematics
+      - stages/io
+      - schemas/glove.yaml
+    params:
+      - dataset.raw_dir
+      - roles
+      - glove
+    outs:
+      - data/features/glove:
+          persist: true
