@@ -169,15 +169,15 @@ def bench_head_pose(work: Path, n: int = 90, repeats: int = 2) -> dict[str, Any]
     }
 
 
-def yaw_error_curve(step_deg: int = 10, pitch_deg: float = 5.0) -> dict[str, float]:
-    """Return {yaw: estimated - true yaw, degrees} for simulated faces from -60 to +60 degrees."""
+def yaw_error_curve(step_deg: int = 10, pitch_deg: float = 5.0) -> dict[str, float | None]:
+    """Return {yaw: estimated - true yaw, degrees (None: no face)} from -60 to +60 degrees."""
     rng = np.random.default_rng(7)
     k = render.camera_matrix()
-    out: dict[str, float] = {}
+    out: dict[str, float | None] = {}
     for yaw in range(-60, 61, step_deg):
         lm = face.landmarks(render.face_image(0.0, pitch_deg, float(yaw), k=k, rng=rng))
         pose = None if lm is None else face.solve_head_pose(lm, k)
-        out[str(yaw)] = round(pose.yaw - yaw, 2) if pose is not None else float("nan")
+        out[str(yaw)] = round(pose.yaw - yaw, 2) if pose is not None else None
     return out
 
 

@@ -227,21 +227,20 @@ class FaceTracker:
         if not dets:
             return None, 0.0, True
         lm, score = self.landmarks_in(image, self._roi_from_detection(dets[0]))
-        if score < self.track_score:
-            return None, score, True
-        # detector keypoints give only a rough crop angle: re-crop on the landmarks until the crop
-        # settles, so a re-detected frame sees the same crop as a tracked one
+        # detector keypoints give only a rough crop (worst for turned faces): re-crop on the
+        # landmarks until the crop settles, so a re-detected frame sees what tracking would see
         roi = self._roi_from_landmarks(lm)
         for _ in range(self.refine_passes):
             lm2, score2 = self.landmarks_in(image, roi)
-            if score2 < self.track_score:
-                break
             new = self._roi_from_landmarks(lm2)
-            lm, score = lm2, score2
             settled = abs(new.angle - roi.angle) < np.deg2rad(0.2)
-            roi = new
-            if settled:
+            if score2 < self.track_score and score >= self.track_score:
+                break  # the re-crop lost a face the detector crop had
+            lm, score, roi = lm2, score2, new
+            if settled and score >= self.track_score:
                 break
+        if score < self.track_score:
+            return None, score, True
         self._roi = roi
         return lm[:N_MESH], score, True
 
