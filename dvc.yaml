@@ -16,7 +16,7 @@ stages:
   ingest:
     cmd: >-
       python -m stages.per_recording ingest --out data/interim --suffix ''
-      --sections roles ingest --code stages/ingest.py stages/io
+      --sections roles ingest --code stages/core stages/ingest.py stages/io
     deps:
       - ${dataset.raw_dir}
       - stages/ingest.py
@@ -39,7 +39,7 @@ stages:
   head_pose:
     cmd: >-
       python -m stages.per_recording head-pose --out data/features/head_pose
-      --sections roles head_pose --code stages/head_pose.py stages/vision
+      --sections roles head_pose --code stages/core stages/head_pose.py stages/vision stages/io
     deps:
       - ${dataset.raw_dir}
       - stages/head_pose.py
@@ -58,7 +58,7 @@ stages:
   hand_track:
     cmd: >-
       python -m stages.per_recording hand-track --out data/features/hand_track
-      --sections roles hand_track --code stages/hand_track.py stages/vision
+      --sections roles hand_track --code stages/core stages/hand_track.py stages/vision stages/io
     deps:
       - ${dataset.raw_dir}
       - stages/hand_track.py
@@ -77,7 +77,7 @@ stages:
   ee_labels:
     cmd: >-
       python -m stages.per_recording ee-labels --out data/features/ee
-      --sections roles ee_labels --code stages/ee_labels.py stages/kinematics
+      --sections roles ee_labels --code stages/core stages/ee_labels.py stages/kinematics stages/io
     deps:
       - ${dataset.raw_dir}
       - stages/ee_labels.py
@@ -96,7 +96,7 @@ stages:
   glove:
     cmd: >-
       python -m stages.per_recording glove --out data/features/glove
-      --sections roles glove --code stages/glove.py stages/kinematics
+      --sections roles glove --code stages/core stages/glove.py stages/kinematics stages/io
     deps:
       - ${dataset.raw_dir}
       - stages/glove.py

@@ -10,22 +10,29 @@ as skipped in OUT/_summary.json, and an error is raised only when no recording h
 from __future__ import annotations
 
 import argparse
+import hashlib
 import importlib
 from pathlib import Path
 from typing import Any
 
 from stages.cli import COMMANDS, guarded
 from stages.core.errors import MissingRoleError, ReachcastError
-from stages.core.incremental import file_digest, prune, run_each
+from stages.core.incremental import prune, run_each
 from stages.core.params import load_yaml
 from stages.core.recordings import find_recordings, session_name
 from stages.core.schema import write_json
 
 
 def code_version(paths: list[str]) -> str:
-    """Return a digest of the stage's code files (so a code change re-runs every recording)."""
-    parts = [f"{p}:{file_digest(Path(p))}" for p in sorted(paths)]
-    return "|".join(parts)
+    """Return a digest of the stage's .py files (so a code change re-runs every recording)."""
+    h = hashlib.blake2b(digest_size=16)
+    for root in sorted(paths):
+        p = Path(root)
+        files = [p] if p.is_file() else sorted(p.rglob("*.py"))
+        for f in files:
+            h.update(f"{f}\0".encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()
 
 
 def run_all(

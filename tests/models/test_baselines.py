@@ -15,7 +15,7 @@ from stages.models.baselines import (
 )
 from stages.models.forecast import rollout
 
-from conftest import min_jerk_path
+from model_data import min_jerk_path
 
 
 def test_zero_velocity_holds_the_last_pose() -> None:

@@ -9,7 +9,7 @@ from stages.models.mlp import MLPConfig, StackedMLP
 from stages.models.reach import fit_mlps, predict_mlps, traj_features, labels
 from stages.models.metrics import mean_error_cm
 
-from conftest import make_reach
+from model_data import make_reach
 
 
 def test_stacked_member_equals_plain_mlp() -> None:
