@@ -66,8 +66,8 @@ class ReachParams:
     refine: str = "minimum_jerk"
     refine_pad_s: float = 0.5
     max_submovements: int = 2
-    submovement_gain: float = 10.0
-    min_submovement_m: float = 0.01
+    submovement_gain: float = 30.0
+    min_submovement_m: float = 0.02
     spline_lam: float = 1e-5
     context_s: float = 0.1
     hand_edge_tolerance_s: float = 0.07

@@ -72,7 +72,7 @@ def test_speed_cut_with_refinement_finds_onsets_within_20ms():
     assert len(raw) == len(truth)
     on = np.array([m.onset_ns for m in raw]) / NS
     assert (on - truth[:, 0]).mean() > 0.03  # threshold crossings start late ...
-    fit = refine_all(t, x, raw, Refine(0.5, 2, 10.0, 0.01))
+    fit = refine_all(t, x, raw, Refine(0.5, 2, 30.0, 0.02))
     err = np.abs(np.array([[m.onset_ns, m.end_ns] for m in fit]) / NS - truth)
     assert err.max() < 0.03  # ... the minimum-jerk fit does not (s)
 
