@@ -45,8 +45,8 @@ reach_dataset:               # stages/reach_dataset.py (ReachParams); times s, s
   refine: minimum_jerk       # minimum_jerk: refit onset/stop by a minimum-jerk fit; none: threshold crossings
   refine_pad_s: 0.5          # the fit sees the movement padded by this on each side
   max_submovements: 2        # 1: one minimum-jerk reach; 2: also fit a corrective sub-movement
-  submovement_gain: 10.0     # keep the corrective sub-movement when its F statistic exceeds this
-  min_submovement_m: 0.01    # and each sub-movement moves the hand at least this far
+  submovement_gain: 30.0     # keep the corrective sub-movement when its F statistic exceeds this
+  min_submovement_m: 0.02    # and each sub-movement moves the hand at least this far
   spline_lam: 1.0e-5         # smoothing of the trajectory spline (s^3; make_smoothing_spline lam)
   context_s: 0.1             # hand samples this long before onset also steady the fit (past only)
   hand_edge_tolerance_s: 0.07  # a fraction needs hand samples within this of its start and end
