@@ -221,14 +221,19 @@ def parse_frame(
     try:
         doc = json.loads(text)
         actors = doc["scene"]["actors"]
-    except (ValueError, TypeError, KeyError):
+    except (ValueError, TypeError, KeyError, RecursionError):  # RecursionError: deep nesting
         return MALFORMED
     if not isinstance(actors, list):
         return MALFORMED
-    chosen = next((a for a in actors if actor is None or a.get("name") == actor), None)
+    chosen = next(
+        (a for a in actors if actor is None or (isinstance(a, dict) and a.get("name") == actor)),
+        None,
+    )
     if not isinstance(chosen, dict):
         return NO_ACTOR
     meta = chosen.get("meta") or {}
+    if not isinstance(meta, dict):
+        return NO_GLOVE
     side = "hasRightGlove" if hand == "right" else "hasLeftGlove"
     if meta.get("hasGloves") is not True or meta.get(side, True) is not True:
         return NO_GLOVE
@@ -240,7 +245,7 @@ def parse_frame(
         quats = np.array([(r["x"], r["y"], r["z"], r["w"]) for r in rows], dtype=np.float64)
     except (KeyError, TypeError):
         return MISSING_JOINT
-    except ValueError:
+    except (ValueError, OverflowError):  # OverflowError: an integer beyond float range
         return NON_UNIT
     norm = np.sqrt(np.einsum("ij,ij->i", quats, quats))
     if not np.all(np.abs(norm - 1.0) <= norm_tol):  # False for NaN as well
