@@ -3,7 +3,8 @@
 Everything is in the UR5 base_link frame, metres: x from the robot toward the participant,
 y to the robot's left (the participant's right), z up; the table top is z = 0. The participant
 sits at x ~ 0.95 facing -x. camera-a (face) stands beside the robot looking at the head;
-camera-b (hand) looks down on the reaching workspace from above the participant's right.
+camera-b (hand) looks down on the reaching workspace from above the participant's right hand
+(the marker 0.55 to 1.0 m away, in view through every reach).
 """
 
 from __future__ import annotations
@@ -19,8 +20,8 @@ HAND_FRAME = "camera_b_optical"
 BASE_FRAME = "base_link"
 
 # tool0 targets are drawn in this box (base_link, metres) and kept within the participant's reach
-TARGET_LOW = np.array([0.38, -0.30, 0.10])
-TARGET_HIGH = np.array([0.66, 0.42, 0.45])
+TARGET_LOW = np.array([0.38, -0.25, 0.10])
+TARGET_HIGH = np.array([0.66, 0.42, 0.40])
 HEAD_NOMINAL = np.array([0.97, 0.0, 0.56])  # centre of the head of a mid-sized seated person
 
 
@@ -61,6 +62,6 @@ def face_camera() -> Camera:
 
 def hand_camera() -> Camera:
     """Return camera-b, above the workspace, looking down at the reaching hand."""
-    pos = np.array([0.70, 0.30, 0.85])
-    aim = np.array([0.58, 0.05, 0.10])
+    pos = np.array([0.74, 0.26, 0.95])
+    aim = np.array([0.58, 0.03, 0.12])
     return Camera(HAND_FRAME, look_at(pos, aim), pos, camera_matrix(hfov_deg=HAND_HFOV_DEG))

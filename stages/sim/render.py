@@ -19,7 +19,7 @@ from stages.sim import marker as marker_mod
 
 WIDTH, HEIGHT = 640, 480
 FACE_HFOV_DEG = 48.0  # camera-a: a face 150-250 px wide at 0.6-0.8 m
-HAND_HFOV_DEG = 66.0  # camera-b: the whole reaching workspace
+HAND_HFOV_DEG = 70.0  # camera-b: the whole reaching workspace
 
 
 def camera_matrix(width: int = WIDTH, height: int = HEIGHT, hfov_deg: float = 60.0) -> np.ndarray:

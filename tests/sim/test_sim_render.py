@@ -36,7 +36,7 @@ def test_marker_is_detected_at_its_true_corners(
     assert ids is not None and ids.ravel().tolist() == [7]
     truth = marker_corners_px(r, np.array(t), k, 0.05)
     err = np.linalg.norm(corners[0].reshape(4, 2) - truth, axis=1)
-    assert err.max() < 1.5, err
+    assert err.max() < 1.0 + 0.5 * np.hypot(*blur), err  # a blur streak moves corners
 
 
 def test_marker_facing_away_is_not_drawn() -> None:
