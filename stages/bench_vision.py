@@ -87,18 +87,19 @@ def write_recording(path: Path, *, hand: list[bytes], face_jpegs: list[bytes]) -
     return path
 
 
-def _best(fns: list[Any], repeats: int) -> list[float]:
-    """Return each function's best wall time (s) over `repeats` interleaved rounds.
+def _best(fns: list[Any], repeats: int, clock: Any = time.perf_counter) -> list[float]:
+    """Return each function's best time (s, `clock`) over `repeats` interleaved rounds.
 
     Interleaving puts every contender under the same background load; the minimum is the run
-    least disturbed by other processes.
+    least disturbed by other processes. time.process_time counts this process's CPU only (valid
+    for in-process work: the bare loops and one-worker stages, which run inline).
     """
     best = [float("inf")] * len(fns)
     for _ in range(repeats):
         for j, fn in enumerate(fns):
-            t0 = time.perf_counter()
+            t0 = clock()
             fn()
-            best[j] = min(best[j], time.perf_counter() - t0)
+            best[j] = min(best[j], clock() - t0)
     return best
 
 
@@ -122,8 +123,14 @@ def bench_hand_track(work: Path, n: int = 600, repeats: int = 3) -> dict[str, An
          lambda: ht.hand_track(rec, ht.HandTrackParams(workers=2), roles)],
         repeats,
     )  # fmt: skip
+    c_bare, c1 = _best(
+        [bare, lambda: ht.hand_track(rec, ht.HandTrackParams(workers=1), roles)],
+        repeats,
+        time.process_time,
+    )
     df, _ = ht.hand_track(rec, ht.HandTrackParams(workers=1), roles)
     return {
+        "cpu_throughput_vs_bare_1_worker": round(c_bare / c1, 3),
         "frames": n,
         "bare_decode_detect_fps": round(n / t_bare, 1),
         "stage_1_worker_fps": round(n / t1, 1),
@@ -159,7 +166,14 @@ def bench_head_pose(work: Path, n: int = 90, repeats: int = 2) -> dict[str, Any]
          lambda: hp.head_pose(rec, hp.HeadPoseParams(workers=2), roles)],
         repeats,
     )  # fmt: skip
+    c_bare, c1 = _best(
+        [bare, lambda: hp.head_pose(rec, hp.HeadPoseParams(workers=1), roles)],
+        repeats,
+        time.process_time,
+    )
     return {
+        "cpu_throughput_vs_bare_1_worker": round(c_bare / c1, 3),
+        "stage_fps_per_cpu_second": round(n / c1, 1),
         "frames": n,
         "bare_decode_landmarks_fps": round(n / t_bare, 1),
         "stage_fps_per_core": round(n / t1, 1),

@@ -55,15 +55,23 @@ _NEXT = np.array([1, 2, 3, 0])
 
 
 def refine_by_edges(
-    gray: np.ndarray, corners: np.ndarray, *, passes: int = 2, max_half_px: float = 4.0
+    gray: np.ndarray,
+    corners: np.ndarray,
+    *,
+    passes: int = 1,
+    max_half_px: float = 4.0,
+    half_bits: float = 0.8,
+    recentre: int = 2,
 ) -> np.ndarray:
     """Return corners (4, 2) px as intersections of lines fitted to the marker's four outer edges.
 
     cornerSubPix on a blurred L-shaped corner is pulled into the square (about 0.3 px with
     0.6 px defocus), which biases depth by ~1 % at 1 m. An edge's gradient centroid is unbiased
     under any symmetric blur (defocus, motion), so sub-pixel edge points sampled across the middle
-    70 % of each side, fitted with lines, give corners without that bias. Falls back to the
-    given corners when the marker is tiny or the lines disagree with them by over 3 px.
+    70 % of each side, fitted with lines, give corners without that bias. Each edge point is the
+    centroid of the rising gradient across the edge, re-centred `recentre` times in a narrower
+    window; `passes` repeats the whole fit from the new corners. Falls back to the given
+    corners when the marker is tiny or the lines disagree with them by over 3 px.
     """
     c0 = np.asarray(corners, dtype=np.float64).reshape(4, 2)
     h, w = gray.shape[:2]
@@ -80,7 +88,9 @@ def refine_by_edges(
         n = np.column_stack([side[:, 1], -side[:, 0]]) / length[:, None]
         if np.sum(n[0] * (c[0] + c[1] - 2.0 * c.mean(axis=0))) < 0:
             n = -n  # outward (corner order is consistent, so one test fixes all four)
-        half = np.minimum(np.maximum(length / 12.0, 1.5), max_half_px)  # <= half a bit cell
+        # search window: `half_bits` of a bit cell each side (4x4 marker + border = 6 cells), so
+        # the next black->white step inside the marker (one cell in) stays outside it
+        half = np.minimum(np.maximum(length / 6.0 * half_bits, 1.5), max_half_px)
         pts = c[:, None, :] + _EDGE_T[None, :, None] * side[:, None, :]  # (4, S, 2)
         offs = _EDGE_U[None, :] * half[:, None]  # (4, O)
         grid = pts[:, :, None, :] + offs[:, None, :, None] * n[:, None, None, :]  # (4, S, O, 2)
@@ -94,6 +104,11 @@ def refine_by_edges(
         if (wsum > 1e-6).sum(axis=1).min() < 4:
             break
         shift = (g * mids[:, None, :]).sum(axis=2) / np.maximum(wsum, 1e-6)
+        for _ in range(recentre):  # re-centre on the edge so the window cannot pull it
+            inner = (half * 0.6)[:, None, None]
+            gw = g * (np.abs(mids[:, None, :] - shift[..., None]) <= inner)
+            ws = np.maximum(gw.sum(axis=2), 1e-6)
+            shift = (gw * mids[:, None, :]).sum(axis=2) / ws
         edge = pts + shift[..., None] * n[:, None, :]  # (4, S, 2) sub-pixel edge points
         wt = (wsum > 1e-6)[..., None]
         mean = (edge * wt).sum(axis=1) / wt.sum(axis=1)

@@ -101,3 +101,17 @@ def test_apriltag_loose(photo: str) -> None:
         d = np.linalg.norm(c[:, None, :] - expected[j][None, :, :], axis=2).min(axis=1)
         assert d.max() < 5.0, f"{photo}: corner off by {d.max():.2f} px"
     assert matched >= 0.6 * min(len(expected), len(corners)), f"{photo}: {matched} matched"
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_edge_refined_corners_stay_within_1px_of_gold(name: str) -> None:
+    gold = {int(k): np.array(v, dtype=float) for k, v in EXPECTED[name]["corners"].items()}
+    gray = cv2.cvtColor(cv2.imread(str(ARUCO / name)), cv2.COLOR_BGR2GRAY)
+    found = marker.detect(marker.make_detector("DICT_6X6_250"), gray)
+    errs = []
+    for i, c in found.items():
+        # 6x6 markers have 8 cells a side: keep the search window inside the border cell
+        refined = marker.refine_by_edges(gray, c, half_bits=0.8 * 6 / 8)
+        errs.append(float(np.abs(refined - gold[i]).max()))
+    assert max(errs) <= 1.0 + 0.5, f"{name}: worst {max(errs):.2f} px"  # gold is whole pixels
+    assert float(np.median(errs)) <= 1.0
