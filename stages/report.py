@@ -59,6 +59,7 @@ td.seed { color: #6b4a00; background: #fbf6ea; }
 .na { color: var(--muted); font-style: italic; border-left: 3px solid var(--rule);
   padding-left: 8px; }
 .problems { border: 2px solid #a33; padding: 6px 12px; }
+details { margin: 4px 0 14px; } summary { cursor: pointer; color: var(--muted); }
 figure.fig { display: inline-flex; flex-direction: column; margin: 8px 18px 18px 0;
   vertical-align: top; }
 figcaption { font-size: 13px; color: var(--muted); width: 0; min-width: 100%; }

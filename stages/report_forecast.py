@@ -117,7 +117,10 @@ def _relative_table(inputs: Inputs, models: list[str], grids: dict[str, dict]) -
 
 def spectral_section(inputs: Inputs, names: dict[str, str]) -> str:
     """Spectral radius of the linear models' companion matrices beside the report's Table 3."""
-    cols = [n for n in models_of(inputs, "forecast") if inputs.metrics[n].get("spectral_radius")]
+    order = list(REPORT_TABLE3)
+    cols = sorted((n for n in models_of(inputs, "forecast")
+                   if inputs.metrics[n].get("spectral_radius")),
+                  key=lambda n: (order.index(names[n]) if names.get(n) in order else 99, n))
     if not cols:
         return not_available("no spectral radius in the forecasting metrics")
     keys = {s for n in cols for s in inputs.metrics[n]["spectral_radius"]}

@@ -58,9 +58,14 @@ def cell(v: object, digits: int = 2) -> str:
 
 def _books(data: dict[str, Any]) -> tuple[Any, Any, dict[str, Any]]:
     """Return (rows in, rows kept, {reason: count}) from a stage's metrics, as it names them."""
-    rin = next((data[k] for k in ("rows_in", "trials_in", "frames_in", "messages_in") if k in data),
-               None)
+    ins = ("rows_in", "trials_in", "frames_in", "messages_in", "states_in", "repetitions_in")
+    rin = next((data[k] for k in ins if k in data), None)
+    if rin is None:
+        rin = next((v for k, v in sorted(data.items()) if k.endswith("_in") and finite(v)), None)
     kept = next((data[k] for k in ("rows_kept", "kept", "rows_out") if k in data), None)
+    if kept is None:
+        kept = next((v for k, v in sorted(data.items()) if k.endswith("_kept") and finite(v)),
+                    None)
     dropped = data.get("dropped")
     return rin, kept, dropped if isinstance(dropped, dict) else {}
 
@@ -93,39 +98,78 @@ def dataset_section(inputs: Inputs) -> str:
     ]
     out.append(table(["quantity", "value"], summary, cls="kv"))
     if inputs.manifests:
-        rows: list[tuple[object, ...]] = []
-        for session, m in sorted(inputs.manifests.items()):
-            salvage = m.get("salvage") or {}
-            for role, info in sorted((m.get("roles") or {}).items()):
-                rows.append((
-                    session, role, info.get("topic"), info.get("messages"), info.get("rows"),
-                    info.get("rate_hz"), info.get("gaps"), info.get("duplicates"),
-                    info.get("out_of_order"), _reasons(info.get("dropped") or {}),
-                ))
-            if salvage.get("truncated"):
-                lost = {k: v for k, v in sorted(salvage.items()) if k != "truncated"}
-                rows.append((session, "(salvaged)", "truncated recording", None, None, None,
-                             None, None, None, ", ".join(f"{k}={v}" for k, v in lost.items())))
-            if m.get("roles_missing"):
-                rows.append((session, "(missing roles)", ", ".join(m["roles_missing"]),
-                             None, None, None, None, None, None, ""))
-        out.append("<h3>Ingest: messages per topic role</h3>")
-        out.append(table(["session", "role", "topic", "messages", "rows", "rate (Hz)", "gaps",
-                          "duplicates", "out of order", "dropped (reason: count)"], rows,
-                         cls="num"))
+        out.append("<h3>Ingest: messages per topic role</h3>" + _ingest(inputs.manifests))
     else:
         out.append(not_available("no ingest manifests in data/interim/"))
     if inputs.stage_metrics:
-        rows = []
-        for stage, item, data in inputs.stage_metrics:
-            rin, kept, dropped = _books(data)
-            rows.append((stage, item, rin, kept, sum(v for v in dropped.values() if finite(v)),
-                         _reasons(dropped)))
-        out.append("<h3>Rows dropped per stage</h3>")
-        out.append(table(["stage", "item", "in", "kept", "dropped", "reasons"], rows, cls="num"))
+        out.append("<h3>Rows dropped per stage</h3><p>In and kept as each stage counts them "
+                   "(glove: 100 Hz frames in, 10 fps rows out; reach_dataset: trials).</p>"
+                   + _stage_books(inputs.stage_metrics))
     else:
         out.append(not_available("no stage metrics (*.metrics.json) found"))
     return "".join(out)
+
+
+def _add(total: dict[str, int], dropped: dict[str, Any]) -> None:
+    for k, v in dropped.items():
+        if finite(v):
+            total[k] = total.get(k, 0) + int(v)
+
+
+def _details(summary: str, html: str) -> str:
+    return f"<details><summary>{esc(summary)}</summary>{html}</details>"
+
+
+def _ingest(manifests: dict[str, dict[str, Any]]) -> str:
+    """Sum each role over the sessions; list damaged recordings; per-session rows folded away."""
+    keys = ("messages", "rows", "gaps", "duplicates", "out_of_order")
+    roles: dict[str, dict[str, Any]] = {}
+    detail, problems = [], []
+    for session, m in sorted(manifests.items()):
+        for role, info in sorted((m.get("roles") or {}).items()):
+            r = roles.setdefault(role, {"topics": set(), "sessions": 0, "dropped": {},
+                                        **dict.fromkeys(keys, 0)})
+            r["topics"].add(str(info.get("topic", "")))
+            r["sessions"] += 1
+            for k in keys:
+                r[k] += int(info.get(k) or 0) if finite(info.get(k) or 0) else 0
+            _add(r["dropped"], info.get("dropped") or {})
+            detail.append((session, role, info.get("topic"), *[info.get(k) for k in keys],
+                           info.get("rate_hz"), _reasons(info.get("dropped") or {})))
+        salvage = m.get("salvage") or {}
+        if salvage.get("truncated"):
+            lost = ", ".join(f"{k}={v}" for k, v in sorted(salvage.items()) if k != "truncated")
+            problems.append((session, "truncated recording, salvaged", lost))
+        if m.get("roles_missing"):
+            problems.append((session, "roles missing", ", ".join(map(str, m["roles_missing"]))))
+    head = ["messages", "rows", "gaps", "duplicates", "out of order"]
+    out = table(["role", "topic", "sessions", *head, "dropped (reason: count)"], [
+        (role, ", ".join(sorted(r["topics"])), r["sessions"], *[r[k] for k in keys],
+         _reasons(r["dropped"])) for role, r in sorted(roles.items())], cls="num")
+    if problems:
+        out += table(["session", "problem", "details"], problems)
+    return out + _details(f"Per session ({len(manifests)} recordings)", table(
+        ["session", "role", "topic", *head, "rate (Hz)", "dropped"], detail, cls="num"))
+
+
+def _stage_books(items: list[tuple[str, str, dict[str, Any]]]) -> str:
+    """Sum rows in, kept and dropped (by reason) per stage; per-item rows folded away."""
+    stages: dict[str, dict[str, Any]] = {}
+    detail = []
+    for stage, item, data in items:
+        rin, kept, dropped = _books(data)
+        s = stages.setdefault(stage, {"items": 0, "in": 0, "kept": 0, "dropped": {}})
+        s["items"] += 1
+        s["in"] += int(rin) if finite(rin) else 0
+        s["kept"] += int(kept) if finite(kept) else 0
+        _add(s["dropped"], dropped)
+        detail.append((stage, item, rin, kept, sum(v for v in dropped.values() if finite(v)),
+                       _reasons(dropped)))
+    out = table(["stage", "items", "in", "kept", "dropped", "reasons"], [
+        (st, s["items"], s["in"], s["kept"], sum(s["dropped"].values()), _reasons(s["dropped"]))
+        for st, s in sorted(stages.items())], cls="num")
+    return out + _details(f"Per item ({len(items)})", table(
+        ["stage", "item", "in", "kept", "dropped", "reasons"], detail, cls="num"))
 
 
 def _lock_outs(lock: dict[str, Any]) -> list[tuple[str, str, str, Any, Any]]:

@@ -75,7 +75,7 @@ def project(v: Sequence[float], azim: float, elev: float, centre: float, radius:
 
 
 def _normalise(actual: Sequence[Point], predicted: Sequence[Point]) -> tuple[list, list, list]:
-    """Centre the points on their bounding box and scale the largest half-range to 1."""
+    """Centre the points on their bounding box, scale the largest half-range to 1 (equal axes)."""
     pts = [*actual, *predicted]
     lo = [min(p[k] for p in pts) for k in range(3)]
     hi = [max(p[k] for p in pts) for k in range(3)]
@@ -85,7 +85,8 @@ def _normalise(actual: Sequence[Point], predicted: Sequence[Point]) -> tuple[lis
     def n(p: Point) -> list[float]:
         return [round((p[k] - mid[k]) / half, 4) for k in range(3)]
 
-    return [n(p) for p in actual], [n(p) for p in predicted], [lo, hi]
+    cube = [[m - half for m in mid], [m + half for m in mid]]  # what each axis line spans
+    return [n(p) for p in actual], [n(p) for p in predicted], cube
 
 
 def scatter3d(
@@ -97,7 +98,7 @@ def scatter3d(
     unit: str = "m",
     azim: float = -0.9,
     elev: float = 0.45,
-    size: int = 400,
+    size: int = 360,
 ) -> str:
     """Draw pairs of actual and predicted points with error segments; '' when there are none."""
     pairs = [
