@@ -38,7 +38,9 @@ from stages.core.trials import (
 DROP_REASONS = (
     "no_hand_detections",  # no valid hand sample inside the trial window
     "no_reach_detected",  # hand samples, but no movement toward the robot in the window
-    "too_few_hand_samples",  # an observed fraction has too few samples, or a gap at its ends
+    "hand_unseen_at_onset",  # no hand sample within hand_edge_tolerance_s of onset
+    "hand_unseen_at_end",  # an observed part's last sample is farther from its end than that
+    "too_few_hand_samples",  # an observed part has fewer than 5 samples
     "gaze_missing",  # no valid head pose within tolerance of onset
     "gaze_window_sparse",  # too few valid head poses in the window before onset
     "no_label",  # no tool0 sample within tolerance of the reach end
@@ -200,22 +202,26 @@ def cut_reaches(
 
 def trajectory(
     hand: pl.DataFrame, r: Reach, fraction: float, p: ReachParams
-) -> tuple[np.ndarray, float] | None:
-    """Return the observed trajectory (N, 3) metres and its duration (s), or None if too sparse.
+) -> tuple[np.ndarray, float] | str:
+    """Return the observed trajectory (N, 3) metres and its duration (s), or why there is none.
 
     The spline is fitted to the samples from `context_s` before onset to the end of the
     observed part (never later: no future leaks into a fraction) and evaluated at N times
-    equally spaced from onset to onset + fraction * duration.
+    equally spaced from onset to onset + fraction * duration. It is never extrapolated by more
+    than `hand_edge_tolerance_s`: a part whose first or last sample is farther from its ends
+    has no trajectory.
     """
     t_obs_ns = round(fraction * (r.end_ns - r.onset_ns))
     stop = r.onset_ns + t_obs_ns
     lo = r.onset_ns - round(p.context_s * NS_PER_S)
     w = hand.filter((pl.col("time_ns") >= lo) & (pl.col("time_ns") <= stop))
     edge = round(p.hand_edge_tolerance_s * NS_PER_S)
-    if w.height < MIN_SPLINE_POINTS or w["time_ns"][0] > r.onset_ns + edge:
-        return None
+    if w.height == 0 or w["time_ns"][0] > r.onset_ns + edge:
+        return "hand_unseen_at_onset"
     if w["time_ns"][-1] < stop - edge:
-        return None
+        return "hand_unseen_at_end"
+    if w.height < MIN_SPLINE_POINTS:
+        return "too_few_hand_samples"
     ts = (w["time_ns"].to_numpy() - r.onset_ns) / NS_PER_S
     grid = np.linspace(0.0, t_obs_ns / NS_PER_S, p.n_points)
     pts = fit_spline(ts, _xyz(w), p.spline_lam)(grid)
@@ -255,11 +261,12 @@ def build_session(s: SessionTables, p: ReachParams) -> tuple[list[dict[str, Any]
         during = exyz[(et >= r.onset_ns) & (et <= r.end_ns)]
         moved = bool(len(during) and np.linalg.norm(during - label, axis=1).max() > p.robot_still_m)
         trajs = [trajectory(hand, r, f, p) for f in p.fractions]
-        if any(tr is None for tr in trajs):
-            dropped["too_few_hand_samples"] += 1
+        why = next((tr for tr in trajs if isinstance(tr, str)), None)
+        if why is not None:
+            dropped[why] += 1
             continue
         for f, tr in zip(p.fractions, trajs, strict=True):
-            assert tr is not None
+            assert not isinstance(tr, str)
             pts, t_obs = tr
             rows.append(
                 {

@@ -219,17 +219,19 @@ def test_drops_are_counted_by_reason():
     on1, end2 = truth[1]["onset_s"], truth[2]["end_s"]
     head = s.head.filter((pl.col("time_ns") - round(on1 * NS)).abs() > round(0.2 * NS))
     ee = s.ee.filter((pl.col("time_ns") - round(end2 * NS)).abs() > round(0.1 * NS))
-    t4 = truth[4]
+    t3, t4 = truth[3], truth[4]
+    t = pl.col("time_ns")
     hand = s.hand.filter(
-        (pl.col("time_ns") < round((t4["onset_s"] - 0.5) * NS))
-        | (pl.col("time_ns") > round((t4["end_s"] + 1.2) * NS))
-    )
+        ((t < round((t4["onset_s"] - 0.5) * NS)) | (t > round((t4["end_s"] + 1.2) * NS)))
+        & ((t < round((t3["end_s"] - 0.25) * NS)) | (t > round((t3["end_s"] + 0.2) * NS)))
+    )  # trial 5 unseen; trial 4 unseen for its last 250 ms
     df, m = build_reach([s._replace(head=head, ee=ee, hand=hand)], P)
     assert m["dropped"]["gaze_missing"] == 1
     assert m["dropped"]["no_label"] == 1
     assert m["dropped"]["no_hand_detections"] + m["dropped"]["no_reach_detected"] == 1
-    assert m["kept"] == 3 and m["trials_in"] == m["kept"] + sum(m["dropped"].values()) == 6
-    assert sorted(df["trial"].unique().to_list()) == [1, 4, 6]
+    assert m["dropped"]["hand_unseen_at_end"] == 1
+    assert m["kept"] == 2 and m["trials_in"] == m["kept"] + sum(m["dropped"].values()) == 6
+    assert sorted(df["trial"].unique().to_list()) == [1, 6]
 
 
 def test_robot_moving_during_the_reach_is_flagged():
