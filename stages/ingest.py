@@ -135,7 +135,7 @@ def _trial_row(text: str, t: int) -> dict[str, Any]:
     """Parse one trial event {"trial": int, "event": "start"|"end", ["pose", "repetition"]}."""
     try:
         obj = json.loads(text)
-    except ValueError as err:
+    except (ValueError, RecursionError) as err:  # RecursionError: nesting too deep
         raise ValueError("malformed trial JSON") from err
     if not isinstance(obj, dict) or obj.get("event") not in ("start", "end"):
         raise ValueError("trial event without start/end")
