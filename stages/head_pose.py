@@ -182,7 +182,7 @@ def _first_trial_start(rec: Any, topic: str) -> int | None:
         if isinstance(r, Text):
             try:
                 ev = json.loads(r.data)
-            except ValueError:
+            except (ValueError, RecursionError):  # RecursionError: nesting too deep
                 continue
             if isinstance(ev, dict) and ev.get("event") == "start":
                 starts.append(r.stamp)
