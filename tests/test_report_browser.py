@@ -28,7 +28,7 @@ import pytest
 CHROMIUM = os.environ.get("REACHCAST_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
 FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
-         "--remote-debugging-pipe", "--window-size=1280,2000")
+         "--disable-dev-shm-usage", "--remote-debugging-pipe", "--window-size=1280,2000")
 
 _spec = importlib.util.spec_from_file_location("_report_fixture", Path(__file__).with_name(
     "test_report.py"))
