@@ -259,6 +259,8 @@ def write_outputs(tables: dict[str, pl.DataFrame], manifest: dict, out_dir: Path
     for old in out_dir.glob("*.parquet"):
         if old.stem not in tables:
             old.unlink()
+    for partial in out_dir.glob(".*.tmp"):  # left by a run killed mid-write (schema._atomic)
+        partial.unlink()
     for role, df in tables.items():
         write_table(df, ROLE_TABLES[role][0], out_dir / f"{role}.parquet")
     write_json(manifest, out_dir / "manifest.json")
