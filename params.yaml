@@ -204,6 +204,7 @@ hand_track:                  # stages/hand_track.py (HandTrackParams)
   marker_id: 7               # the glove's marker id
   marker_size_m: 0.05        # side of the marker's black square, metres
   edge_refine: true          # re-fit corners from the four edges after cornerSubPix (removes ~0.3 px inward bias)
+  roi_search: true           # search near the previous frame's marker first, then the whole frame
   camera_frame: camera_b_optical  # /tf_static frame of the hand camera
   base_frame: base_link      # output frame
   max_speed_m_s: 3.0         # hand speed above this between accepted points is an outlier

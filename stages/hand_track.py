@@ -33,6 +33,7 @@ class HandTrackParams:
     marker_id: int = 7  # the glove's marker
     marker_size_m: float = 0.05  # side of the marker's black square, metres
     edge_refine: bool = True  # re-fit corners from the four edges after cornerSubPix
+    roi_search: bool = True  # search near the previous frame's marker first (then whole frame)
     camera_frame: str = "camera_b_optical"  # /tf_static child frame of the hand camera
     base_frame: str = "base_link"  # output frame (UR5 base)
     max_speed_m_s: float = 3.0  # faster than this between accepted points is impossible for a hand
@@ -52,26 +53,28 @@ def _init_worker(p: dict[str, Any], k: np.ndarray, d: np.ndarray) -> None:
 
 
 def _process_chunk(chunk: list[stream.Frame]) -> list[tuple[Any, ...]]:
-    """Decode frames and find the marker; one result tuple per frame (a row or a drop)."""
+    """Decode frames and find the marker; one result tuple per frame (a row or a drop).
+
+    Within a chunk the previous frame's corners narrow the next search (roi_search); each chunk
+    starts afresh, so the output does not depend on the number of workers.
+    """
     p = _WORKER["p"]
     out: list[tuple[Any, ...]] = []
+    near = None
     for t, i, rec in chunk:
         img, reason = frames.decode(rec, gray=True)  # the detector works on grey
         if img is None:
             out.append(("drop", reason))
             continue
         m = marker.find_marker(
-            _WORKER["det"],
-            img,
-            p["marker_id"],
-            p["marker_size_m"],
-            _WORKER["k"],
-            _WORKER["d"],
-            edge_refine=p["edge_refine"],
-        )
+            _WORKER["det"], img, p["marker_id"], p["marker_size_m"], _WORKER["k"], _WORKER["d"],
+            edge_refine=p["edge_refine"], near=near,
+        )  # fmt: skip
         if m is None:
+            near = None
             out.append(("row", t, i, False, None, None, None, None, None))
         else:
+            near = m.corners if p["roi_search"] else None
             x, y, z = (float(v) for v in m.tvec)
             out.append(("row", t, i, True, m.marker_id, x, y, z, m.reproj_err_px))
     return out

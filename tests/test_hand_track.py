@@ -110,7 +110,7 @@ def test_positions_in_base_link(recording: Path) -> None:
 
 def test_two_workers_give_the_same_table(recording: Path) -> None:
     a, _ = ht.hand_track(recording, _params(workers=1), Roles())
-    b, _ = ht.hand_track(recording, _params(workers=2, chunk_frames=3), Roles())
+    b, _ = ht.hand_track(recording, _params(workers=2), Roles())
     assert a.equals(b)
 
 

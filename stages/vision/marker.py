@@ -130,6 +130,27 @@ def refine_by_edges(
     return c + lo
 
 
+def search_box(near: np.ndarray, shape: tuple[int, ...], margin: float = 1.0) -> tuple[int, ...]:
+    """Return (x0, y0, x1, y1) px: the corners' box grown by `margin` x its size, 48 px or more."""
+    lo, hi = near.min(axis=0), near.max(axis=0)
+    grow = max(float(np.max(hi - lo)) * margin, 48.0)
+    h, w = shape[:2]
+    x0, y0 = (int(max(v - grow, 0)) for v in lo)
+    x1, y1 = int(min(hi[0] + grow, w)), int(min(hi[1] + grow, h))
+    return x0, y0, x1, y1
+
+
+def detect_near(
+    detector: cv2.aruco.ArucoDetector, gray: np.ndarray, near: np.ndarray
+) -> dict[int, np.ndarray]:
+    """Return detect() on the window around `near` corners, in full-image pixels."""
+    x0, y0, x1, y1 = search_box(np.asarray(near, dtype=np.float64).reshape(4, 2), gray.shape)
+    if x1 - x0 < 16 or y1 - y0 < 16:
+        return {}
+    found = detect(detector, np.ascontiguousarray(gray[y0:y1, x0:x1]))
+    return {i: c + np.array([x0, y0], dtype=np.float64) for i, c in found.items()}
+
+
 def object_points(size_m: float) -> np.ndarray:
     """Return the marker corners (4, 3) in the marker frame, metres, in IPPE_SQUARE order."""
     h = size_m / 2.0
@@ -160,10 +181,17 @@ def find_marker(
     dist: np.ndarray | None = None,
     *,
     edge_refine: bool = True,
+    near: np.ndarray | None = None,
 ) -> MarkerPose | None:
-    """Return the pose of marker `marker_id` in `image`, or None when it is not seen."""
+    """Return the pose of marker `marker_id` in `image`, or None when it is not seen.
+
+    `near`: the marker's corners (4, 2) px in the previous frame; the detector first searches a
+    window around them (a fraction of the full-frame cost) and falls back to the whole frame.
+    """
     gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-    found = detect(detector, gray)
+    found = detect_near(detector, gray, near) if near is not None else {}
+    if marker_id not in found:
+        found = detect(detector, gray)
     if marker_id not in found:
         return None
     corners = refine_by_edges(gray, found[marker_id]) if edge_refine else found[marker_id]
