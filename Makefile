@@ -3,11 +3,13 @@ SHELL := /bin/bash
 VENV ?= .venv
 PY := $(VENV)/bin/python
 PIP := $(VENV)/bin/pip
+DVC := $(VENV)/bin/dvc
+REMOTE ?= storage
 export DVC_SITE_CACHE_DIR := $(CURDIR)/.dvc/site-cache
 export DVC_NO_ANALYTICS := 1
 ASSETS := .assets/.ok
 
-.PHONY: setup repro test lint bench clean-venv
+.PHONY: setup repro test lint bench determinism clean-venv remote-local remote-ssh remote-s3 push pull plots-template
 
 $(VENV)/.installed: pyproject.toml requirements.lock
 	python3 -m venv $(VENV)
@@ -22,7 +24,9 @@ $(ASSETS): $(VENV)/.installed stages/core/assets.py
 setup: $(VENV)/.installed $(ASSETS)
 
 repro: setup
-	$(VENV)/bin/dvc repro
+	@start=$$(date +%s); $(DVC) repro && \
+	echo "{\"make_repro_s\": $$(( $$(date +%s) - start ))}" > .repro_time.json && \
+	cat .repro_time.json
 
 test: setup
 	$(VENV)/bin/pytest
@@ -33,6 +37,26 @@ lint: setup
 
 bench: setup
 	$(PY) -m stages.bench -o reports/bench.json
+
+# Run the whole pipeline twice from scratch and compare every output byte for byte.
+determinism: setup
+	$(PY) -m stages.determinism
+
+# Sharing datasets through a DVC remote (README, "Sharing data").
+remote-local: setup   ## make remote-local DIR=/mnt/share/reachcast-dvc
+	$(DVC) remote add --force -d $(REMOTE) $(abspath $(DIR))
+remote-ssh: setup     ## make remote-ssh URL=ssh://user@host/srv/reachcast-dvc
+	$(PIP) install -q -c requirements.lock dvc-ssh
+	$(DVC) remote add --force --local -d $(REMOTE) $(URL)
+remote-s3: setup      ## make remote-s3 URL=s3://bucket/reachcast (credentials from the AWS env/profile)
+	$(PIP) install -q -c requirements.lock -e '.[s3]'
+	$(DVC) remote add --force --local -d $(REMOTE) $(URL)
+push: setup
+	$(DVC) push
+pull: setup
+	$(DVC) pull
+plots-template: setup  ## regenerate the offline dvc plots template (needs npm)
+	$(PY) -m stages.plots.dvc_template -o reports/plots_template.html
 
 clean-venv:
 	rm -rf $(VENV) .assets
