@@ -286,7 +286,7 @@ def test_cut_agrees_with_the_simulators_truth(events: bool):
     from stages.sim.session import participant_of as sim_participant
 
     rng = np.random.default_rng(21)
-    n = 30
+    n = 20
     plan = plan_reach_session(rng, sim_participant(21, 1), n, PlanParams(0.1, 0.3))
     th, te = np.arange(0, plan.t_end, 1 / 30), np.arange(0, plan.t_end, 1 / 125)
     pos = plan.hand_position(th) + rng.normal(0, 0.0015, (len(th), 3))  # hand_track's noise

@@ -86,7 +86,7 @@ def pair_events(events: pl.DataFrame) -> tuple[pl.DataFrame, dict[str, int]]:
             continue
         rows.append(
             {
-                "trial": int(trial),  # type: ignore[call-overload]
+                "trial": int(trial),
                 "start_ns": t0,
                 "end_ns": t1,
                 "pose": starts["pose"][0] if "pose" in starts.columns else None,
