@@ -1,0 +1,115 @@
+"""Same recordings and params give the same bytes: per-recording stages (1 vs 2 workers, fresh
+folders) and the dataset stages built on them (reach, hand motion, splits)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+sys.path.insert(0, str(Path(__file__).resolve().parent / "faults"))
+import inject as inj
+
+from stages import motion_dataset, reach_dataset, split
+from stages.io.records import Text
+from stages.kinematics import rokoko
+from stages.per_recording import run_all
+
+ROOT = Path(__file__).resolve().parents[1]
+CODE = ["stages/core", "stages/io"]
+# command -> (output folder, params sections, stage code, suffix), as dvc.yaml runs them
+STAGES = {
+    "ingest": ("interim", ["roles", "ingest"], ["stages/ingest.py"], ""),
+    "head-pose": ("head_pose", ["roles", "head_pose"], ["stages/head_pose.py", "stages/vision"],
+                  ".parquet"),
+    "hand-track": ("hand_track", ["roles", "hand_track"], ["stages/hand_track.py",
+                                                           "stages/vision"], ".parquet"),
+    "ee-labels": ("ee", ["roles", "ee_labels"], ["stages/ee_labels.py", "stages/kinematics"],
+                  ".parquet"),
+    "glove": ("glove", ["roles", "glove"], ["stages/glove.py", "stages/kinematics"], ".parquet"),
+}  # fmt: skip
+
+
+def _poses_session(poses: int = 5, reps: int = 2, window_s: float = 0.5) -> list[inj.Message]:
+    """Glove frames through pose windows (trial events with pose and repetition ids)."""
+    n = int(poses * reps * window_s * 100) + 20
+    t = inj.T0 + np.arange(n) * inj.GLOVE_NS
+    angles = np.zeros((n, len(rokoko.SHADOW_JOINTS)))
+    angles[:, :12] = 30.0 * (1 - np.cos(np.linspace(0, 6 * np.pi, n)))[:, None]
+    out = [inj.Message(inj.GLOVE, Text(int(ti), int(ti), f), int(ti))
+           for ti, f in zip(t, rokoko.encode_frames(angles, timestamps_s=t / 1e9), strict=True)]
+    k = 0
+    for pose in range(1, poses + 1):
+        for rep in range(1, reps + 1):
+            a = inj.T0 + 100_000_000 + int(k * window_s * 1e9)
+            for ev, ts in (("start", a), ("end", a + int(0.9 * window_s * 1e9))):
+                text = json.dumps({"trial": k + 1, "event": ev, "pose": pose, "repetition": rep})
+                out.append(inj.Message(inj.TRIALS, Text(ts, ts, text), ts))
+            k += 1
+    return sorted(out, key=lambda m: m.log_time)
+
+
+@pytest.fixture(scope="module")
+def raw(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("raw")
+    inj.write(d / "s01-reach.mcap", inj.session_messages())
+    inj.write(d / "p01-poses.mcap", _poses_session())
+    return d
+
+
+def _params(path: Path, raw: Path, workers: int) -> Path:
+    data = yaml.safe_load((ROOT / "params.yaml").read_text())
+    data["dataset"]["raw_dir"] = str(raw)
+    for stage in ("head_pose", "hand_track"):
+        data[stage]["workers"] = workers
+        data[stage]["chunk_frames"] = 2  # several chunks, so two workers share the frames
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def _run(out: Path, params: Path) -> None:
+    for cmd, (folder, sections, code, suffix) in STAGES.items():
+        run_all(cmd, out / folder, str(params), sections, CODE + code, suffix)
+    d = out / "datasets"
+    feats = ["--interim", str(out / "interim")]
+    assert reach_dataset.main(["--params", str(params), *feats, "--hand-track",
+                               str(out / "hand_track"), "--head-pose", str(out / "head_pose"),
+                               "--ee", str(out / "ee"), "-o", str(d / "reach.parquet"),
+                               "--metrics", str(d / "reach.json")]) == 0  # fmt: skip
+    assert motion_dataset.main(["--params", str(params), *feats, "--glove", str(out / "glove"),
+                                "-o", str(d / "hand_motion.parquet"),
+                                "--norm", str(d / "hand_motion.norm.json"),
+                                "--metrics", str(d / "motion.json")]) == 0  # fmt: skip
+    assert split.main(["--params", str(params), "--reach", str(d / "reach.parquet"),
+                       "--motion", str(d / "hand_motion.parquet"),
+                       "-o", str(d / "splits.json")]) == 0  # fmt: skip
+
+
+def _files(out: Path) -> dict[str, bytes]:
+    return {str(f.relative_to(out)): f.read_bytes() for f in sorted(out.rglob("*")) if f.is_file()}
+
+
+def test_two_runs_give_the_same_bytes(raw: Path, tmp_path: Path,
+                                      monkeypatch: pytest.MonkeyPatch) -> None:  # fmt: skip
+    monkeypatch.chdir(ROOT)  # code versions name code paths relative to the root, as in dvc.yaml
+    a, b = tmp_path / "a", tmp_path / "b"
+    _run(a, _params(tmp_path / "p1.yaml", raw, workers=1))
+    _run(b, _params(tmp_path / "p2.yaml", raw, workers=2))
+    fa, fb = _files(a), _files(b)
+    assert sorted(fa) == sorted(fb)
+    stamps = [k for k in fa if k.endswith(".stamp.json")]
+    assert len(stamps) == 2 * len(STAGES) - 3  # the poses session: no cameras, no joints
+    for k in stamps:  # the stamp holds the params section, workers included; the rest is equal
+        sa, sb = json.loads(fa.pop(k)), json.loads(fb.pop(k))
+        assert sa["recording"] == sb["recording"] and sa["version"] == sb["version"]
+    different = [k for k in fa if fa[k] != fb[k]]
+    assert not different, different
+    parquets = [k for k in fa if k.endswith(".parquet")]
+    assert len(parquets) == 17 and "datasets/hand_motion.parquet" in parquets
+    motion = json.loads(fa["datasets/motion.json"])
+    assert motion["kept"] == 10, motion  # 5 poses x 2 repetitions: the datasets are not empty
+    assert json.loads(fa["head_pose/s01-reach.metrics.json"])["face_found"] == 8
