@@ -111,3 +111,62 @@ stages:
     outs:
       - data/features/glove:
           persist: true
+
+  reach_dataset:
+    cmd: >-
+      python -m stages.reach_dataset --params params.yaml --interim data/interim
+      --hand-track data/features/hand_track --head-pose data/features/head_pose
+      --ee data/features/ee -o data/datasets/reach.parquet
+      --metrics reports/metrics/reach_dataset.json
+    deps:
+      - data/interim
+      - data/features/hand_track
+      - data/features/head_pose
+      - data/features/ee
+      - stages/reach_dataset.py
+      - stages/core/trials.py
+      - stages/core/timeseries.py
+      - schemas/reach.yaml
+    params:
+      - reach_dataset
+    outs:
+      - data/datasets/reach.parquet
+    metrics:
+      - reports/metrics/reach_dataset.json:
+          cache: false
+
+  motion_dataset:
+    cmd: >-
+      python -m stages.motion_dataset --params params.yaml --interim data/interim
+      --glove data/features/glove -o data/datasets/hand_motion.parquet
+      --norm data/datasets/hand_motion.norm.json --metrics reports/metrics/motion_dataset.json
+    deps:
+      - data/interim
+      - data/features/glove
+      - stages/motion_dataset.py
+      - stages/split.py
+      - stages/core/trials.py
+      - stages/kinematics/rokoko.py
+      - schemas/hand_motion.yaml
+    params:
+      - motion_dataset
+      - split
+    outs:
+      - data/datasets/hand_motion.parquet
+      - data/datasets/hand_motion.norm.json
+    metrics:
+      - reports/metrics/motion_dataset.json:
+          cache: false
+
+  split:
+    cmd: >-
+      python -m stages.split --params params.yaml --reach data/datasets/reach.parquet
+      --motion data/datasets/hand_motion.parquet -o data/datasets/splits.json
+    deps:
+      - data/datasets/reach.parquet
+      - data/datasets/hand_motion.parquet
+      - stages/split.py
+    params:
+      - split
+    outs:
+      - data/datasets/splits.json
