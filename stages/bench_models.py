@@ -1,4 +1,4 @@
-"""Benchmarks of the forecasters: latency of one roll-out step, batch 1, CPU (target p99 <= 1 ms)."""
+"""Forecaster benchmarks: latency of one roll-out step, batch 1, CPU (target p99 <= 1 ms)."""
 
 from __future__ import annotations
 

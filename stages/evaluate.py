@@ -1,4 +1,4 @@
-"""Evaluate one trained model: `python -m stages.evaluate --model NAME` -> reports/metrics, plots."""
+"""Evaluate one model: `python -m stages.evaluate --model NAME` -> reports/metrics, plots."""
 
 from __future__ import annotations
 

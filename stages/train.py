@@ -28,7 +28,7 @@ class TrainParams:
 
     seed: int = 0
     device: str = "auto"  # auto: cuda when present, else cpu
-    threads: int = 2  # torch CPU threads; same count, same weights
+    threads: int = 1  # torch CPU threads; same count, same weights (parallelism: workers)
     reach: ReachParams = field(default_factory=ReachParams)
     motion: M.MotionParams = field(default_factory=M.MotionParams)
     models: dict[str, Any] = field(default_factory=dict)
@@ -88,18 +88,23 @@ def train_model(name: str, tp: TrainParams, datasets: Path, models_dir: Path,
     else:
         df = read_parquet(datasets / "hand_motion.parquet")
         history = {}
-        for st in M.settings(splits, tp.motion.protocols):
-            model = build_forecaster(s.family, config_dict(cfg), len(M.JOINTS))
-            if s.torch:
-                label = f"{name}:{st.tag}"
-                h = M.train_forecaster(model, cfg, M.sequences(df, st.train),
-                                       M.sequences(df, st.val), seed=stable_seed(tp.seed, name,
-                                                                                 st.tag),
-                                       device=device, label=label)
+        sts = M.settings(splits, tp.motion.protocols)
+        states: list[Any] = [None] * len(sts)
+        if s.torch:
+            jobs = [(M.sequences(df, st.train), M.sequences(df, st.val),
+                     stable_seed(tp.seed, name, st.tag), f"{name}:{st.tag}") for st in sts]
+            results = M.train_settings(s.family, cfg, jobs, device=device,
+                                       workers=tp.motion.workers)
+            for i, (st, (state, h)) in enumerate(zip(sts, results, strict=True)):
+                states[i] = state
                 history[st.tag] = {"train": [float(f"{v[0]:.6g}") for v in h.train],
                                    "val": [float(f"{v[0]:.6g}") for v in h.val],
                                    "best_epoch": h.best_epoch, "epochs_run": h.epochs_run,
                                    "seconds": round(h.seconds, 3)}
+        for st, state in zip(sts, states, strict=True):
+            model = build_forecaster(s.family, config_dict(cfg), len(M.JOINTS))
+            if state is not None:
+                model.load_state_dict(state)
             save_checkpoint(out / f"{st.tag}.pt", s.family, config_dict(cfg), model,
                             {"n_features": len(M.JOINTS), "setting": st.tag})
         meta["motion"] = config_dict(tp.motion)

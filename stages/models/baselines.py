@@ -1,4 +1,4 @@
-"""Baselines: last observed point and minimum-jerk extrapolation (reach); hold and constant velocity."""
+"""Baselines: last point and minimum-jerk extrapolation (reach); hold and constant velocity."""
 
 from __future__ import annotations
 
@@ -72,7 +72,7 @@ def min_jerk_endpoint(pts: np.ndarray, t_obs: float, cfg: MinJerkConfig) -> np.n
 
 
 def min_jerk(traj: np.ndarray, t_obs: np.ndarray, cfg: MinJerkConfig) -> np.ndarray:
-    """Return the minimum-jerk endpoint (n, 3) of every row of traj (n, 3N) observed for t_obs (n,) s."""
+    """Return minimum-jerk end-points (n, 3) of trajectories (n, 3N) observed for t_obs (n,) s."""
     pts = traj.reshape(len(traj), -1, 3)
     return np.stack([min_jerk_endpoint(p, float(d), cfg) for p, d in zip(pts, t_obs, strict=True)])
 

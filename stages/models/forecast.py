@@ -21,7 +21,7 @@ class Forecaster(nn.Module):
         raise NotImplementedError
 
     def start(self, x: torch.Tensor) -> tuple[torch.Tensor, State]:
-        """Consume one sequence x (T, F); return next-step predictions (T, F) and states per origin."""
+        """Consume x (T, F); return next-step predictions (T, F) and the state at each origin."""
         raise NotImplementedError
 
     def step(self, y: torch.Tensor, state: State) -> tuple[torch.Tensor, State]:

@@ -1,4 +1,4 @@
-"""Linear VAR(P) forecasters (report eq. 1) and a stable variant with spectral radius < 1 built in."""
+"""Linear VAR(P) forecasters (report eq. 1) and a stable variant, spectral radius < 1 built in."""
 
 from __future__ import annotations
 

@@ -71,7 +71,8 @@ def _progress(label: str, epoch: int, epochs: int, hist: History, t0: float) -> 
     tr = sum(hist.train[-1])
     va = f" val {sum(hist.val[-1]):.5g}" if hist.val else ""
     print(
-        f"[{label}] epoch {epoch + 1}/{epochs} train {tr:.5g}{va} ({time.perf_counter() - t0:.0f} s)",
+        f"[{label}] epoch {epoch + 1}/{epochs} train {tr:.5g}{va} "
+        f"({time.perf_counter() - t0:.0f} s)",
         file=sys.stderr,
         flush=True,
     )

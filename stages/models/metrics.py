@@ -8,7 +8,7 @@ import numpy as np
 
 
 def distances_cm(pred_m: np.ndarray, label_m: np.ndarray) -> np.ndarray:
-    """Return per-trial Euclidean distances (n,) in cm between predictions and labels (n, 3) in m."""
+    """Return per-trial Euclidean distances (n,) in cm between predictions and labels (n, 3), m."""
     return np.linalg.norm(np.asarray(pred_m) - np.asarray(label_m), axis=1) * 100.0
 
 

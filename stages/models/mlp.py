@@ -1,7 +1,8 @@
-"""The thesis's end-point MLPs: one plain MLP for inference, a stacked ensemble for training many."""
+"""The thesis's end-point MLPs: a plain MLP for inference, a stacked ensemble for training many."""
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -37,6 +38,11 @@ def _check_activation(name: str) -> type[nn.Module]:
 class MLP(nn.Module):
     """A tanh MLP with its own input/label standardization buffers (SI units in and out)."""
 
+    x_mean: torch.Tensor
+    x_std: torch.Tensor
+    y_mean: torch.Tensor
+    y_std: torch.Tensor
+
     def __init__(self, n_in: int, hidden: tuple[int, ...], n_out: int = 3, activation: str = "tanh",
                  anchor: int = -1, center: bool = False):
         super().__init__()
@@ -45,7 +51,7 @@ class MLP(nn.Module):
         self.center = center  # also express every input 3-vector relative to the anchor
         sizes = (n_in, *hidden, n_out)
         layers: list[nn.Module] = []
-        for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+        for i, (a, b) in enumerate(itertools.pairwise(sizes)):
             layers.append(nn.Linear(a, b))
             if i < len(sizes) - 2:
                 layers.append(act())
@@ -76,6 +82,11 @@ def anchored(x: torch.Tensor, anchor: int, center: bool) -> tuple[torch.Tensor, 
 class StackedMLP(nn.Module):
     """M independent MLPs trained at once with batched matmuls; member i equals an MLP exactly."""
 
+    x_mean: torch.Tensor
+    x_std: torch.Tensor
+    y_mean: torch.Tensor
+    y_std: torch.Tensor
+
     def __init__(
         self,
         members: int,
@@ -86,6 +97,7 @@ class StackedMLP(nn.Module):
         generator: torch.Generator | None = None,
         anchor: int = -1,
         center: bool = False,
+        seeds: list[int] | None = None,
     ):
         super().__init__()
         self.anchor, self.center = anchor, center
@@ -93,12 +105,21 @@ class StackedMLP(nn.Module):
         self.sizes = (n_in, *hidden, n_out)
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
-        for a, b in zip(self.sizes[:-1], self.sizes[1:], strict=True):
-            bound = 1.0 / math.sqrt(a)  # nn.Linear's default initialisation range
-            w = (torch.rand(members, a, b, generator=generator) * 2 - 1) * bound
-            c = (torch.rand(members, 1, b, generator=generator) * 2 - 1) * bound
-            self.weights.append(nn.Parameter(w))
-            self.biases.append(nn.Parameter(c))
+        # member i draws from its own generator when seeds are given, so its initial weights do
+        # not depend on which other members share the stack
+        gens = ([torch.Generator().manual_seed(s) for s in seeds] if seeds is not None
+                else [generator] * members)
+        pairs = list(zip(self.sizes[:-1], self.sizes[1:], strict=True))
+        ws: list[list[torch.Tensor]] = [[] for _ in pairs]
+        cs: list[list[torch.Tensor]] = [[] for _ in pairs]
+        for g in gens:
+            for k, (a, b) in enumerate(pairs):
+                bound = 1.0 / math.sqrt(a)  # nn.Linear's default initialisation range
+                ws[k].append((torch.rand(a, b, generator=g) * 2 - 1) * bound)
+                cs[k].append((torch.rand(1, b, generator=g) * 2 - 1) * bound)
+        for w, c in zip(ws, cs, strict=True):
+            self.weights.append(nn.Parameter(torch.stack(w)))
+            self.biases.append(nn.Parameter(torch.stack(c)))
         self.register_buffer("x_mean", torch.zeros(members, 1, n_in))
         self.register_buffer("x_std", torch.ones(members, 1, n_in))
         self.register_buffer("y_mean", torch.zeros(members, 1, n_out))

@@ -1,8 +1,9 @@
-"""Hand-motion forecasting data (sequences per repetition), training per setting, roll-out scoring."""
+"""Hand-motion forecasting: sequences per repetition, training per setting, roll-outs."""
 
 from __future__ import annotations
 
 import json
+import multiprocessing as mp
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -12,6 +13,7 @@ import polars as pl
 import torch
 
 from stages.core.errors import ReachcastError
+from stages.core.parallel import parallel_map
 from stages.kinematics.rokoko import SHADOW_JOINTS
 from stages.models.forecast import Forecaster, next_step_l1, pad_sequences, rollout
 from stages.models.loop import FitSpec, History, fit
@@ -24,6 +26,7 @@ class MotionParams:
     """params.yaml train.motion: which split protocols to train (seed: the report's 5 settings)."""
 
     protocols: tuple[str, ...] = ("seed",)
+    workers: int = 2  # processes the settings are trained in on CPU (one torch thread each)
 
 
 @dataclass(frozen=True)
@@ -81,7 +84,7 @@ def sequences(df: pl.DataFrame, keys: list[str]) -> list[np.ndarray]:
 def train_forecaster(model: Forecaster, cfg: Any, train: list[np.ndarray], val: list[np.ndarray],
                      *, seed: int, device: torch.device, label: str,
                      progress_s: float = 30.0) -> History:
-    """Fit `model` in place: next-step L1 (report eq. 3), Adam, batches of cfg.batch_size sequences."""
+    """Fit `model` in place: next-step L1 (report eq. 3), Adam, cfg.batch_size sequences a step."""
     x, m = pad_sequences(train)
     x, m = x.to(device), m.to(device)
     model.to(device)
@@ -111,3 +114,33 @@ def forecast(model: Forecaster, seqs: list[np.ndarray], horizon: int, first_orig
         preds.append(p.double().numpy())
         truths.append(t.double().numpy())
     return np.concatenate(preds), np.concatenate(truths)
+
+
+def _fit_job(job: tuple[Any, ...]) -> tuple[dict[str, torch.Tensor], History]:
+    """Build and train one setting's forecaster (runs in a worker process when workers > 1)."""
+    from stages.models.registry import build_forecaster, config_dict
+
+    family, cfg, train, val, seed, device_name, label = job
+    torch.use_deterministic_algorithms(True)
+    if device_name == "cpu" and mp.parent_process() is not None:
+        torch.set_num_threads(1)
+    torch.manual_seed(seed)
+    model = build_forecaster(family, config_dict(cfg), len(JOINTS))
+    hist = train_forecaster(model, cfg, train, val, seed=seed, device=torch.device(device_name),
+                            label=label)
+    return model.state_dict(), hist
+
+
+def train_settings(family: str, cfg: Any, jobs: list[tuple[list[np.ndarray], list[np.ndarray],
+                                                            int, str]], *, device: torch.device,
+                   workers: int) -> list[tuple[dict[str, torch.Tensor], History]]:
+    """Train one forecaster per (train, val, seed, label) job, over `workers` processes on CPU."""
+    full = [(family, cfg, tr, va, seed, str(device), label) for tr, va, seed, label in jobs]
+    n = max(1, min(workers if device.type == "cpu" else 1, len(full)))
+    if n == 1:
+        return [_fit_job(j) for j in full]
+    # the longest settings first, so two workers finish together
+    order = sorted(range(len(full)), key=lambda i: -sum(len(s) for s in full[i][2]))
+    done = dict(zip(order, parallel_map(_fit_job, [full[i] for i in order], workers=n),
+                    strict=True))
+    return [done[i] for i in range(len(full))]

@@ -1,8 +1,11 @@
-"""Reach end-point models over (protocol, fold, fraction) members: features, training, predictions."""
+"""Reach end-point models over (protocol, fold, fraction) members: features, fits, predictions."""
 
 from __future__ import annotations
 
+import itertools
+import multiprocessing as mp
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -11,9 +14,10 @@ import polars as pl
 import torch
 
 from stages.core.errors import ReachcastError
+from stages.core.parallel import parallel_map
 from stages.models.baselines import MinJerkConfig, last_point, min_jerk
 from stages.models.loop import FitSpec, History, fit
-from stages.models.mlp import MLPConfig, StackedMLP
+from stages.models.mlp import MLP, MLPConfig, StackedMLP
 
 GAZE = {"onset": ["gaze_roll", "gaze_pitch", "gaze_yaw"],
         "mean": ["gaze_mean_roll", "gaze_mean_pitch", "gaze_mean_yaw"]}
@@ -100,30 +104,67 @@ def _masked_mse(z: torch.Tensor, y: torch.Tensor, m: torch.Tensor) -> torch.Tens
 
 def fit_mlps(xs: list[np.ndarray], ys: list[np.ndarray], cfg: MLPConfig, *, seed: int,
              device: torch.device, label: str, monitor: tuple[list[np.ndarray], list[np.ndarray]]
-             | None = None, progress_s: float = 30.0, anchor: int = -1, center: bool = False
-             ) -> tuple[StackedMLP, History]:
-    """Train one MLP per (xs[i], ys[i]) at once (MSE on standardized labels, Adam).
+             | None = None, progress_s: float = 30.0, anchor: int = -1, center: bool = False,
+             workers: int = 1) -> tuple[list[MLP], History]:
+    """Train one MLP per (xs[i], ys[i]) (MSE on standardized labels, Adam); return them.
 
+    Members train together as one StackedMLP, split into `workers` processes on CPU; member i
+    starts from its own seed, so with full batches its weights do not depend on the split.
     `monitor` (inputs, labels) per member is scored every epoch for the loss curves only.
     With cfg.relative, the MLP fits label - x[anchor:anchor+3] (inputs relative to it if center).
     With cfg.val_fraction > 0 a seeded share of each member's rows is held out for early stopping.
     """
-    rng = np.random.default_rng(seed)
+    seeds = [stable_seed(seed, "member", i) for i in range(len(xs))]
+    n = max(1, min(workers if device.type == "cpu" else 1, len(xs)))
+    bounds = np.linspace(0, len(xs), n + 1).round().astype(int)
+    jobs = []
+    for a, b in itertools.pairwise(bounds):
+        mon = None if monitor is None else (monitor[0][a:b], monitor[1][a:b])
+        jobs.append((xs[a:b], ys[a:b], cfg, seeds[a:b], str(device), f"{label}[{a}:{b}]", mon,
+                     progress_s, anchor, center))
+    results = ([_fit_chunk(jobs[0])] if n == 1
+               else list(parallel_map(_fit_chunk, jobs, workers=n)))
+    mlps = [m for r in results for m in r[0]]
+    return mlps, _merge([r[1] for r in results])
+
+
+def _merge(hists: list[History]) -> History:
+    """Join chunk histories along the member axis (a chunk that stopped early repeats its last)."""
+    out = History(best_epoch=max(h.best_epoch for h in hists),
+                  epochs_run=max(h.epochs_run for h in hists),
+                  seconds=sum(h.seconds for h in hists))
+    for part in ("train", "val", "monitor"):
+        rows = [getattr(h, part) for h in hists]
+        longest = max(len(r) for r in rows)
+        if longest == 0:
+            continue
+        merged = []
+        for e in range(longest):
+            merged.append([v for r in rows for v in (r[min(e, len(r) - 1)] if r else [])])
+        setattr(out, part, merged)
+    return out
+
+
+def _fit_chunk(job: tuple[Any, ...]) -> tuple[list[MLP], History]:
+    """Train one stack of members (runs in a worker process when workers > 1)."""
+    xs, ys, cfg, seeds, device_name, label, monitor, progress_s, anchor, center = job
+    torch.use_deterministic_algorithms(True)
+    if device_name == "cpu" and torch.get_num_threads() != 1 and mp.parent_process() is not None:
+        torch.set_num_threads(1)
+    device = torch.device(device_name)
     tr_x, tr_y, va_x, va_y = [], [], [], []
-    for x, y in zip(xs, ys, strict=True):
-        n_val = int(round(cfg.val_fraction * len(x)))
-        perm = rng.permutation(len(x))
-        va, tr = perm[:n_val], perm[n_val:]
-        tr_x.append(x[np.sort(tr)])
-        tr_y.append(y[np.sort(tr)])
-        va_x.append(x[np.sort(va)])
-        va_y.append(y[np.sort(va)])
+    for x, y, s in zip(xs, ys, seeds, strict=True):
+        n_val = round(cfg.val_fraction * len(x))
+        perm = np.random.default_rng(s).permutation(len(x))
+        va, tr = np.sort(perm[:n_val]), np.sort(perm[n_val:])
+        tr_x.append(x[tr])
+        tr_y.append(y[tr])
+        va_x.append(x[va])
+        va_y.append(y[va])
     x, m = _pad(tr_x)
     y, _ = _pad(tr_y)
-    gen = torch.Generator().manual_seed(seed)
-    model = StackedMLP(len(xs), x.shape[-1], cfg.hidden, 3, cfg.activation, generator=gen,
-                       anchor=anchor if cfg.relative else -1,
-                       center=center and cfg.relative)
+    model = StackedMLP(len(xs), x.shape[-1], cfg.hidden, 3, cfg.activation, seeds=seeds,
+                       anchor=anchor if cfg.relative else -1, center=center and cfg.relative)
     if cfg.standardize:
         model.set_standardization(x, y, m)
     model.to(device)
@@ -134,35 +175,39 @@ def fit_mlps(xs: list[np.ndarray], ys: list[np.ndarray], cfg: MLPConfig, *, seed
         idx = idx.to(device)
         return _masked_mse(mod.forward_z(x[:, idx]), yz[:, idx], m[:, idx])  # type: ignore[operator]
 
-    def scorer(sx: list[np.ndarray], sy: list[np.ndarray]):  # type: ignore[no-untyped-def]
+    def scorer(sx: list[np.ndarray], sy: list[np.ndarray]) -> Callable[[torch.nn.Module],
+                                                                     torch.Tensor]:
         px, pm = _pad(sx)
         py, _ = _pad(sy)
         px, py, pm = px.to(device), py.to(device), pm.to(device)
         pyz = (model.targets(px, py) - model.y_mean) / model.y_std
-        return lambda mod: _masked_mse(mod.forward_z(px), pyz, pm)
+        return lambda mod: _masked_mse(mod.forward_z(px), pyz, pm)  # type: ignore[operator]
 
     val_fn = scorer(va_x, va_y) if cfg.val_fraction > 0 else None
     mon_fn = scorer(*monitor) if monitor is not None else None
     spec = FitSpec(cfg.epochs, cfg.lr, cfg.batch_size, cfg.patience)
-    hist = fit(model, x.shape[1], loss_fn, spec, seed=seed, val_fn=val_fn, monitor_fn=mon_fn,
+    hist = fit(model, x.shape[1], loss_fn, spec, seed=seeds[0], val_fn=val_fn, monitor_fn=mon_fn,
                label=label, progress_s=progress_s)
-    return model.cpu(), hist
+    model.cpu()
+    return [model.member(i, cfg.activation) for i in range(len(xs))], hist
 
 
 @torch.no_grad()
-def predict_mlps(model: StackedMLP, xs: list[np.ndarray]) -> list[np.ndarray]:
+def predict_mlps(mlps: list[MLP], xs: list[np.ndarray]) -> list[np.ndarray]:
     """Return member i's predictions (n_i, 3), metres, for each xs[i]."""
-    model.eval()
-    x, _ = _pad(xs)
-    out = model(x).double().numpy()
-    return [out[i, : len(a)] for i, a in enumerate(xs)]
+    out = []
+    for mlp, x in zip(mlps, xs, strict=True):
+        mlp.eval()
+        out.append(mlp(torch.as_tensor(x, dtype=torch.float32)).double().numpy())
+    return out
 
 
 def prediction_rows(member: Member, model: str, pred_train: np.ndarray, pred_test: np.ndarray
                     ) -> pl.DataFrame:
     """Return the reach_predictions rows of one member, train then test."""
     parts = []
-    for split, rows, pred in (("train", member.train, pred_train), ("test", member.test, pred_test)):
+    for split, rows, pred in (("train", member.train, pred_train),
+                              ("test", member.test, pred_test)):
         lab = labels(rows)
         parts.append(pl.DataFrame({
             "model": [model] * len(rows), "protocol": [member.protocol] * len(rows),

@@ -1,4 +1,4 @@
-"""Reach metrics from a predictions table: thesis eq. 4.1/4.2 per protocol, fraction, participant."""
+"""Reach metrics from predictions: thesis eq. 4.1/4.2 per protocol, fraction, participant."""
 
 from __future__ import annotations
 

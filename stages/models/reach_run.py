@@ -18,11 +18,12 @@ from stages.models.registry import spec
 
 @dataclass(frozen=True)
 class ReachParams:
-    """params.yaml train.reach: which protocols, which gaze features, OOF folds for fusion_mlp_oof."""
+    """params.yaml train.reach: protocols, gaze features, OOF folds for fusion_mlp_oof, workers."""
 
     protocols: tuple[str, ...] = ("seed", "lpo")
     gaze: str = "onset"  # onset: head pose at reach onset; mean: averaged over a window before it
-    oof_folds: int = 3  # K of the cross-fitted trajectory predictions fusion_mlp_oof trains on
+    oof_folds: int = 2  # K of the cross-fitted trajectory predictions fusion_mlp_oof trains on
+    workers: int = 2  # processes the members are split over on CPU (one torch thread each)
 
 
 @dataclass
@@ -37,7 +38,7 @@ class ReachResult:
 
 def _hist(h: History, tags: list[str]) -> dict[str, Any]:
     arr = {k: np.asarray(getattr(h, k)) for k in ("train", "val", "monitor")}
-    out = {}
+    out: dict[str, Any] = {}
     for i, tag in enumerate(tags):
         out[tag] = {("test" if k == "monitor" else k): [float(f"{v:.6g}") for v in a[:, i]]
                     if a.size else [] for k, a in arr.items()}
@@ -68,7 +69,7 @@ def train_reach(name: str, df: pl.DataFrame, splits: dict[str, Any], rp: ReachPa
         if s.inputs == "fusion_oof":
             if traj_cfg is None:
                 raise ReachcastError(f"{name} needs train.models.traj_mlp")
-            first = _oof(mems, rp.oof_folds, traj_cfg, seed, device, name)
+            first = _oof(mems, rp.oof_folds, traj_cfg, seed, device, name, rp.workers)
         xs_tr = [np.hstack([R.gaze_features(m.train, rp.gaze), p]) for m, p in zip(mems, first,
                                                                                   strict=True)]
         xs_te = [np.hstack([R.gaze_features(m.test, rp.gaze), a[1]]) for m, a in zip(mems, aligned,
@@ -76,14 +77,15 @@ def train_reach(name: str, df: pl.DataFrame, splits: dict[str, Any], rp: ReachPa
     ys_tr = [R.labels(m.train) for m in mems]
     ys_te = [R.labels(m.test) for m in mems]
     anchor, center = anchor_of(s.inputs, xs_tr[0].shape[1])
-    model, hist = R.fit_mlps(xs_tr, ys_tr, cfg, seed=seed, device=device, label=name,
-                             monitor=(xs_te, ys_te), anchor=anchor, center=center)
-    p_tr, p_te = R.predict_mlps(model, xs_tr), R.predict_mlps(model, xs_te)
+    mlps, hist = R.fit_mlps(xs_tr, ys_tr, cfg, seed=seed, device=device, label=name,
+                            monitor=(xs_te, ys_te), anchor=anchor, center=center,
+                            workers=rp.workers)
+    p_tr, p_te = R.predict_mlps(mlps, xs_tr), R.predict_mlps(mlps, xs_te)
     preds = pl.concat([R.prediction_rows(m, name, a, b)
                        for m, a, b in zip(mems, p_tr, p_te, strict=True)])
     tags = [m.tag for m in mems]
-    mlps = {t: model.member(i, cfg.activation) for i, t in enumerate(tags)}
-    return ReachResult(preds, mlps, xs_tr[0].shape[1], _hist(hist, tags))
+    return ReachResult(preds, dict(zip(tags, mlps, strict=True)), xs_tr[0].shape[1],
+                       _hist(hist, tags))
 
 
 def _baseline(name: str, df: pl.DataFrame, mems: list[R.Member], cfg: Any) -> pl.DataFrame:
@@ -127,10 +129,9 @@ def _train_gaze(name: str, mems: list[R.Member], rp: ReachParams, cfg: MLPConfig
     ys_tr = [R.labels(m.train) for m in firsts]
     xs_te = [R.gaze_features(m.test, rp.gaze) for m in firsts]
     ys_te = [R.labels(m.test) for m in firsts]
-    model, hist = R.fit_mlps(xs_tr, ys_tr, cfg, seed=seed, device=device, label=name,
-                             monitor=(xs_te, ys_te))
-    index = {k: i for i, k in enumerate(folds)}
-    mlps = {f"{p}/{f}/gaze": model.member(i, cfg.activation) for (p, f), i in index.items()}
+    members, hist = R.fit_mlps(xs_tr, ys_tr, cfg, seed=seed, device=device, label=name,
+                               monitor=(xs_te, ys_te), workers=rp.workers)
+    mlps = {f"{p}/{f}/gaze": mlp for (p, f), mlp in zip(folds, members, strict=True)}
     rows = []
     for m in mems:
         mlp = mlps[f"{m.protocol}/{m.fold}/gaze"]
@@ -143,7 +144,7 @@ def _train_gaze(name: str, mems: list[R.Member], rp: ReachParams, cfg: MLPConfig
 
 
 def _oof(mems: list[R.Member], k: int, traj_cfg: MLPConfig, seed: int, device: torch.device,
-         name: str) -> list[np.ndarray]:
+         name: str, workers: int) -> list[np.ndarray]:
     """Return out-of-fold trajectory-MLP predictions for each member's training rows.
 
     Each member's training trials are cut into k seeded folds; a trajectory MLP trained on the
@@ -162,10 +163,11 @@ def _oof(mems: list[R.Member], k: int, traj_cfg: MLPConfig, seed: int, device: t
             ys.append(y[ids != j])
             where.append((i, j))
     anchor, center = anchor_of("traj", xs[0].shape[1])
-    model, _ = R.fit_mlps(xs, ys, traj_cfg, seed=R.stable_seed(seed, name, "oof"), device=device,
-                          label=f"{name}:oof-traj", anchor=anchor, center=center)
+    mlps, _ = R.fit_mlps(xs, ys, traj_cfg, seed=R.stable_seed(seed, name, "oof"), device=device,
+                         label=f"{name}:oof-traj", anchor=anchor, center=center,
+                         workers=workers)
     held = [R.traj_features(mems[i].train)[ids_all[i] == j] for i, j in where]
-    preds = R.predict_mlps(model, held)
+    preds = R.predict_mlps(mlps, held)
     out = [np.zeros((len(m.train), 3)) for m in mems]
     for (i, j), p in zip(where, preds, strict=True):
         out[i][ids_all[i] == j] = p

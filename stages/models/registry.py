@@ -1,4 +1,4 @@
-"""Model name -> (family, config dataclass, problem): the names the DVC train/evaluate matrix runs."""
+"""Model name -> (family, config dataclass, problem): the DVC train/evaluate matrix."""
 
 from __future__ import annotations
 

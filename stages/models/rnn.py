@@ -1,4 +1,4 @@
-"""GRU and LSTM forecasters: a recurrent cell with a linear read-out to the 24 joints (report 3.2.2)."""
+"""GRU and LSTM forecasters: a recurrent cell, a linear read-out to 24 joints (report 3.2.2)."""
 
 from __future__ import annotations
 

@@ -5,7 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+import torch
 from model_data import make_motion, make_reach, write_datasets
+
+# one thread, as the stages run (train.threads): two OpenMP threads on a busy 2-core machine spin
+torch.set_num_threads(1)
 
 
 @pytest.fixture

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from model_data import min_jerk_path
 
 from stages.models.baselines import (
     ConstantVelocity,
@@ -14,8 +15,6 @@ from stages.models.baselines import (
     min_jerk_endpoint,
 )
 from stages.models.forecast import rollout
-
-from model_data import min_jerk_path
 
 
 def test_zero_velocity_holds_the_last_pose() -> None:

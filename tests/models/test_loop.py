@@ -67,9 +67,9 @@ def test_checkpoint_rebuilds_the_same_mlp(tmp_path: Path) -> None:
     rng = np.random.default_rng(0)
     x = rng.normal(size=(30, 9))
     cfg = MLPConfig(hidden=(6, 4), lr=0.01, epochs=5, relative=True)
-    stacked, _ = fit_mlps([x], [x[:, -3:] + 0.1], cfg, seed=0, device=CPU, label="m",
-                          progress_s=0, anchor=6, center=True)
-    mlp = stacked.member(0)
+    mlps, _ = fit_mlps([x], [x[:, -3:] + 0.1], cfg, seed=0, device=CPU, label="m",
+                       progress_s=0, anchor=6, center=True)
+    mlp = mlps[0]
     extra = {"n_in": 9, "anchor": mlp.anchor, "center": mlp.center}
     ck = load_checkpoint(save_checkpoint(tmp_path / "m.pt", "mlp", config_dict(cfg), mlp, extra))
     rebuilt = build_mlp(ck["config"], ck["extra"])

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-
-from stages.models.mlp import MLPConfig, StackedMLP
-from stages.models.reach import fit_mlps, predict_mlps, traj_features, labels
-from stages.models.metrics import mean_error_cm
-
 from model_data import make_reach
+
+from stages.models.metrics import mean_error_cm
+from stages.models.mlp import MLPConfig, StackedMLP
+from stages.models.reach import fit_mlps, labels, predict_mlps, traj_features
 
 
 def test_stacked_member_equals_plain_mlp() -> None:
@@ -24,19 +23,20 @@ def test_stacked_member_equals_plain_mlp() -> None:
     assert not torch.allclose(out[0], out[1])  # members are independent
 
 
-def test_members_train_independently() -> None:
-    """A member's weights do not depend on which other members share the batch."""
+def test_members_do_not_depend_on_the_worker_split() -> None:
+    """Member weights are the same trained in one stack or split over two processes."""
     rng = np.random.default_rng(0)
-    xs = [rng.normal(size=(20, 4)) for _ in range(2)]
+    xs = [rng.normal(size=(20 + i, 4)) for i in range(3)]
     ys = [x[:, :3] * 2.0 for x in xs]
     cfg = MLPConfig(hidden=(8,), lr=0.01, epochs=30)
-    both, _ = fit_mlps(xs, ys, cfg, seed=1, device=torch.device("cpu"), label="t")
-    other = [xs[0], rng.normal(size=(11, 4))]
-    mixed, _ = fit_mlps(other, [ys[0], other[1][:, :3]], cfg, seed=1,
-                        device=torch.device("cpu"), label="t")
-    a = predict_mlps(both, xs)[0]
-    b = predict_mlps(mixed, [xs[0], other[1]])[0]
-    np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
+    one, h1 = fit_mlps(xs, ys, cfg, seed=1, device=torch.device("cpu"), label="t", progress_s=0)
+    two, h2 = fit_mlps(xs, ys, cfg, seed=1, device=torch.device("cpu"), label="t", progress_s=0,
+                       workers=2)
+    for a, b in zip(predict_mlps(one, xs), predict_mlps(two, xs), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+    assert len(h2.train[-1]) == 3
+    np.testing.assert_allclose(h1.train[-1], h2.train[-1], rtol=1e-5)
+    assert not np.allclose(predict_mlps(one, xs)[0], predict_mlps(one, [xs[0]] * 3)[1])
 
 
 def test_trajectory_mlp_learns_easy_reaches() -> None:
@@ -46,10 +46,10 @@ def test_trajectory_mlp_learns_easy_reaches() -> None:
     train, test = df.filter(df["trial"] <= 50), df.filter(df["trial"] > 50)
     cfg = MLPConfig(hidden=(350, 200, 75, 25, 5), lr=0.0025, epochs=600, relative=relative)
     n_in = traj_features(train).shape[1]
-    model, hist = fit_mlps([traj_features(train)], [labels(train)], cfg, seed=0,
-                           device=torch.device("cpu"), label="traj", progress_s=0,
-                           anchor=n_in - 3, center=True)
-    pred = predict_mlps(model, [traj_features(test)])[0]
+    mlps, hist = fit_mlps([traj_features(train)], [labels(train)], cfg, seed=0,
+                          device=torch.device("cpu"), label="traj", progress_s=0,
+                          anchor=n_in - 3, center=True)
+    pred = predict_mlps(mlps, [traj_features(test)])[0]
     err = mean_error_cm(pred, labels(test))
     print(f"trajectory MLP mean test error {err:.2f} cm")
     assert err < 3.0, f"mean test error {err:.2f} cm"
