@@ -88,13 +88,15 @@ motion_dataset:              # stages/motion_dataset.py (MotionParams)
 train:                       # stages/train.py (TrainParams); one subsection per model of the DVC matrix
   seed: 0                    # every fit's seed is derived from (seed, model, member)
   device: auto               # auto: cuda when present, else cpu | cpu | cuda
-  threads: 2                 # torch CPU threads (the same count gives the same weights)
+  threads: 1                 # torch CPU threads per process (the same count gives the same weights)
   reach:
     protocols: [seed, lpo]   # splits.json reach protocols: thesis 300/30 random, leave one participant out
     gaze: onset              # onset: head pose at reach onset | mean: averaged before onset
-    oof_folds: 3             # fusion_mlp_oof: K-fold cross-fitted trajectory predictions (no label leak)
+    oof_folds: 2             # fusion_mlp_oof: K-fold cross-fitted trajectory predictions (no label leak)
+    workers: 2               # processes the (protocol, fold, fraction) members are split over on CPU
   motion:
     protocols: [seed]        # splits.json motion protocols: seed = poses 1, 1-2, ..., 1-5 at 60/20/20; lpo optional
+    workers: 2               # processes the settings are trained in on CPU
   models:
     gaze_mlp:                # thesis 4.2.1 / 5.1.1: 3 -> 10,20,25,15,10,5 -> 3
       hidden: [10, 20, 25, 15, 10, 5]
@@ -179,13 +181,13 @@ train:                       # stages/train.py (TrainParams); one subsection per
       context: 10
       d_model: 32
       heads: 4
-      layers: 2
+      layers: 1
       ff: 64
       dropout: 0.0
       lr: 0.001
-      epochs: 200
+      epochs: 150
       batch_size: 5
-      patience: 30
+      patience: 20
       residual: true
 
 evaluate:                    # stages/evaluate.py (EvalParams)
