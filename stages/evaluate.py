@@ -84,6 +84,8 @@ def evaluate_motion(name: str, model_dir: Path, datasets: Path, ep: EvalParams
     joints: list[dict[str, Any]] = []
     model = None
     example: list[dict[str, Any]] = []
+    hist_path = model_dir / "history.json"
+    history = read_json(hist_path) if hist_path.exists() else {}
     for st in M.settings(splits, tuple(config["motion"]["protocols"])):
         ck = load_checkpoint(model_dir / f"{st.tag}.pt")
         model = build_forecaster(ck["family"], ck["config"], ck["extra"]["n_features"])
@@ -93,6 +95,9 @@ def evaluate_motion(name: str, model_dir: Path, datasets: Path, ep: EvalParams
         entry, c, j = setting_metrics(model, st, test, horizon=ep.horizon,
                                       first_origin=ep.first_origin, mean=mean, std=std,
                                       fingertips=tips)
+        val = (history.get(st.tag) or {}).get("val") or []
+        if val:
+            entry["val_l1_best"] = float(min(val))  # what the report's search selects on
         protocols.setdefault(st.protocol, {"settings": {}})["settings"][st.name] = entry
         if "spectral_radius" in entry:
             rho[st.name if st.protocol == "seed" else st.tag] = entry["spectral_radius"]
@@ -108,12 +113,9 @@ def evaluate_motion(name: str, model_dir: Path, datasets: Path, ep: EvalParams
         metrics["latency_ms"] = step_latency_ms(model, repeats=ep.latency_repeats)
     plots: dict[str, Any] = {"mae_vs_horizon.json": curve, "mae_per_joint.json": joints,
                              "forecast_example.json": example}
-    hist_path = model_dir / "history.json"
-    if hist_path.exists():
-        history = read_json(hist_path)
-        last = next(reversed(history), None)
-        if last:
-            plots["loss.json"] = _loss_records(history, last)
+    last = next(reversed(history), None) if history else None
+    if last:
+        plots["loss.json"] = _loss_records(history, last)
     return metrics, plots
 
 
