@@ -68,11 +68,19 @@ class StableVAR(VAR):
 
             raise ParamsError(f"stable_var rho_max must be in (0, 1), got {rho_max}")
         self.rho_max = rho_max
+        self._cache: tuple[tuple[int, int], torch.Tensor] | None = None
 
     def coefficients(self) -> torch.Tensor:
+        frozen = not self.training and not torch.is_grad_enabled()
+        key = (self.raw._version, self.raw.data_ptr())
+        if frozen and self._cache is not None and self._cache[0] == key:
+            return self._cache[1]  # inference: the SVDs once, not at every step
         norms = torch.linalg.matrix_norm(self.raw, ord=2)  # (P,) spectral norms
         s = norms.sum().clamp_min(1e-12)
-        return self.raw * (self.rho_max * torch.tanh(s) / s)
+        a = self.raw * (self.rho_max * torch.tanh(s) / s)
+        if frozen:
+            self._cache = (key, a.detach())
+        return a
 
 
 def companion(a: np.ndarray) -> np.ndarray:
