@@ -7,9 +7,17 @@ stages:
       - stages/sim
       - stages/io/writer.py
       - stages/io/msgdefs.py
+      - stages/io/records.py
+      - stages/io/roles.py
       - stages/kinematics
+      - stages/core/geometry.py
+      - stages/core/schema.py
+      - stages/core/assets.py
+      - .assets/face_landmarker.task
+      - schemas/truth.yaml
     params:
       - sample
+      - roles
     outs:
       - data/raw/sample
 
@@ -21,6 +29,7 @@ stages:
       - ${dataset.raw_dir}
       - stages/ingest.py
       - stages/per_recording.py
+      - stages/core
       - stages/io
       - schemas/joints.yaml
       - schemas/trials.yaml
@@ -46,6 +55,9 @@ stages:
       - stages/per_recording.py
       - stages/vision
       - stages/io
+      - stages/core
+      - .assets/face_landmarker.task
+      - .assets/face_detection_full_range.tflite
       - schemas/head_pose.yaml
     params:
       - dataset.raw_dir
@@ -63,6 +75,7 @@ stages:
       - ${dataset.raw_dir}
       - stages/hand_track.py
       - stages/per_recording.py
+      - stages/core
       - stages/vision
       - stages/io
       - schemas/hand_track.yaml
@@ -82,6 +95,7 @@ stages:
       - ${dataset.raw_dir}
       - stages/ee_labels.py
       - stages/per_recording.py
+      - stages/core
       - stages/kinematics
       - stages/io
       - schemas/ee.yaml
@@ -101,6 +115,7 @@ stages:
       - ${dataset.raw_dir}
       - stages/glove.py
       - stages/per_recording.py
+      - stages/core
       - stages/kinematics
       - stages/io
       - schemas/glove.yaml

@@ -131,15 +131,21 @@ class Rosbag2Recording(Recording):
             try:
                 doc = yaml.safe_load(meta.read_text(encoding="utf-8"))
                 info = doc["rosbag2_bagfile_information"]
-                names = [str(n) for n in info.get("relative_file_paths") or []]
-                mode = str(info.get("compression_mode") or "").lower()
+                if not isinstance(info, dict):
+                    raise TypeError("rosbag2_bagfile_information is not a mapping")
+                # only scalars: str() of YAML aliases nested in themselves grows exponentially
+                names = [str(n) for n in info.get("relative_file_paths") or []
+                         if isinstance(n, str | int)]
+                raw_mode = info.get("compression_mode") or ""
+                mode = str(raw_mode).lower() if isinstance(raw_mode, str | int) else "not a name"
             except (yaml.YAMLError, OSError, UnicodeDecodeError, TypeError, KeyError) as err:
                 raise RecordingError(meta, f"unreadable rosbag2 metadata: {err}") from err
             if mode not in ("", "none"):
                 raise RecordingError(folder, f"compressed rosbag2 (mode {mode}) is not supported")
+            inside = folder.resolve()
             for name in names:
                 for cand in (folder / name, folder / Path(name).name):
-                    if cand.is_file():
+                    if cand.resolve().is_relative_to(inside) and cand.is_file():  # not ../other
                         listed.append(cand)
                         break
         if listed:
