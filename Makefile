@@ -7,6 +7,8 @@ DVC := $(VENV)/bin/dvc
 REMOTE ?= storage
 export DVC_SITE_CACHE_DIR := $(CURDIR)/.dvc/site-cache
 export DVC_NO_ANALYTICS := 1
+# dvc.yaml commands say `python`: make it the project environment's.
+export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 ASSETS := .assets/.ok
 
 .PHONY: setup repro test lint bench determinism clean-venv remote-local remote-ssh remote-s3 push pull plots-template
