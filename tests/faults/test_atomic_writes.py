@@ -4,6 +4,8 @@ and the next run completes with the bytes of an uninterrupted run."""
 from __future__ import annotations
 
 import os
+import shlex
+import shutil
 import signal
 import subprocess
 import sys
@@ -14,12 +16,14 @@ from pathlib import Path
 import inject as inj
 import pyarrow.parquet as pq
 import pytest
+import yaml
 from pipeline import ROOT, params_file
 
 from stages.core.incremental import STAMP_SUFFIX
 from stages.per_recording import main as per_recording
 
 SESSION = "s01-reach"
+DVC = str(Path(sys.executable).parent / "dvc")
 # per_recording arguments of the two stages exercised (as dvc.yaml runs them)
 COMMANDS = {
     "ingest": ["ingest", "--suffix", "", "--sections", "roles", "ingest",
@@ -39,16 +43,16 @@ def setup(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return params_file(tmp / "params.yaml", raw_dir=raw), raw
 
 
-def _start(stage: str, out: Path, params: Path) -> subprocess.Popen[bytes]:
+def _start(stage: str, out: Path, params: Path, cwd: Path = ROOT) -> subprocess.Popen[bytes]:
     args = [sys.executable, "-m", "stages.per_recording", *COMMANDS[stage], "--out", str(out),
             "--params", str(params)]  # fmt: skip
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.Popen(args, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
+    env = {**os.environ, "PYTHONPATH": str(cwd)}
+    return subprocess.Popen(args, cwd=cwd, env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE)  # fmt: skip
 
 
-def _finish(stage: str, out: Path, params: Path) -> None:
-    p = _start(stage, out, params)
+def _finish(stage: str, out: Path, params: Path, cwd: Path = ROOT) -> None:
+    p = _start(stage, out, params, cwd)
     _, err = p.communicate(timeout=120)
     assert p.returncode == 0, err.decode()
 
@@ -129,3 +133,58 @@ def test_feature_stage_killed_mid_write(setup: tuple[Path, Path], tmp_path: Path
     assert not (out / f"{SESSION}.parquet{STAMP_SUFFIX}").exists()
     _finish("ee-labels", out, params)
     assert _files(out) == reference
+
+
+def _dvc_repo(tmp: Path, recording: Path) -> Path:
+    """A git + DVC repo with the project's code and dvc.yaml's ingest stage as the lead wrote it."""
+    repo = tmp / "repo"
+    shutil.copytree(ROOT / "stages", repo / "stages", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(ROOT / "schemas", repo / "schemas")
+    (repo / "data/raw").mkdir(parents=True)
+    shutil.copy(recording, repo / "data/raw" / recording.name)
+    params_file(repo / "params.yaml", raw_dir=Path("data/raw"))
+    stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
+    (repo / "dvc.yaml").write_text(yaml.safe_dump({"stages": {"ingest": stages["ingest"]}}))
+    for cmd in (["git", "init", "-q"], [DVC, "init", "-q"]):
+        subprocess.run(cmd, cwd=repo, check=True, env=_env(), capture_output=True)
+    return repo
+
+
+def _env() -> dict[str, str]:
+    venv_bin = str(Path(sys.executable).parent)  # dvc.yaml's `python` is this one
+    return {**os.environ, "PATH": f"{venv_bin}:{os.environ['PATH']}", "DVC_NO_ANALYTICS": "1"}
+
+
+def _dvc_repro(repo: Path) -> subprocess.Popen[bytes]:
+    return subprocess.Popen([DVC, "repro", "ingest"], cwd=repo, env=_env(), start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)  # fmt: skip
+
+
+def test_dvc_repro_after_a_kill_completes_with_the_same_bytes(
+    setup: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """SIGKILL the whole `dvc repro` mid-write; the next `dvc repro` finishes, same outputs."""
+    _, raw = setup
+    repo = _dvc_repo(tmp_path, raw / f"{SESSION}.mcap")
+    out = repo / "data/interim"
+    p = _dvc_repro(repo)
+    end = time.monotonic() + 120
+    while time.monotonic() < end and p.poll() is None and not _tmp_files(out):
+        time.sleep(0.002)
+    assert p.poll() is None, "dvc repro ended before writing"
+    os.killpg(p.pid, signal.SIGKILL)  # dvc and the stage it runs
+    p.wait(timeout=30)
+    assert not (repo / "dvc.lock").exists()  # DVC recorded nothing for the killed run
+    _no_valid_looking_partials(out, {})
+    p = _dvc_repro(repo)
+    _, err = p.communicate(timeout=300)
+    assert p.returncode == 0, err.decode()
+    lock = yaml.safe_load((repo / "dvc.lock").read_text())
+    assert lock["stages"]["ingest"]["outs"][0]["path"] == "data/interim"
+    assert not _tmp_files(out)
+    args = shlex.split(yaml.safe_load((repo / "dvc.yaml").read_text())["stages"]["ingest"]["cmd"])
+    ref = tmp_path / "ref"
+    args[args.index("--out") + 1] = str(ref)  # the same command, uninterrupted, elsewhere
+    subprocess.run([sys.executable, *args[1:]], cwd=repo, env=_env(), check=True,
+                   capture_output=True)  # fmt: skip
+    assert _files(out) == _files(ref)
