@@ -7,7 +7,6 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 
@@ -15,8 +14,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / "faults"))
 import inject as inj
 
 from stages import motion_dataset, reach_dataset, split
-from stages.io.records import Text
-from stages.kinematics import rokoko
 from stages.per_recording import run_all
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -34,30 +31,11 @@ STAGES = {
 }  # fmt: skip
 
 
-def _poses_session(poses: int = 5, reps: int = 2, window_s: float = 0.5) -> list[inj.Message]:
-    """Glove frames through pose windows (trial events with pose and repetition ids)."""
-    n = int(poses * reps * window_s * 100) + 20
-    t = inj.T0 + np.arange(n) * inj.GLOVE_NS
-    angles = np.zeros((n, len(rokoko.SHADOW_JOINTS)))
-    angles[:, :12] = 30.0 * (1 - np.cos(np.linspace(0, 6 * np.pi, n)))[:, None]
-    out = [inj.Message(inj.GLOVE, Text(int(ti), int(ti), f), int(ti))
-           for ti, f in zip(t, rokoko.encode_frames(angles, timestamps_s=t / 1e9), strict=True)]
-    k = 0
-    for pose in range(1, poses + 1):
-        for rep in range(1, reps + 1):
-            a = inj.T0 + 100_000_000 + int(k * window_s * 1e9)
-            for ev, ts in (("start", a), ("end", a + int(0.9 * window_s * 1e9))):
-                text = json.dumps({"trial": k + 1, "event": ev, "pose": pose, "repetition": rep})
-                out.append(inj.Message(inj.TRIALS, Text(ts, ts, text), ts))
-            k += 1
-    return sorted(out, key=lambda m: m.log_time)
-
-
 @pytest.fixture(scope="module")
 def raw(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("raw")
     inj.write(d / "s01-reach.mcap", inj.session_messages())
-    inj.write(d / "p01-poses.mcap", _poses_session())
+    inj.write(d / "p01-poses.mcap", inj.poses_session())
     return d
 
 

@@ -124,6 +124,25 @@ def session_messages(
     return sorted(out, key=lambda m: m.log_time)
 
 
+def poses_session(poses: int = 5, reps: int = 2, window_s: float = 0.5) -> list[Message]:
+    """Glove frames through pose windows (trial events with pose and repetition ids)."""
+    n = int(poses * reps * window_s * 100) + 20
+    t = T0 + np.arange(n) * GLOVE_NS
+    angles = np.zeros((n, len(rokoko.SHADOW_JOINTS)))
+    angles[:, :12] = 30.0 * (1 - np.cos(np.linspace(0, 6 * np.pi, n)))[:, None]
+    out = [Message(GLOVE, Text(int(ti), int(ti), f), int(ti))
+           for ti, f in zip(t, rokoko.encode_frames(angles, timestamps_s=t / 1e9), strict=True)]
+    k = 0
+    for pose in range(1, poses + 1):
+        for rep in range(1, reps + 1):
+            a = T0 + 100_000_000 + int(k * window_s * 1e9)
+            for ev, ts in (("start", a), ("end", a + int(0.9 * window_s * 1e9))):
+                text = json.dumps({"trial": k + 1, "event": ev, "pose": pose, "repetition": rep})
+                out.append(Message(TRIALS, Text(ts, ts, text), ts))
+            k += 1
+    return sorted(out, key=lambda m: m.log_time)
+
+
 def write(path: Path, msgs: list[Message], *, chunk_size: int = 1 << 20,
           compression: str = "zstd") -> Path:  # fmt: skip
     """Write the messages in list order into an MCAP file with the project's writer."""

@@ -1,4 +1,4 @@
-"""Run the per-recording stages (and reach_dataset) on one recording and read their books.
+"""Run the per-recording stages (and the dataset stages) on one recording; read their books.
 
 Each stage runs through the CLI's own entry point (`stages.cli.main`), so a ReachcastError becomes
 the same one `error:` line and exit status 1 a user sees; outputs land in the layout DVC uses
@@ -16,7 +16,7 @@ from typing import Any
 
 import yaml
 
-from stages import reach_dataset
+from stages import motion_dataset, reach_dataset
 from stages.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -59,7 +59,7 @@ def run_cli(argv: list[str]) -> tuple[int, list[str]]:
 
 
 def run_pipeline(rec: Path, out: Path, params: Path) -> dict[str, Outcome]:
-    """Run every per-recording stage on `rec` into `out`, then reach_dataset if its inputs exist."""
+    """Run each per-recording stage on `rec` into `out`, then the dataset stages on their tables."""
     session = rec.stem
     got: dict[str, Outcome] = {}
     for cmd, (folder, suffix) in STAGES.items():
@@ -84,6 +84,18 @@ def run_pipeline(rec: Path, out: Path, params: Path) -> dict[str, Outcome]:
         if rc == 0:
             o.metrics = json.loads((out / "reach.json").read_text())
         got["reach_dataset"] = o
+    if got["glove"].rc == 0:
+        err = io.StringIO()
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+            rc = motion_dataset.main([
+                "--params", str(params), "--interim", str(out / "interim"),
+                "--glove", str(out / "glove"), "-o", str(out / "hand_motion.parquet"),
+                "--norm", str(out / "hand_motion.norm.json"), "--metrics", str(out / "motion.json"),
+            ])  # fmt: skip
+        o = Outcome(rc, err.getvalue().splitlines())
+        if rc == 0:
+            o.metrics = json.loads((out / "motion.json").read_text())
+        got["motion_dataset"] = o
     return got
 
 
@@ -117,6 +129,7 @@ def books(got: dict[str, Outcome]) -> dict[str, dict[str, Any]]:
             "hand-track": ("rows_in", "rows_kept"),
             "head-pose": ("rows_in", "rows_kept"),
             "reach_dataset": ("trials_in", "kept"),
+            "motion_dataset": ("repetitions_in", "kept"),
         }[cmd]
         dropped = {k: v for k, v in m["dropped"].items() if v}
         assert all(v >= 0 for v in dropped.values()), (cmd, m)

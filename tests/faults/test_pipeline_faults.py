@@ -3,6 +3,7 @@ line (DESIGN.md, "Bad input"), and per stage rows in = rows kept + rows dropped 
 
 from __future__ import annotations
 
+import json
 import os
 import random
 import subprocess
@@ -228,3 +229,37 @@ def test_error_cases_through_the_real_cli(base: Msgs, tmp_path: Path, params: Pa
         assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
         assert expected in lines[0] and "Traceback" not in r.stderr
     assert not (tmp_path / "o.parquet").exists()
+
+
+def _window(trial: int, a_s: float, b_s: float, **ids: int) -> Msgs:
+    """Trial start/end events a_s..b_s seconds after the session start."""
+    out = []
+    for ev, t_s in (("start", a_s), ("end", b_s)):
+        t = inj.T0 + int(t_s * inj.S)
+        out.append(inj.Message(inj.TRIALS, Text(t, t, json.dumps(
+            {"trial": trial, "event": ev, **ids})), t))  # fmt: skip
+    return out
+
+
+def test_glove_faults_through_the_motion_dataset(tmp_path: Path, params: Path) -> None:
+    """Poses session: a glove hole, frames missing joints, windows without ids, repeated, short."""
+    msgs = inj.poses_session()  # 10 windows: poses 1-5 x repetitions 1-2, 0.45 s each
+    lo, hi = inj.T0 + int(1.1 * inj.S), inj.T0 + int(1.56 * inj.S)
+    msgs = [m for m in msgs if not (m.topic == inj.GLOVE and lo <= m.log_time <= hi)]  # window 3
+    glove_t = [m.log_time for m in msgs if m.topic == inj.GLOVE]
+    bad = {i for i, t in enumerate(glove_t) if 3.3 <= (t - inj.T0) / inj.S <= 3.4}  # in window 7
+    msgs = inj.glove_missing_joint(msgs, bad)
+    msgs += _window(100, 0.02, 0.08) + _window(101, 4.7, 4.95, pose=2, repetition=1)
+    msgs += _window(102, 5.0, 5.05, pose=5, repetition=3)
+    msgs += _window(1, 5.1, 5.15, pose=1, repetition=1)  # trial 1 started twice: both dropped
+    got = _run(sorted(msgs, key=lambda m: m.log_time), tmp_path, params)
+    _ok(got, "ingest", "glove", "motion_dataset")
+    for stage in ("ee-labels", "hand-track", "head-pose"):  # no joints, no cameras
+        assert got[stage].rc == 1 and "which is missing" in got[stage].stderr[0]
+    b = books(got)
+    assert b["glove"] == {"in": 473, "kept": 462, "dropped": {"missing_joint": len(bad)}}
+    assert b["motion_dataset"] == {"in": 12, "kept": 7, "dropped": {
+        "duplicate_key": 1, "no_glove_rows": 1, "no_pose_ids": 1, "spans_gap": 1,
+        "too_short": 1}}, b["motion_dataset"]  # fmt: skip
+    events = got["motion_dataset"].metrics["sessions"]["s01-reach"]["event_problems"]
+    assert events["duplicate_trial_events"] == 4  # the two pairs of trial 1
