@@ -146,6 +146,8 @@ def test_message_fault(name: str, base: Msgs, tmp_path: Path, params: Path) -> N
     assert b["ee-labels"]["in"] == b["ingest:joints"]["in"]
     assert b["glove"]["in"] == b["ingest:glove"]["in"]
     check(b, msgs)
+    neutral = got["head-pose"].metrics["neutral"]["method"]  # no trial: the first seconds' pose
+    assert neutral == ("first_seconds" if name == "no_trial_events" else "before_first_trial")
 
 
 def test_missing_camera_info(base: Msgs, tmp_path: Path, params: Path) -> None:
