@@ -265,3 +265,25 @@ def test_glove_faults_through_the_motion_dataset(tmp_path: Path, params: Path) -
         "too_short": 1}}, b["motion_dataset"]  # fmt: skip
     events = got["motion_dataset"].metrics["sessions"]["s01-reach"]["event_problems"]
     assert events["duplicate_trial_events"] == 4  # the two pairs of trial 1
+
+
+def test_unknown_message_encoding(base: Msgs, tmp_path: Path, params: Path) -> None:
+    """Joints in an encoding reachcast cannot decode: the stages that need them stop, naming it."""
+    from mcap.writer import Writer
+
+    rec = tmp_path / "s01-reach.mcap"
+    with rec.open("wb") as f:
+        w = Writer(f)
+        w.start(profile="", library="test")
+        sid = w.register_schema("sensor_msgs/msg/JointState", "protobuf", b"\x00")
+        cid = w.register_channel(inj.JOINTS, "protobuf", sid)
+        for i in range(5):
+            w.add_message(cid, log_time=inj.T0 + i, data=b"\x08\x01", publish_time=inj.T0 + i)
+        w.finish()
+    got = run_pipeline(rec, tmp_path / "out", params)
+    for o in got.values():
+        assert_clean_exit(o)
+    for stage in ("ingest", "ee-labels"):
+        assert got[stage].rc == 1
+        assert "message encoding 'protobuf'" in got[stage].stderr[-1] and str(rec) in \
+            got[stage].stderr[-1]  # fmt: skip
