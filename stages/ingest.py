@@ -144,6 +144,8 @@ def _trial_row(text: str, t: int) -> dict[str, Any]:
         v = obj.get(key)
         if v is not None and (isinstance(v, bool) or not isinstance(v, int)):
             raise ValueError(f"trial event with non-integer {key}")
+        if v is not None and not -(2**63) <= v < 2**63:  # the trials table holds Int64
+            raise ValueError(f"trial event with {key} outside the int64 range")
         ints[key] = v
     if ints["trial"] is None:
         raise ValueError("trial event without trial number")
