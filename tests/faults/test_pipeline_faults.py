@@ -48,7 +48,9 @@ def _ok(got: dict[str, Outcome], *stages: str) -> None:
 
 def _hostile_trials(m: Msgs) -> Msgs:
     t = inj.T0 + 1
-    bad = ["[" * 100_000, "{not json", '{"trial": "x", "event": "start"}', '{"event": "end"}']
+    bad = ["[" * 100_000, "{not json", '{"trial": "x", "event": "start"}', '{"event": "end"}',
+           '{"trial": 1e400, "event": "end"}', json.dumps({"trial": 10**30, "event": "start"}),
+           json.dumps({"trial": 7, "event": "start", "pose": -(10**25)})]  # beyond int64
     return m + [inj.Message(inj.TRIALS, Text(t + i, t + i, b), t + i) for i, b in enumerate(bad)]
 
 
@@ -127,8 +129,12 @@ def _no_trials(b: dict, m: Msgs) -> None:
 
 @fault("hostile_trial_json", _hostile_trials)
 def _hostile(b: dict, m: Msgs) -> None:
-    assert b["ingest:trials"]["in"] == 8 and b["ingest:trials"]["kept"] == 4
-    assert sum(b["ingest:trials"]["dropped"].values()) == 4
+    assert b["ingest:trials"]["in"] == 11 and b["ingest:trials"]["kept"] == 4
+    assert b["ingest:trials"]["dropped"] == {
+        "malformed trial JSON": 2, "trial event with non-integer trial": 2,
+        "trial event with pose outside the int64 range": 1,
+        "trial event with trial outside the int64 range": 1,
+        "trial event without trial number": 1}  # fmt: skip
     assert b["reach_dataset"]["in"] == 2
 
 
