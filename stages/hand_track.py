@@ -197,7 +197,14 @@ def _extrinsics(
         if isinstance(r, TFMessage)
         for tr in r.transforms
     ]
-    t = frame_pose(transforms, p.base_frame, p.camera_frame)
+    with np.errstate(invalid="ignore", divide="ignore"):  # a zero quaternion: checked below
+        t = frame_pose(transforms, p.base_frame, p.camera_frame)
+    if t is not None and not np.all(np.isfinite(t)):
+        raise RecordingError(
+            path,
+            f"{topic}: the transform chain {p.base_frame} -> {p.camera_frame} is not finite "
+            "(NaN translation or a zero/NaN quaternion)",
+        )
     if t is None:
         names = sorted({f for tr in transforms for f in (tr.parent, tr.child)})
         raise RecordingError(
