@@ -9,6 +9,7 @@ import random
 import subprocess
 import sys
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import inject as inj
@@ -293,3 +294,35 @@ def test_unknown_message_encoding(base: Msgs, tmp_path: Path, params: Path) -> N
         assert got[stage].rc == 1
         assert "message encoding 'protobuf'" in got[stage].stderr[-1] and str(rec) in \
             got[stage].stderr[-1]  # fmt: skip
+
+
+def _bad_tf(m: inj.Message) -> inj.Message:
+    if m.topic != inj.TF:
+        return m
+    zero = (0.0, 0.0, 0.0, 0.0)
+    trs = tuple(t._replace(rotation=zero) for t in m.record.transforms)  # type: ignore[union-attr]
+    return replace(m, record=m.record._replace(transforms=trs))
+
+
+def _nan_k(m: inj.Message) -> inj.Message:
+    if m.topic not in (inj.FACE_INFO, inj.HAND_INFO):
+        return m
+    return replace(m, record=m.record._replace(k=(float("nan"),) * 9))
+
+
+@pytest.mark.parametrize("fault,stages,expected", [
+    (_bad_tf, ("hand-track",), "transform chain base_link -> camera_b_optical is not finite"),
+    (_nan_k, ("hand-track", "head-pose"), "no usable CameraInfo"),
+])  # fmt: skip
+def test_unusable_calibration_is_one_error(fault: Callable, stages: tuple[str, ...],
+                                           expected: str, base: Msgs, tmp_path: Path,
+                                           params: Path) -> None:  # fmt: skip
+    """A zero quaternion in /tf_static or NaN intrinsics: an error, never rows of NaN positions."""
+    got = _run([fault(m) for m in base], tmp_path, params)
+    _ok(got, "ingest", "ee-labels", "glove")
+    for stage in ("hand-track", "head-pose"):
+        if stage in stages:
+            assert got[stage].rc == 1 and expected in got[stage].stderr[-1], got[stage].stderr
+            assert len(got[stage].stderr) == 1  # no numpy warning lines either
+        else:
+            assert got[stage].rc == 0
