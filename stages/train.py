@@ -61,7 +61,7 @@ def train_model(name: str, tp: TrainParams, datasets: Path, models_dir: Path,
     """Train model `name` on datasets/*, write models_dir/name/ and return that folder."""
     s = spec(name)
     cfg = model_config(name, tp.models, where)
-    setup_torch(tp.threads)
+    setup_torch(tp.threads, tp.device)
     device = resolve_device(tp.device)
     out = models_dir / name
     if out.exists():

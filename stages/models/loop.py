@@ -53,9 +53,15 @@ class History:
         }
 
 
-def setup_torch(threads: int) -> None:
-    """Make torch deterministic and pin its CPU thread count."""
-    torch.use_deterministic_algorithms(True, warn_only=False)
+def setup_torch(threads: int, device: str = "cpu") -> None:
+    """Make torch deterministic (bit-exact on CPU; best effort on CUDA) and pin its CPU threads."""
+    import os
+
+    cuda = device != "cpu" and torch.cuda.is_available()
+    if cuda:
+        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")  # deterministic cuBLAS
+    # on CUDA a few kernels have no deterministic version: warn instead of failing there
+    torch.use_deterministic_algorithms(True, warn_only=cuda)
     if threads > 0:
         torch.set_num_threads(threads)
 

@@ -121,8 +121,8 @@ def _fit_job(job: tuple[Any, ...]) -> tuple[dict[str, torch.Tensor], History]:
     from stages.models.registry import build_forecaster, config_dict
 
     family, cfg, train, val, seed, device_name, label = job
-    torch.use_deterministic_algorithms(True)
-    if device_name == "cpu" and mp.parent_process() is not None:
+    if mp.parent_process() is not None:  # a CPU worker process: set it up as setup_torch does
+        torch.use_deterministic_algorithms(True)
         torch.set_num_threads(1)
     torch.manual_seed(seed)
     model = build_forecaster(family, config_dict(cfg), len(JOINTS))

@@ -148,8 +148,8 @@ def _merge(hists: list[History]) -> History:
 def _fit_chunk(job: tuple[Any, ...]) -> tuple[list[MLP], History]:
     """Train one stack of members (runs in a worker process when workers > 1)."""
     xs, ys, cfg, seeds, device_name, label, monitor, progress_s, anchor, center = job
-    torch.use_deterministic_algorithms(True)
-    if device_name == "cpu" and torch.get_num_threads() != 1 and mp.parent_process() is not None:
+    if mp.parent_process() is not None:  # a CPU worker process: set it up as setup_torch does
+        torch.use_deterministic_algorithms(True)
         torch.set_num_threads(1)
     device = torch.device(device_name)
     tr_x, tr_y, va_x, va_y = [], [], [], []
