@@ -256,14 +256,20 @@ class McapRecording(Recording):
         self.salvage = Salvage(bytes_total=self.size)
         inner = self._indexed(wanted) if self._chunks else self._streamed(wanted)
         s = self.salvage
+        beyond = 0  # MCAP times are uint64; records promise int64 ns
         try:
             for m in inner:
+                if (m.log_time | m.publish_time) >> 63:
+                    beyond += 1
+                    continue
                 s.messages_read += 1
                 if s.last_good_log_time is None or m.log_time > s.last_good_log_time:
                     s.last_good_log_time = m.log_time
                 yield m
         except OSError as err:
             raise RecordingError(self.path, f"read failed: {err.strerror or err}") from err
+        if beyond:
+            s.note(f"{beyond} message(s) with a log or publish time beyond int64 ns: skipped")
 
     def _indexed(self, wanted: frozenset[str] | None) -> Iterator[RawMessage]:
         chunks = self._chunks
