@@ -326,3 +326,19 @@ def test_unusable_calibration_is_one_error(fault: Callable, stages: tuple[str, .
             assert len(got[stage].stderr) == 1  # no numpy warning lines either
         else:
             assert got[stage].rc == 0
+
+
+def test_log_times_beyond_int64(base: Msgs, tmp_path: Path, params: Path) -> None:
+    """MCAP log times are uint64: one message per role past 2**63 ns is skipped and noted."""
+    big = 2**63 + 5
+    extra = []
+    for topic in (inj.GLOVE, inj.TRIALS, inj.FACE_TOPIC, inj.HAND_TOPIC, inj.JOINTS):
+        m = next(x for x in base if x.topic == topic)
+        extra.append(replace(m, record=m.record._replace(stamp=0, log_time=big), log_time=big))
+    got = _run(base + extra, tmp_path, params)
+    _ok(got, *got)
+    s = got["ingest"].metrics["salvage"]
+    assert s["problems"] == ["5 message(s) with a log or publish time beyond int64 ns: skipped"]
+    b = books(got)
+    assert b["ingest:joints"]["in"] == b["ee-labels"]["in"] == 100
+    assert b["glove"]["in"] == 60 and b["head-pose"]["in"] == b["hand-track"]["in"] == 8
