@@ -19,7 +19,7 @@ from stages.cli import COMMANDS, guarded
 from stages.core.errors import MissingRoleError, ReachcastError
 from stages.core.incremental import prune, run_each
 from stages.core.params import load_yaml
-from stages.core.recordings import find_recordings, session_name
+from stages.core.recordings import find_recordings, ignored_entries, session_name
 from stages.core.schema import write_json
 
 
@@ -48,7 +48,8 @@ def run_all(
     params = load_yaml(params_path)
     raw_dir = params["dataset"]["raw_dir"]
     recs = find_recordings(raw_dir)
-    config = {s: params.get(s) for s in sections}
+    # `workers` changes how fast, not what: it stays out of the stamp (outputs do not depend on it)
+    config = {s: _without_workers(params.get(s)) for s in sections}
     missing: dict[str, str] = {}
 
     def work(rec: Path, out: Path) -> None:
@@ -91,9 +92,16 @@ def run_all(
         "up_to_date": sorted(done["skipped"]),
         "without_role": dict(sorted(missing.items())),
         "removed": removed,
+        "ignored_entries": ignored_entries(raw_dir),
     }
     write_json(summary, out_dir / "_summary.json")
     return summary
+
+
+def _without_workers(section: Any) -> Any:
+    if isinstance(section, dict):
+        return {k: v for k, v in section.items() if k != "workers"}
+    return section
 
 
 class _Skip(Exception):

@@ -38,12 +38,30 @@ def is_recording(p: Path) -> bool:
     return False
 
 
+def ignored_entries(raw_dir: str | Path) -> list[str]:
+    """Return the names under `raw_dir` that are not taken as recordings (hidden files, others)."""
+    root = Path(raw_dir)
+    return [
+        p.name
+        for p in sorted(root.iterdir())
+        if p.name != "truth" and p not in find_recordings(root)
+    ]
+
+
 def find_recordings(raw_dir: str | Path) -> list[Path]:
-    """Return the recordings directly under `raw_dir`, sorted by name (truth/ is never one)."""
+    """Return the recordings directly under `raw_dir`, sorted by name.
+
+    truth/ and hidden entries (names starting with '.', such as macOS's `._x.mcap` resource
+    forks) are never recordings; `ignored_entries` lists what was passed over.
+    """
     root = Path(raw_dir)
     if not root.is_dir():
         raise ReachcastError(f"{root}: recordings folder does not exist")
-    found = [p for p in sorted(root.iterdir()) if p.name != "truth" and is_recording(p)]
+    found = [
+        p
+        for p in sorted(root.iterdir())
+        if p.name != "truth" and not p.name.startswith(".") and is_recording(p)
+    ]
     names: dict[str, Path] = {}
     for p in found:
         s = session_name(p)

@@ -148,8 +148,8 @@ def test_session_names_never_leave_their_folder(name: str) -> None:
 
 def test_odd_recording_names_are_refused_with_one_error_line(tmp_path: Path,
                                                            capsys: pytest.CaptureFixture) -> None:
-    """`..`, a hidden name or shell metacharacters in raw/ stop the stage before any write."""
-    for bad in ("a;touch x.mcap", "$(id).mcap", "..", ".hidden.mcap", "-rf.mcap"):
+    """`..` or shell metacharacters in raw/ stop the stage before any write."""
+    for bad in ("a;touch x.mcap", "$(id).mcap", "..", "-rf.mcap"):
         raw = tmp_path / f"raw{abs(hash(bad))}"
         raw.mkdir()
         if bad == "..":  # the folder above raw/, given as a recording
@@ -167,6 +167,22 @@ def test_odd_recording_names_are_refused_with_one_error_line(tmp_path: Path,
         assert rc == 1 and len(err) == 1 and err[0].startswith("error: "), err
         assert "not safe as a folder name" in err[0]
         assert not out.exists()
+
+
+def test_hidden_entries_are_passed_over_and_listed(tmp_path: Path) -> None:
+    """A hidden file (macOS's `._x.mcap`) is not a recording: skipped, and named in the summary."""
+    raw = tmp_path / "raw"
+    raw.mkdir()
+    inj.write(raw / "good.mcap", inj.session_messages(frames=0, joints=5, glove=0))
+    (raw / "._good.mcap").write_bytes(b"\x00\x05\x16\x07resource fork")
+    assert [p.name for p in find_recordings(raw)] == ["good.mcap"]
+    out = tmp_path / "out"
+    params = params_file(tmp_path / "p.yaml", raw_dir=raw)
+    rc = per_recording(["ingest", "--out", str(out), "--suffix", "", "--params", str(params),
+                        "--sections", "roles", "ingest", "--code", "stages/ingest.py"])
+    assert rc == 0 and (out / "good" / "manifest.json").exists()
+    summary = json.loads((out / "_summary.json").read_text())
+    assert summary["ignored_entries"] == ["._good.mcap"]
 
 
 # --- chunk-size claims -----------------------------------------------------------------------
