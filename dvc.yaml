@@ -185,3 +185,125 @@ stages:
       - split
     outs:
       - data/datasets/splits.json
+
+  train_reach:
+    matrix:
+      model: [gaze_mlp, traj_mlp, min_jerk]
+    cmd: python -m stages.train --model ${item.model} --params params.yaml
+    deps:
+      - data/datasets/reach.parquet
+      - data/datasets/splits.json
+      - stages/train.py
+      - stages/models
+    params:
+      - train.seed
+      - train.device
+      - train.threads
+      - train.reach
+      - train.models.${item.model}
+    outs:
+      - data/models/${item.model}
+
+  train_fusion:
+    matrix:
+      model: [fusion_mlp, fusion_mlp_oof]
+    cmd: python -m stages.train --model ${item.model} --params params.yaml
+    deps:
+      - data/datasets/reach.parquet
+      - data/datasets/splits.json
+      - data/models/traj_mlp
+      - stages/train.py
+      - stages/models
+    params:
+      - train.seed
+      - train.device
+      - train.threads
+      - train.reach
+      - train.models.traj_mlp
+      - train.models.${item.model}
+    outs:
+      - data/models/${item.model}
+
+  train_motion:
+    matrix:
+      model: [var, stable_var, gru, lstm, transformer]
+    cmd: python -m stages.train --model ${item.model} --params params.yaml
+    deps:
+      - data/datasets/hand_motion.parquet
+      - data/datasets/hand_motion.norm.json
+      - data/datasets/splits.json
+      - stages/train.py
+      - stages/models
+    params:
+      - train.seed
+      - train.device
+      - train.threads
+      - train.motion
+      - train.models.${item.model}
+    outs:
+      - data/models/${item.model}
+
+  train_baseline:                 # parameter-free baselines: their "training" writes their config
+    matrix:
+      model: [last_point, zero_velocity, constant_velocity]
+    cmd: python -m stages.train --model ${item.model} --params params.yaml
+    deps:
+      - data/datasets/splits.json
+      - stages/train.py
+      - stages/models
+    params:
+      - train.seed
+    outs:
+      - data/models/${item.model}
+
+  evaluate:
+    matrix:
+      model: [gaze_mlp, traj_mlp, fusion_mlp, fusion_mlp_oof, last_point, min_jerk,
+              zero_velocity, constant_velocity, var, stable_var, gru, lstm, transformer]
+    cmd: python -m stages.evaluate --model ${item.model} --params params.yaml
+    deps:
+      - data/models/${item.model}
+      - data/datasets
+      - stages/evaluate.py
+      - stages/models
+      - stages/kinematics/shadow.py
+    params:
+      - evaluate
+    metrics:
+      - reports/metrics/${item.model}.json:
+          cache: false
+    outs:
+      - reports/plots/${item.model}
+
+  report:
+    cmd: python -m stages.cli report --params params.yaml
+    deps:
+      - stages/report.py
+      - stages/report_inputs.py
+      - stages/report_sections.py
+      - stages/report_models.py
+      - stages/report_forecast.py
+      - stages/report_seeds.py
+      - stages/plots
+      - reports/metrics
+      - reports/plots
+      - data/interim
+      - data/features
+      - data/datasets
+    params:
+      - report
+    outs:
+      - reports/index.html
+
+plots:
+  - reports/plots/traj_mlp/error_vs_fraction.json:
+      template: scatter
+      x: fraction
+      y: mean_cm
+  - reports/plots/traj_mlp/loss.json:
+      x: epoch
+      y: train
+  - reports/plots/gru/mae_vs_horizon.json:
+      template: scatter
+      x: horizon_ms
+      y: mae_deg
