@@ -42,12 +42,14 @@ def run_all(
     sections: list[str],
     code: list[str],
     suffix: str = ".parquet",
+    shard: tuple[int, int] = (0, 1),
 ) -> dict[str, Any]:
-    """Run one per-recording command over all recordings; return the summary."""
+    """Run one per-recording command over all recordings (or one shard of them); summarise."""
     mod = importlib.import_module(COMMANDS[command])
     params = load_yaml(params_path)
     raw_dir = params["dataset"]["raw_dir"]
-    recs = find_recordings(raw_dir)
+    index, count = shard
+    recs = [r for i, r in enumerate(find_recordings(raw_dir)) if i % count == index]
     # `workers` changes how fast, not what: it stays out of the stamp (outputs do not depend on it)
     config = {s: _without_workers(params.get(s)) for s in sections}
     missing: dict[str, str] = {}
@@ -81,7 +83,8 @@ def run_all(
         done["ran"] += d["ran"]
         done["skipped"] += d["skipped"]
     have = [session_name(r) for r in recs if r.name not in missing]
-    removed = prune(out_dir, have, suffix=suffix)
+    # a shard only knows its own recordings, so only a whole run prunes outputs of removed ones
+    removed = prune(out_dir, have, suffix=suffix) if count == 1 else []
     if recs and not have:
         first = next(iter(missing.values()))
         raise ReachcastError(f"{command}: no recording in {raw_dir} has the needed role ({first})")
@@ -94,7 +97,8 @@ def run_all(
         "removed": removed,
         "ignored_entries": ignored_entries(raw_dir),
     }
-    write_json(summary, out_dir / "_summary.json")
+    if count == 1:
+        write_json(summary, out_dir / "_summary.json")
     return summary
 
 
@@ -102,6 +106,16 @@ def _without_workers(section: Any) -> Any:
     if isinstance(section, dict):
         return {k: v for k, v in section.items() if k != "workers"}
     return section
+
+
+def _shard(text: str) -> tuple[int, int]:
+    try:
+        i, n = (int(v) for v in text.split("/"))
+    except ValueError:
+        i, n = -1, 0
+    if not 0 <= i < n:
+        raise ReachcastError(f"--shard {text!r}: expected I/N with 0 <= I < N")
+    return i, n
 
 
 class _Skip(Exception):
@@ -117,10 +131,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sections", nargs="+", required=True, help="params sections the stage reads")
     ap.add_argument("--code", nargs="+", required=True, help="code files/folders of the stage")
     ap.add_argument("--suffix", default=".parquet", help="output suffix ('' for a folder)")
+    ap.add_argument("--shard", default="0/1", help="I/N: recordings I, I+N, ... only")
     args = ap.parse_args(argv)
 
     def go() -> int:
-        s = run_all(args.command, args.out, args.params, args.sections, args.code, args.suffix)
+        shard = _shard(args.shard)
+        s = run_all(args.command, args.out, args.params, args.sections, args.code, args.suffix,
+                    shard)
         print(
             f"{args.command}: {len(s['ran'])} ran, {len(s['up_to_date'])} up to date, "
             f"{len(s['without_role'])} without the role, {len(s['removed'])} removed"

@@ -47,3 +47,16 @@ def test_stage_without_role_everywhere_is_an_error(tmp_path: Path) -> None:
     pytest.importorskip("stages.hand_track")
     with pytest.raises(ReachcastError, match="no recording"):
         run_all("hand-track", tmp_path / "ht", params, ["roles"], ["stages/hand_track.py"])
+
+
+def test_shards_cover_every_recording_once_and_a_whole_run_then_skips(tmp_path: Path) -> None:
+    raw = tmp_path / "raw"
+    raw.mkdir()
+    for name in ("a", "b", "c"):
+        _write(raw / f"{name}.mcap", cameras=False)
+    params, out = _params(tmp_path, raw), tmp_path / "interim"
+    args = ("ingest", out, params, ["roles", "ingest"], ["stages/ingest.py"], "")
+    ran = run_all(*args, shard=(0, 2))["ran"] + run_all(*args, shard=(1, 2))["ran"]
+    assert sorted(ran) == ["a.mcap", "b.mcap", "c.mcap"]
+    whole = run_all(*args)
+    assert whole["ran"] == [] and whole["up_to_date"] == ["a.mcap", "b.mcap", "c.mcap"]
