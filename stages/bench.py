@@ -28,6 +28,10 @@ BENCHES: dict[str, str] = {
     "dvc_noop": "stages.bench_ingest:bench_dvc_noop",
 }
 
+# Run only when named with --only: simulating the default sample takes minutes (the sample stage's
+# own time is in the `make repro` log).
+ON_REQUEST = {"simulate"}
+
 
 def run_one(name: str, work: Path) -> dict[str, Any]:
     """Run one benchmark in this process and add its peak RSS."""
@@ -51,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.child:
         print(json.dumps(run_one(args.child, args.work)))
         return 0
-    names = args.only or list(BENCHES)
+    names = args.only or [n for n in BENCHES if n not in ON_REQUEST]
     results: dict[str, Any] = {}
     if args.output.exists():
         results = json.loads(args.output.read_text()).get("benchmarks", {})

@@ -26,7 +26,7 @@ def make_big_recording(path: Path, *, target_mb: int, seed: int = 0) -> dict[str
     from stages.sim import render
 
     rng = np.random.default_rng(seed)
-    frames_a, frames_b = render.benchmark_frames(rng, count=8)
+    frames_a, frames_b = _frames(render, rng, count=8)
     k = (500.0, 0.0, 320.0, 0.0, 500.0, 240.0, 0.0, 0.0, 1.0)
     info = CameraInfo(
         0,
@@ -48,15 +48,18 @@ def make_big_recording(path: Path, *, target_mb: int, seed: int = 0) -> dict[str
         "wrist_2_joint",
         "wrist_3_joint",
     )
-    glove = json.dumps({"version": 3, "scene": {"actors": []}, "pad": "x" * 4000})
-    written, n_msgs = 0, 0
+    from stages.kinematics.rokoko import encode_frame
+
+    glove = encode_frame(np.zeros(24), timestamp_s=0.0)
+    n_msgs = 0
     t = 0
     step = S // 1000  # 1 ms ticks: cameras 30 Hz, joints 125 Hz, glove 100 Hz
     with RecordingWriter(path) as w:
         for cam, info_topic in (("/camera_a", "face"), ("/camera_b", "hand")):
             w.write(f"{cam}/camera_info", info._replace(frame_id=f"{cam}_{info_topic}"))
         i = 0
-        while written < target_mb * 1_000_000:
+        # chunks reach the disk as they fill, so the file size says how far we are
+        while i % 1000 or path.stat().st_size < target_mb * 1_000_000:
             t = 1_000 * S + i * step
             if i % 33 == 0:
                 j = (i // 33) % len(frames_a)
@@ -66,7 +69,6 @@ def make_big_recording(path: Path, *, target_mb: int, seed: int = 0) -> dict[str
                 w.write(
                     "/camera_b/image/compressed", CompressedImage(t, t, "b", "jpeg", frames_b[j])
                 )
-                written += len(frames_a[j]) + len(frames_b[j])
                 n_msgs += 2
             if i % 8 == 0:
                 q = tuple(float(x) for x in rng.normal(size=6))
@@ -74,10 +76,26 @@ def make_big_recording(path: Path, *, target_mb: int, seed: int = 0) -> dict[str
                 n_msgs += 1
             if i % 10 == 0:
                 w.write("/glove/rokoko", Text(t, t, glove))
-                written += len(glove)
                 n_msgs += 1
             i += 1
     return {"messages": n_msgs, "bytes": path.stat().st_size}
+
+
+def _frames(render: Any, rng: np.random.Generator, count: int) -> tuple[list[bytes], list[bytes]]:
+    """Render `count` face and marker frames as the simulator does, JPEG quality 85."""
+    import cv2
+
+    from stages.core.geometry import rx
+
+    faces, markers = [], []
+    for i in range(count):
+        face = render.face_image(2.0 * i, -5.0 + i, -20.0 + 5.0 * i, distance_m=0.7, rng=rng)
+        r = rx(180.0 + 10.0 * (i % 3))  # marker facing the camera, tilted a little
+        t = np.array([0.02 * i - 0.08, 0.01 * i, 0.6])
+        mark = render.marker_image(r, t, rng=rng)
+        for img, out in ((face, faces), (mark, markers)):
+            out.append(cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 85])[1].tobytes())
+    return faces, markers
 
 
 def _child(code: str) -> dict[str, Any]:
