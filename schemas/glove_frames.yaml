@@ -1,5 +1,5 @@
 table: glove_frames
-description: Raw Rokoko Studio JSON frames of one recording (ingest), one row per message; parsed by the glove stage.
+description: One row per glove message of one recording (ingest); the JSON stays in the recording (the glove stage parses it), so ingest's memory does not grow with the recording.
 columns:
   - {name: time_ns, dtype: Int64, unit: ns, description: "log time of the frame"}
-  - {name: json, dtype: String, unit: "", description: "the frame's JSON text as received"}
+  - {name: nbytes, dtype: Int64, unit: bytes, description: "size of the frame's JSON text"}

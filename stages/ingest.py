@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 import polars as pl
+import pyarrow as pa
 
 from stages.core.params import from_dict, load_yaml
 from stages.core.recordings import session_name
@@ -125,7 +126,7 @@ def _row(role: str, rec: Any, t: int) -> list[dict[str, Any]]:
             for tf in rec.transforms
         ]
     if isinstance(rec, Text) and role == "glove":
-        return [dict(time_ns=t, json=rec.data)]
+        return [dict(time_ns=t, nbytes=len(rec.data))]
     if isinstance(rec, Text) and role == "trials":
         return [_trial_row(rec.data, t)]
     raise ValueError(f"unexpected record {type(rec).__name__}")
@@ -158,6 +159,13 @@ def _trial_row(text: str, t: int) -> dict[str, Any]:
     )
 
 
+def _frame(rows: list[dict[str, Any]], table: str) -> pl.DataFrame:
+    """Build a table column by column through Arrow (polars converts list cells row by row)."""
+    schema = load_schema(table).polars()
+    arrays = {name: pa.array([row[name] for row in rows]) for name in schema}
+    return pl.from_arrow(pa.table(arrays)).cast(schema)  # type: ignore[union-attr]
+
+
 def _finish(name: str, r: _Role, gap_factor: float) -> tuple[pl.DataFrame, dict[str, Any]]:
     """Sort by time, drop exact duplicates, and describe the stream."""
     table, _ = ROLE_TABLES[name]
@@ -169,7 +177,7 @@ def _finish(name: str, r: _Role, gap_factor: float) -> tuple[pl.DataFrame, dict[
             continue
         prev = r.keys[i]
         kept.append(r.rows[i])
-    df = pl.DataFrame(kept, schema=load_schema(table).polars()) if kept else empty(table)
+    df = _frame(kept, table) if kept else empty(table)
     times = df["time_ns"].to_numpy()
     info: dict[str, Any] = {
         "topic": r.topic,
