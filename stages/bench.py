@@ -26,6 +26,8 @@ BENCHES: dict[str, str] = {
     "vision": "stages.bench_vision:bench_vision",
     "models_latency": "stages.bench_models:bench_latency",
     "dvc_noop": "stages.bench_ingest:bench_dvc_noop",
+    "growth_incremental": "stages.bench_growth:bench_incremental",
+    "growth_memory": "stages.bench_growth:bench_memory",
 }
 
 # Run only when named with --only: simulating the default sample takes minutes (the sample stage's
