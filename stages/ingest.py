@@ -49,7 +49,7 @@ class _Role:
     topic: str
     msgtype: str = ""
     messages: int = 0
-    rows: list[dict[str, Any]] = field(default_factory=list)
+    rows: list[tuple[Any, ...]] = field(default_factory=list)  # in schema column order
     keys: list[tuple[int, ...]] = field(default_factory=list)  # (time, crc, size, part) per row
     dropped: Counter[str] = field(default_factory=Counter)
     out_of_order: int = 0
@@ -159,11 +159,29 @@ def _trial_row(text: str, t: int) -> dict[str, Any]:
     )
 
 
-def _frame(rows: list[dict[str, Any]], table: str) -> pl.DataFrame:
+def _frame(rows: list[tuple[Any, ...]], table: str) -> pl.DataFrame:
     """Build a table column by column through Arrow (polars converts list cells row by row)."""
     schema = load_schema(table).polars()
-    arrays = {name: pa.array([row[name] for row in rows]) for name in schema}
+    arrays = {name: pa.array([row[j] for row in rows]) for j, name in enumerate(schema)}
     return pl.from_arrow(pa.table(arrays)).cast(schema)  # type: ignore[union-attr]
+
+
+class _Compact:
+    """Store rows as tuples and share repeated values, so memory grows slowly with messages."""
+
+    def __init__(self) -> None:
+        self.seen: dict[Any, Any] = {}
+
+    def share(self, v: Any) -> Any:
+        if isinstance(v, str):
+            return sys.intern(v) if len(v) < 256 else v
+        if isinstance(v, list) and v and all(isinstance(x, str) for x in v):
+            key = tuple(v)  # joint names: one list object for every identical message
+            return self.seen.setdefault(key, v)
+        return v
+
+    def row(self, row: dict[str, Any], columns: list[str]) -> tuple[Any, ...]:
+        return tuple(self.share(row[c]) for c in columns)
 
 
 def _finish(name: str, r: _Role, gap_factor: float) -> tuple[pl.DataFrame, dict[str, Any]]:
@@ -205,6 +223,10 @@ def ingest(path: Path, roles: Roles, p: IngestParams) -> tuple[dict[str, pl.Data
     """Read one recording; return {role: table} and its manifest (pure apart from reading)."""
     by_topic = {topic: role for role, topic in roles.by_role().items()}
     collected: dict[str, _Role] = {}
+    columns_of = {
+        role: [c.name for c in load_schema(t).columns] for role, (t, _) in ROLE_TABLES.items()
+    }
+    compact = _Compact()
     other: Counter[str] = Counter()
     with open_recording(path) as rec:
         channels = rec.channels()
@@ -232,8 +254,9 @@ def ingest(path: Path, roles: Roles, p: IngestParams) -> tuple[dict[str, pl.Data
                 r.out_of_order += 1
             r.last_time = t if r.last_time is None else max(r.last_time, t)
             crc, size = zlib.crc32(raw.data), len(raw.data)
+            columns = columns_of[by_topic[raw.topic]]
             for part, row in enumerate(rows):  # a TFMessage gives several rows
-                r.rows.append(row)
+                r.rows.append(compact.row(row, columns))
                 r.keys.append((row["time_ns"], crc, size, part))
         salvage = rec.salvage
     for ch in channels:
@@ -310,5 +333,3 @@ def _warn(manifest: dict) -> None:
             f"warning: {manifest['recording']}: damaged, salvaged: {json.dumps(s)}",
             file=sys.stderr,
         )
-
-
