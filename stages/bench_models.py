@@ -84,3 +84,9 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+def bench_latency(work: Path) -> dict[str, Any]:
+    """`make bench` entry: latency of the forecasters configured in params.yaml (work unused)."""
+    del work
+    return bench_forecasters()
