@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import argparse
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from itertools import pairwise
 from pathlib import Path
@@ -64,7 +64,7 @@ class GloveParams:
 
 
 def parse_frames(
-    frames: Sequence[str | bytes], p: GloveParams
+    frames: Iterable[str | bytes], p: GloveParams
 ) -> tuple[np.ndarray, np.ndarray, Counter[str]]:
     """Return (indices of usable frames, their (K, 24) angles in degrees, {reason: dropped})."""
     drops: Counter[str] = Counter()
@@ -120,11 +120,18 @@ def glove_table(
 
     Books balance: len(frames) = frames used + sum(drops.values()).
     """
-    step_in, step_out = p.periods_ns()
     t_all = np.asarray(times_ns, dtype=np.int64)
     if len(t_all) != len(frames):
         raise ParamsError(f"glove_table: {len(t_all)} times for {len(frames)} frames")
     idx, deg, drops = parse_frames(frames, p)
+    return angles_table(t_all, idx, deg, drops, p)
+
+
+def angles_table(
+    t_all: np.ndarray, idx: np.ndarray, deg: np.ndarray, drops: Counter[str], p: GloveParams
+) -> tuple[pl.DataFrame, dict[str, int]]:
+    """Return the glove table from parsed frames: times (N,) ns, kept indices, (K, 24) degrees."""
+    step_in, step_out = p.periods_ns()
     t = t_all[idx]
     order = np.argsort(t, kind="stable")
     t, deg = t[order], deg[order]
@@ -175,12 +182,40 @@ def read_glove(path: Path, roles: Roles) -> tuple[np.ndarray, list[str], Counter
     return np.array(times, dtype=np.int64), frames, drops
 
 
+def read_parsed(
+    path: Path, roles: Roles, p: GloveParams
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, Counter[str], Counter[str]]:
+    """Parse the glove role while it streams (only the bone rotations are kept, not the JSON).
+
+    Return (times ns of every String frame, indices of usable frames, their (K, 24) degrees,
+    parse drops, read drops).
+    """
+    read_drops: Counter[str] = Counter()
+    times: list[int] = []
+    with open_recording(path) as rec:
+        topics = [c.topic for c in rec.channels()]
+        if roles.glove not in topics:
+            raise MissingRoleError(path, "glove", roles.glove, topics)
+
+        def texts() -> Iterator[str]:
+            for raw, record, error in rec.decoded([roles.glove]):
+                if not isinstance(record, Text):
+                    read_drops[error or f"unexpected type {raw.msgtype}"] += 1
+                    continue
+                use_header = roles.time_source == "header" and record.stamp
+                times.append(int(record.stamp if use_header else raw.log_time))
+                yield record.data
+
+        idx, deg, drops = parse_frames(texts(), p)
+    return np.array(times, dtype=np.int64), idx, deg, drops, read_drops
+
+
 def glove(path: Path, p: GloveParams, roles: Roles) -> tuple[pl.DataFrame, dict[str, Any]]:
     """Run the stage on one recording; return (table, metrics)."""
-    times, frames, read_drops = read_glove(path, roles)
-    df, drops = glove_table(times, frames, p)
+    times, idx, deg, parse_drops, read_drops = read_parsed(path, roles, p)
+    df, drops = angles_table(times, idx, deg, parse_drops, p)
     dropped = dict(sorted((read_drops + Counter(drops)).items()))
-    n_in = len(frames) + sum(read_drops.values())
+    n_in = len(times) + sum(read_drops.values())
     metrics = {
         "recording": str(path),
         "hand": p.hand,
