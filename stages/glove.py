@@ -63,6 +63,9 @@ class GloveParams:
         return int(step_in), int(step_out)
 
 
+_BLOCK = 4096  # frames converted to angles at a time
+
+
 def parse_frames(
     frames: Iterable[str | bytes], p: GloveParams
 ) -> tuple[np.ndarray, np.ndarray, Counter[str]]:
@@ -70,17 +73,23 @@ def parse_frames(
     drops: Counter[str] = Counter()
     kept: list[int] = []
     quats: list[np.ndarray] = []
+    blocks: list[np.ndarray] = []  # angles of converted blocks: memory stays bounded per block
     hand: Any = p.hand
     for i, text in enumerate(frames):
         got = rokoko.parse_frame(text, hand=hand, actor=p.actor or None, norm_tol=p.norm_tol)
         if isinstance(got, str):
             drops[got] += 1
-        else:
-            kept.append(i)
-            quats.append(got)
-    if not quats:
+            continue
+        kept.append(i)
+        quats.append(got)
+        if len(quats) == _BLOCK:
+            blocks.append(rokoko.to_shadow(np.stack(quats), hand=hand))
+            quats = []
+    if quats:
+        blocks.append(rokoko.to_shadow(np.stack(quats), hand=hand))
+    if not blocks:
         return np.zeros(0, dtype=np.int64), np.zeros((0, len(SHADOW_JOINTS))), drops
-    return np.array(kept), rokoko.to_shadow(np.stack(quats), hand=hand), drops
+    return np.array(kept), np.concatenate(blocks), drops
 
 
 def segments(times_ns: np.ndarray, max_gap_ns: int) -> list[slice]:
