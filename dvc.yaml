@@ -290,6 +290,7 @@ stages:
       - data/interim
       - data/features
       - data/datasets
+      - reports/bench.json
     params:
       - report
     outs:
