@@ -6,6 +6,7 @@ import argparse
 import importlib
 import sys
 from collections.abc import Callable, Sequence
+from typing import Any
 
 from stages.core.errors import ReachcastError
 
@@ -51,6 +52,15 @@ def guarded(fn: Callable[[], int | None]) -> int:
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
         return 130
+
+
+def stage_main(module: Any, prog: str, argv: Sequence[str] | None = None) -> int:
+    """Run one stage module as `python -m`: --params, the module's own arguments, guarded run."""
+    parser = argparse.ArgumentParser(prog=prog, description=module.__doc__)
+    parser.add_argument("--params", default="params.yaml", help="params file (default params.yaml)")
+    module.configure(parser)
+    args = parser.parse_args(argv)
+    return guarded(lambda: module.run(args))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -247,13 +247,9 @@ def run(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """DVC entry: `python -m stages.motion_dataset --params params.yaml ...`."""
-    from stages.cli import guarded
+    from stages.cli import stage_main
 
-    ap = argparse.ArgumentParser(prog="python -m stages.motion_dataset", description=__doc__)
-    ap.add_argument("--params", default="params.yaml")
-    configure(ap)
-    args = ap.parse_args(argv)
-    return guarded(lambda: run(args))
+    return stage_main(sys.modules[__name__], "python -m stages.motion_dataset", argv)
 
 
 if __name__ == "__main__":
