@@ -87,7 +87,8 @@ def _frames(render: Any, rng: np.random.Generator, count: int) -> tuple[list[byt
 
     from stages.core.geometry import rx
 
-    faces, markers = [], []
+    faces: list[bytes] = []
+    markers: list[bytes] = []
     for i in range(count):
         face = render.face_image(2.0 * i, -5.0 + i, -20.0 + 5.0 * i, distance_m=0.7, rng=rng)
         r = rx(180.0 + 10.0 * (i % 3))  # marker facing the camera, tilted a little

@@ -163,7 +163,9 @@ def _frame(rows: list[tuple[Any, ...]], table: str) -> pl.DataFrame:
     """Build a table column by column through Arrow (polars converts list cells row by row)."""
     schema = load_schema(table).polars()
     arrays = {name: pa.array([row[j] for row in rows]) for j, name in enumerate(schema)}
-    return pl.from_arrow(pa.table(arrays)).cast(schema)  # type: ignore[union-attr]
+    df = pl.from_arrow(pa.table(arrays))
+    assert isinstance(df, pl.DataFrame)
+    return df.cast(pl.Schema(schema))
 
 
 class _Compact:

@@ -62,10 +62,12 @@ def write_stamp(out: Path, stamp: dict[str, str]) -> None:
 def prune(out_dir: Path, keep: Iterable[str], *, suffix: str = "") -> list[str]:
     """Remove outputs under out_dir whose session is not in `keep`; return what was removed."""
     keep_set = set(keep)
-    removed = []
+    removed: list[str] = []
     if not out_dir.exists():
         return removed
     for p in sorted(out_dir.iterdir()):
+        if p.name.startswith("_"):  # the stage's own files (_summary.json), not a session's
+            continue
         name = p.name
         if name.endswith(STAMP_SUFFIX):
             name = name[: -len(STAMP_SUFFIX)]
