@@ -164,15 +164,9 @@ def run(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Run as `python -m stages.evaluate`."""
-    parser = argparse.ArgumentParser(prog="python -m stages.evaluate", description=__doc__)
-    parser.add_argument("--params", default="params.yaml", help="params file")
-    configure(parser)
-    args = parser.parse_args(argv)
-    try:
-        return run(args)
-    except ReachcastError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 1
+    from stages.cli import stage_main
+
+    return stage_main(sys.modules[__name__], "python -m stages.evaluate", argv)
 
 
 if __name__ == "__main__":

@@ -224,25 +224,16 @@ def hand_track(path: Path, p: HandTrackParams, roles: Roles) -> tuple[pl.DataFra
             raise MissingRoleError(path, "hand_image", roles.hand_image, topics)
         k, d, source = _camera(rec, path, roles.hand_info, p, topics)
         t_base_cam = _extrinsics(rec, path, roles.tf_static, p, topics)
-        items = stream.image_frames(
-            rec.decoded([roles.hand_image]), time_source=roles.time_source, counts=counts
-        )
-        rows: list[tuple[Any, ...]] = []
-        for res in stream.process_frames(
-            items,
+        rows = stream.collect_rows(
+            rec.decoded([roles.hand_image]),
             _process_chunk,
+            time_source=roles.time_source,
+            counts=counts,
             chunk_frames=p.chunk_frames,
             workers=resolve_workers(p.workers or None),
             initializer=_init_worker,
             initargs=(asdict(p), k, d),
-        ):
-            if res[0] == "drop":
-                counts["dropped:" + res[1]] += 1
-            else:
-                rows.append(res[1:])
-    rows, dupes = stream.time_ordered(rows)
-    if dupes:
-        counts["dropped:" + stream.DUPLICATE_STAMP] += dupes
+        )
     df = hand_track_table(rows, t_base_cam, p)
     n_det = int(df["detected"].sum()) if df.height else 0
     metrics = {

@@ -220,25 +220,16 @@ def head_pose(path: Path, p: HeadPoseParams, roles: Roles) -> tuple[pl.DataFrame
             raise MissingRoleError(path, "face_image", roles.face_image, topics)
         k, d, source = _camera(rec, path, roles.face_info, p.intrinsics, topics)
         first_trial = _first_trial_start(rec, roles.trials) if roles.trials in topics else None
-        items = stream.image_frames(
-            rec.decoded([roles.face_image]), time_source=roles.time_source, counts=counts
-        )
-        rows: list[tuple[Any, ...]] = []
-        for res in stream.process_frames(
-            items,
+        rows = stream.collect_rows(
+            rec.decoded([roles.face_image]),
             _process_chunk,
+            time_source=roles.time_source,
+            counts=counts,
             chunk_frames=p.chunk_frames,
             workers=resolve_workers(p.workers or None),
             initializer=_init_worker,
             initargs=(asdict(p), k, d),
-        ):
-            if res[0] == "drop":
-                counts["dropped:" + res[1]] += 1
-            else:
-                rows.append(res[1:])
-    rows, dupes = stream.time_ordered(rows)
-    if dupes:
-        counts["dropped:" + stream.DUPLICATE_STAMP] += dupes
+        )
     df, neutral = head_pose_table(rows, p, first_trial)
     found = int(df["face_found"].sum()) if df.height else 0
     metrics = {

@@ -92,6 +92,36 @@ def process_frames(
         yield from out
 
 
+def collect_rows(
+    decoded: Iterable[tuple[RawMessage, Record | None, str | None]],
+    worker: Callable[[list[Frame]], list[Any]],
+    *,
+    time_source: str,
+    counts: Counter[str],
+    chunk_frames: int,
+    workers: int | None,
+    initializer: Callable[..., Any],
+    initargs: tuple[Any, ...],
+) -> list[tuple[Any, ...]]:
+    """Run `worker` over an image stream; return its rows in time order, every drop counted.
+
+    A worker result is ("drop", reason) or a row tuple after a leading tag; repeated stamps are
+    dropped as DUPLICATE_STAMP.
+    """
+    items = image_frames(decoded, time_source=time_source, counts=counts)
+    rows: list[tuple[Any, ...]] = []
+    for res in process_frames(items, worker, chunk_frames=chunk_frames, workers=workers,
+                              initializer=initializer, initargs=initargs):
+        if res[0] == "drop":
+            counts["dropped:" + res[1]] += 1
+        else:
+            rows.append(res[1:])
+    rows, dupes = time_ordered(rows)
+    if dupes:
+        counts["dropped:" + DUPLICATE_STAMP] += dupes
+    return rows
+
+
 def time_ordered(rows: list[tuple[Any, ...]]) -> tuple[list[tuple[Any, ...]], int]:
     """Sort (time ns, arrival index, ...) rows by time; drop repeated stamps (first arrival wins).
 
