@@ -6,11 +6,14 @@ from collections.abc import Collection, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from stages.core.errors import RecordingError
 from stages.io.decode import DECODABLE_ENCODINGS, DECODE_ERRORS, Decoder, decoder_for
 from stages.io.records import RawMessage, Record
+
+
+MAX_PROBLEMS = 20  # problems kept verbatim in a salvage record; the total is always counted
 
 
 class ChannelInfo(NamedTuple):
@@ -47,6 +50,43 @@ class Salvage:
         """Record one problem that did not stop reading."""
         self.problems.append(problem)
         self.bytes_unread += lost_bytes
+
+    def record(self) -> dict[str, Any]:
+        """Return the JSON-safe salvage record that manifests and stage metrics carry."""
+        return {
+            "damaged": self.damaged,
+            "truncated": self.truncated,
+            "reason": self.reason,
+            "messages_read": self.messages_read,
+            "last_good_log_time": self.last_good_log_time,
+            "bytes_total": self.bytes_total,
+            "bytes_unread": self.bytes_unread,
+            "skipped_chunks": self.skipped_chunks,
+            "lost_time_ranges": [list(r) for r in self.lost_time_ranges],
+            "problems": self.problems[:MAX_PROBLEMS],
+            "problems_total": len(self.problems),
+        }
+
+    def describe(self) -> str | None:
+        """Return one line saying what was lost, or None when nothing was."""
+        if not self.damaged:
+            return None
+        parts = []
+        if self.truncated:
+            parts.append(f"truncated ({self.reason})" if self.reason else "truncated")
+        if self.skipped_chunks:
+            parts.append(f"{self.skipped_chunks} chunk(s) skipped")
+        if self.lost_time_ranges:
+            lo = min(a for a, _ in self.lost_time_ranges)
+            hi = max(b for _, b in self.lost_time_ranges)
+            parts.append(f"time lost within {lo}..{hi} ns")
+        if self.bytes_unread:
+            parts.append(f"{self.bytes_unread} of {self.bytes_total} bytes unread")
+        if self.problems:
+            first = self.problems[0]
+            more = f" (+{len(self.problems) - 1} more)" if len(self.problems) > 1 else ""
+            parts.append(f"{first}{more}")
+        return f"{self.messages_read} message(s) read; " + "; ".join(parts)
 
 
 def normalise_type(name: str) -> str:
