@@ -1,10 +1,25 @@
-"""Load params.yaml sections into frozen dataclasses; unknown or missing keys are errors."""
+"""Load params.yaml sections into frozen dataclasses; unknown, missing or impossible values: errors.
+
+A field states what it may hold through its metadata, declared with the helpers below:
+
+    rate_hz: float = positive(100.0)        # > 0
+    workers: int = at_least(0, 0)           # >= 0
+    share: float = fraction(0.2)            # in [0, 1]
+    hand: str = choice("right", "left")     # one of these (the first is the default)
+
+`from_dict` checks every field of every section against its rule; every float must be finite unless
+its rule says `finite=False`. Each error names the full key, e.g.
+`params.yaml:glove.output_rate_hz: must be > 0, got 0`.
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import math
+import re
 import types
 import typing
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -15,19 +30,118 @@ from stages.core.errors import ParamsError
 T = TypeVar("T")
 
 DEFAULT_PARAMS = Path("params.yaml")
+RULE = "reachcast.rule"  # the dataclass field metadata key that holds a field's Rule
+_MISSING: Any = dataclasses.MISSING
+
+
+@dataclasses.dataclass(frozen=True)
+class Rule:
+    """What a params value may be; a tuple or list value applies it to each element."""
+
+    gt: float | None = None  # exclusive lower bound
+    ge: float | None = None  # inclusive lower bound
+    lt: float | None = None  # exclusive upper bound
+    le: float | None = None  # inclusive upper bound
+    choices: tuple[Any, ...] | None = None  # the allowed values
+    finite: bool = True  # reject NaN and +-inf
+    regex: bool = False  # a string that must compile with re.compile
+    length: int | None = None  # a tuple or list of exactly this many values
+
+    def bounds(self) -> str:
+        """Return the allowed range in words: '> 0', '>= 1', 'in [0, 1)'."""
+        lo = (f"[{_show(self.ge)}" if self.ge is not None else
+              f"({_show(self.gt)}" if self.gt is not None else None)
+        hi = (f"{_show(self.le)}]" if self.le is not None else
+              f"{_show(self.lt)})" if self.lt is not None else None)
+        if lo and hi:
+            return f"in {lo}, {hi}"
+        if lo:
+            return (">= " if lo[0] == "[" else "> ") + lo[1:]
+        if hi:
+            return ("<= " if hi[-1] == "]" else "< ") + hi[:-1]
+        return "any number"
+
+
+def param(
+    default: Any = _MISSING,
+    *,
+    default_factory: Callable[[], Any] | Any = _MISSING,
+    gt: float | None = None,
+    ge: float | None = None,
+    lt: float | None = None,
+    le: float | None = None,
+    choices: tuple[Any, ...] | None = None,
+    finite: bool = True,
+    regex: bool = False,
+    length: int | None = None,
+) -> Any:
+    """Declare a dataclass field with a Rule (no default: the key is required)."""
+    rule = Rule(gt=gt, ge=ge, lt=lt, le=le, choices=choices, finite=finite, regex=regex,
+                length=length)
+    return dataclasses.field(default=default, default_factory=default_factory,
+                             metadata={RULE: rule})
+
+
+def positive(default: Any = _MISSING, **kw: Any) -> Any:
+    """Declare a field that must be > 0."""
+    return param(default, gt=0, **kw)
+
+
+def at_least(lo: float, default: Any = _MISSING, **kw: Any) -> Any:
+    """Declare a field that must be >= lo."""
+    return param(default, ge=lo, **kw)
+
+
+def fraction(default: Any = _MISSING, **kw: Any) -> Any:
+    """Declare a field that must lie in [0, 1] (narrow it with gt/lt)."""
+    kw.setdefault("ge", None if "gt" in kw else 0)
+    kw.setdefault("le", None if "lt" in kw else 1)
+    return param(default, **kw)
+
+
+def choice(*options: Any, default: Any = None, **kw: Any) -> Any:
+    """Declare a field that must be one of `options`; its default is the first unless given."""
+    return param(options[0] if default is None else default, choices=options, **kw)
+
+
+def pattern(default: Any = _MISSING, **kw: Any) -> Any:
+    """Declare a string field that must be a valid regular expression."""
+    return param(default, regex=True, **kw)
+
+
+def _show(v: Any) -> str:
+    """Return a value as the error shows it: 0 for 0.0, nan, 'text' quoted."""
+    if isinstance(v, float):
+        return str(int(v)) if v.is_integer() else repr(v)
+    return repr(v) if isinstance(v, str) else str(v)
+
+
+def _one_line(text: str) -> str:
+    """Return text with every run of whitespace (newlines included) as one space."""
+    return " ".join(str(text).split())
 
 
 def load_yaml(path: str | Path = DEFAULT_PARAMS) -> dict[str, Any]:
     """Read a params file into a dict."""
     p = Path(path)
     try:
-        text = p.read_text()
+        raw = p.read_bytes()
     except OSError as err:
         raise ParamsError(f"{p}: cannot read params file ({err.strerror})") from err
     try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ParamsError(f"{p}: not UTF-8 text (byte {err.start})") from err
+    try:
         data = yaml.safe_load(text) or {}
-    except yaml.YAMLError as err:
-        raise ParamsError(f"{p}: not valid YAML ({err})") from err
+    except yaml.MarkedYAMLError as err:
+        mark = err.problem_mark or err.context_mark
+        problem = _one_line(err.problem or err.context or "syntax error")
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
+        raise ParamsError(f"{p}: not valid YAML ({where}{problem})") from err
+    except (yaml.YAMLError, RecursionError) as err:
+        raise ParamsError(f"{p}: not valid YAML ({_one_line(str(err)) or 'too deeply nested'})"
+                          ) from err
     if not isinstance(data, dict):
         raise ParamsError(f"{p}: top level must be a mapping")
     return data
@@ -55,8 +169,11 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
     if origin in (tuple, list):
         if not isinstance(value, list | tuple):
             raise ParamsError(f"{where}: expected a list, got {value!r}")
-        inner = args[0] if args else Any
-        items = [_coerce(v, inner, f"{where}[{i}]") for i, v in enumerate(value)]
+        fixed = origin is tuple and len(args) > 1 and Ellipsis not in args
+        if fixed and len(value) != len(args):
+            raise ParamsError(f"{where}: expected {len(args)} values, got {len(value)}")
+        inner = [args[i] if fixed else (args[0] if args else Any) for i in range(len(value))]
+        items = [_coerce(v, inner[i], f"{where}[{i}]") for i, v in enumerate(value)]
         return tuple(items) if origin is tuple else items
     if origin is dict:
         if not isinstance(value, dict):
@@ -84,13 +201,75 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
     return value
 
 
+def _check_finite(value: Any, where: str) -> None:
+    """Raise ParamsError naming the first NaN or infinite float anywhere in value."""
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ParamsError(f"{where}: must be a finite number, got {_show(value)}")
+    if isinstance(value, list | tuple):
+        for i, v in enumerate(value):
+            _check_finite(v, f"{where}[{i}]")
+    elif isinstance(value, dict):
+        for k, v in value.items():
+            _check_finite(v, f"{where}.{k}")
+
+
+def _check_one(value: Any, rule: Rule, where: str) -> None:
+    """Check one scalar against the rule's choices, bounds and regex."""
+    if rule.choices is not None and value not in rule.choices:
+        options = ", ".join(str(c) for c in rule.choices)
+        raise ParamsError(f"{where}: must be one of {options}; got {_show(value)}")
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        if isinstance(value, float) and math.isnan(value):
+            return  # finite=False lets NaN through; no bound applies to it
+        bad = ((rule.gt is not None and not value > rule.gt)
+               or (rule.ge is not None and not value >= rule.ge)
+               or (rule.lt is not None and not value < rule.lt)
+               or (rule.le is not None and not value <= rule.le))
+        if bad:
+            raise ParamsError(f"{where}: must be {rule.bounds()}, got {_show(value)}")
+    if rule.regex and isinstance(value, str):
+        try:
+            re.compile(value)
+        except re.error as err:
+            raise ParamsError(f"{where}: not a valid regular expression ({err})") from err
+
+
+def check_value(value: Any, rule: Rule, where: str) -> None:
+    """Raise ParamsError naming `where` if value breaks the rule (None always passes)."""
+    if rule.finite:
+        _check_finite(value, where)
+    if value is None:
+        return
+    if isinstance(value, list | tuple):
+        if rule.length is not None and len(value) != rule.length:
+            raise ParamsError(f"{where}: must have {rule.length} values, got {len(value)}")
+        for i, v in enumerate(value):
+            _check_one(v, rule, f"{where}[{i}]")
+        return
+    _check_one(value, rule, where)
+
+
+def rule_of(f: dataclasses.Field[Any]) -> Rule:
+    """Return a dataclass field's Rule (the default: finite floats, nothing else)."""
+    got = f.metadata.get(RULE)
+    return got if isinstance(got, Rule) else Rule()
+
+
+def check(obj: Any, where: str) -> None:
+    """Check every field of params dataclass `obj` against its rule; raise on the first break."""
+    for f in dataclasses.fields(obj):
+        check_value(getattr(obj, f.name), rule_of(f), f"{where}.{f.name}")
+
+
 def from_dict(cls: type[T], data: dict[str, Any], where: str) -> T:
-    """Build dataclass `cls` from `data`, naming every unknown or missing key."""
+    """Build dataclass `cls` from `data`, naming every unknown or missing key and bad value."""
+    if not isinstance(data, dict):
+        raise ParamsError(f"{where}: expected a mapping, got {_one_line(repr(data))}")
     fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     hints = typing.get_type_hints(cls)
-    unknown = sorted(set(data) - set(fields))
+    unknown = sorted(str(k) for k in set(data) - set(fields))
     if unknown:
-        raise ParamsError(f"{where}: unknown key(s) {', '.join(unknown)}")
+        raise ParamsError(f"{where}: unknown key(s) {_one_line(', '.join(unknown))}")
     kwargs: dict[str, Any] = {}
     missing = []
     for name, f in fields.items():
@@ -100,7 +279,9 @@ def from_dict(cls: type[T], data: dict[str, Any], where: str) -> T:
             missing.append(name)
     if missing:
         raise ParamsError(f"{where}: missing key(s) {', '.join(missing)}")
-    return cls(**kwargs)
+    obj = cls(**kwargs)
+    check(obj, where)
+    return obj
 
 
 def load_section(cls: type[T], section: str, path: str | Path = DEFAULT_PARAMS) -> T:
