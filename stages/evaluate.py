@@ -16,7 +16,7 @@ from stages.models.loop import load_checkpoint, setup_torch
 from stages.models.motion_eval import example_records, setting_metrics
 from stages.models.reach_eval import reach_metrics
 from stages.models.registry import build_forecaster, spec
-from stages.train import read_json, read_parquet
+from stages.train import PERF_DIR, read_json, read_parquet, write_perf
 
 
 @dataclass(frozen=True)
@@ -28,7 +28,7 @@ class EvalParams:
     ci: float = 0.95  # interval level
     horizon: int = 5  # roll-out steps (10 fps: 100 .. 500 ms)
     first_origin: int = 9  # first forecast origin (index): every model sees >= 10 steps
-    latency_repeats: int = 2000  # timed steps (batch 1, CPU); 0: skip
+    latency_repeats: int = 2000  # timed steps (batch 1, CPU) -> reports/perf, not metrics; 0: skip
     fingertips: bool = True  # fingertip error through Shadow Hand forward kinematics
 
 
@@ -68,9 +68,12 @@ def evaluate_reach(name: str, model_dir: Path, ep: EvalParams
     return metrics, plots
 
 
-def evaluate_motion(name: str, model_dir: Path, datasets: Path, ep: EvalParams
-                    ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Return the metrics and plots of a forecaster from its checkpoints and the test splits."""
+def evaluate_motion(name: str, model_dir: Path, datasets: Path, ep: EvalParams,
+                    perf_dir: Path | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Return the metrics and plots of a forecaster from its checkpoints and the test splits.
+
+    The step latency (wall clock) goes to perf_dir/<name>.latency.json, never into the metrics.
+    """
     from stages.bench_models import step_latency_ms
 
     df = read_parquet(datasets / "hand_motion.parquet")
@@ -109,8 +112,10 @@ def evaluate_motion(name: str, model_dir: Path, datasets: Path, ep: EvalParams
     metrics: dict[str, Any] = {"problem": "forecast", "protocols": protocols}
     if rho:
         metrics["spectral_radius"] = rho
-    if model is not None and ep.latency_repeats > 0:
-        metrics["latency_ms"] = step_latency_ms(model, repeats=ep.latency_repeats)
+    if model is not None and ep.latency_repeats > 0 and perf_dir is not None:
+        lat = step_latency_ms(model, repeats=ep.latency_repeats)
+        write_perf({"model": name, "latency_ms": lat, "repeats": ep.latency_repeats},
+                   perf_dir / f"{name}.latency.json")
     plots: dict[str, Any] = {"mae_vs_horizon.json": curve, "mae_per_joint.json": joints,
                              "forecast_example.json": example}
     last = next(reversed(history), None) if history else None
@@ -120,8 +125,8 @@ def evaluate_motion(name: str, model_dir: Path, datasets: Path, ep: EvalParams
 
 
 def evaluate_model(name: str, ep: EvalParams, datasets: Path, models_dir: Path,
-                   metrics_dir: Path, plots_dir: Path) -> Path:
-    """Evaluate model `name`; write metrics_dir/name.json and plots_dir/name/*.json."""
+                   metrics_dir: Path, plots_dir: Path, perf_dir: Path | None = None) -> Path:
+    """Evaluate model `name`; write metrics_dir/name.json, plots_dir/name/*.json and timings."""
     s = spec(name)
     model_dir = models_dir / name
     if not (model_dir / "config.json").exists():
@@ -130,7 +135,7 @@ def evaluate_model(name: str, ep: EvalParams, datasets: Path, models_dir: Path,
     if s.problem == "reach":
         metrics, plots = evaluate_reach(name, model_dir, ep)
     else:
-        metrics, plots = evaluate_motion(name, model_dir, datasets, ep)
+        metrics, plots = evaluate_motion(name, model_dir, datasets, ep, perf_dir)
     metrics = {"model": name, "baseline": not s.torch, **metrics}
     out = write_json(metrics, metrics_dir / f"{name}.json")
     pdir = plots_dir / name
@@ -150,6 +155,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--models-dir", default="data/models")
     parser.add_argument("--metrics-dir", default="reports/metrics")
     parser.add_argument("--plots-dir", default="reports/plots")
+    parser.add_argument("--perf-dir", default=str(PERF_DIR),
+                        help="where step latencies go (untracked; '' for nowhere)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -157,7 +164,8 @@ def run(args: argparse.Namespace) -> int:
     data = load_yaml(args.params)
     ep = from_dict(EvalParams, data.get("evaluate") or {}, f"{args.params}:evaluate")
     out = evaluate_model(args.model, ep, Path(args.datasets), Path(args.models_dir),
-                         Path(args.metrics_dir), Path(args.plots_dir))
+                         Path(args.metrics_dir), Path(args.plots_dir),
+                         Path(args.perf_dir) if args.perf_dir else None)
     print(f"evaluate {args.model}: wrote {out}", file=sys.stderr)
     return 0
 

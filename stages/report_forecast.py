@@ -2,7 +2,8 @@
 
 Reads the `protocols.<p>.settings.<setting>` entries of evaluate's forecast metrics: `mae_deg`
 and `fingertip_mm` keyed by horizon in ms, `mae_vs_zero_velocity` (ratio), and the top-level
-`spectral_radius` {setting: rho} and `latency_ms` {p50, p99, mean}.
+`spectral_radius` {setting: rho}. Latency is a wall-clock figure, so it is read from
+reports/bench.json (`make bench`, benchmarks.models_latency), never from the versioned metrics.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from typing import Any
 
 from stages.plots.svg import esc, finite, heatmap, num
 from stages.report_inputs import Inputs
-from stages.report_models import PROTOCOLS, _figure, _protocol, dig, label, models_of, problem
+from stages.report_models import PROTOCOLS, _figure, _protocol, dig, label, models_of
 from stages.report_sections import Thesis, not_available, table
 from stages.report_seeds import REPORT_RNN_MAE_500MS_DEG, REPORT_TABLE3
 
@@ -160,15 +161,25 @@ def fingertip_section(inputs: Inputs) -> str:
 
 
 def latency_section(inputs: Inputs) -> str:
-    """Inference latency per model step (batch 1, CPU)."""
+    """Inference latency per model step (batch 1, CPU), from reports/bench.json."""
+    bench = dig(inputs.bench or {}, "benchmarks", "models_latency")
     rows = []
-    for n in sorted(inputs.metrics):
-        lat = inputs.metrics[n].get("latency_ms")
-        if isinstance(lat, dict):
-            rows.append([label(inputs, n), problem(inputs.metrics[n]),
-                         *[lat.get(k) for k in LATENCY_KEYS]])
+    for n in sorted(bench) if isinstance(bench, dict) else []:
+        lat = bench[n]
+        if isinstance(lat, dict) and any(finite(lat.get(k)) for k in LATENCY_KEYS):
+            rows.append([label(inputs, n), *[lat.get(k) for k in LATENCY_KEYS],
+                         lat.get("target_p99_ms")])
     if not rows:
-        return not_available("no latency in the model metrics")
-    keep = [i for i in range(len(LATENCY_KEYS)) if any(r[2 + i] is not None for r in rows)]
-    return table(["model", "problem", *[f"{LATENCY_KEYS[i]} (ms)" for i in keep]],
-                 [r[:2] + [r[2 + i] for i in keep] for r in rows], cls="num")
+        return not_available("no forecaster latency in reports/bench.json (run make bench)")
+    keep = [i for i in range(len(LATENCY_KEYS)) if any(r[1 + i] is not None for r in rows)]
+    machine = dig(inputs.bench or {}, "machine")
+    where = (f" on {esc(str(machine.get('cpus')))} CPUs ({esc(str(machine.get('platform')))})"
+             if isinstance(machine, dict) else "")
+    note = ("<p>Wall-clock time of one roll-out step (batch 1, CPU, one thread), measured by "
+            f"<code>make bench</code>{where} and read from <code>reports/bench.json</code>, at "
+            "each model's params.yaml configuration (a step costs the same whatever the weights). "
+            "Timings stay out of the pipeline's versioned outputs so that a re-run gives the same "
+            "bytes; the evaluate stage's own timings of the trained models are written to "
+            "<code>reports/perf/</code> (untracked) and are not shown here.</p>")
+    return note + table(["model", *[f"{LATENCY_KEYS[i]} (ms)" for i in keep], "target p99 (ms)"],
+                        [r[:1] + [r[1 + i] for i in keep] + r[-1:] for r in rows], cls="num")

@@ -190,7 +190,8 @@ def gather(root: Path, *, against: str | None = None) -> Inputs:
     if (root / BENCH_JSON).exists():
         bench = _json(root / BENCH_JSON, inputs)
         inputs.bench = bench if isinstance(bench, dict) else None
-    inputs.git = git_identity(root)
+    # no git commit on the page: the page is a DVC output, and a commit that records its hash in
+    # dvc.lock is a new commit, so a re-run from that commit would never give the same bytes
     if against:
         inputs.baseline = baseline_metrics(root, against, sorted(inputs.metrics), inputs)
     return inputs

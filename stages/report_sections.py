@@ -9,6 +9,7 @@ from stages.plots.svg import esc, finite, num
 from stages.report_inputs import Inputs
 
 NA = '<p class="na">Not available: {what}.</p>'
+REPORT_STAGE = "report"  # dvc.yaml's name for the stage that writes this page
 
 
 def not_available(what: str) -> str:
@@ -175,6 +176,8 @@ def _stage_books(items: list[tuple[str, str, dict[str, Any]]]) -> str:
 def _lock_outs(lock: dict[str, Any]) -> list[tuple[str, str, str, Any, Any]]:
     rows = []
     for stage, entry in sorted((lock.get("stages") or {}).items()):
+        if stage == REPORT_STAGE:
+            continue  # the page's own hash in dvc.lock is the previous page's
         for out in (entry or {}).get("outs") or []:
             digest = out.get("md5") or out.get("hash") or out.get("etag") or ""
             rows.append((stage, out.get("path", ""), digest, out.get("size"), out.get("nfiles")))
@@ -182,16 +185,10 @@ def _lock_outs(lock: dict[str, Any]) -> list[tuple[str, str, str, Any, Any]]:
 
 
 def identity_section(inputs: Inputs) -> str:
-    """Show the git commit, the DVC hashes of every stage output, and params.yaml."""
-    out = []
-    if inputs.git:
-        out.append(table(["", ""], [
-            ("git commit", Raw(f"<code>{esc(inputs.git['commit'])}</code>")),
-            ("commit subject", inputs.git.get("subject", "")),
-            ("code or params modified since the commit", inputs.git.get("modified", "")),
-        ], cls="kv"))
-    else:
-        out.append(not_available("not a git repository"))
+    """Show the DVC hashes of every stage output before this page, and params.yaml."""
+    out = ["<p>This page is a DVC output: its bytes depend only on the stage's declared inputs, "
+           "so it names no git commit and no time. The commit you check out names every input "
+           "in <code>dvc.lock</code>; the outputs below identify the data this page shows.</p>"]
     if inputs.dvc_lock:
         rows = [(s, Raw(f"<code>{esc(p)}</code>"), Raw(f"<code>{esc(h)}</code>"), size, n)
                 for s, p, h, size, n in _lock_outs(inputs.dvc_lock)]

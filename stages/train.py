@@ -6,6 +6,7 @@ import argparse
 import json
 import shutil
 import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -56,9 +57,27 @@ def read_parquet(path: Path) -> pl.DataFrame:
         raise ReachcastError(f"{path}: cannot read Parquet ({err})") from err
 
 
+# Wall-clock figures go here, never into data/models (dvc.lock hashes those): untracked, no out.
+PERF_DIR = Path("reports/perf")
+
+
+def write_perf(record: dict[str, Any], path: Path) -> Path | None:
+    """Write a timing record outside every DVC output; a failure only warns (timings are extra)."""
+    try:
+        return write_json(record, path)
+    except (OSError, ReachcastError) as err:
+        print(f"warning: {path}: cannot write timings ({err})", file=sys.stderr)
+        return None
+
+
 def train_model(name: str, tp: TrainParams, datasets: Path, models_dir: Path,
-                where: str = "params.yaml") -> Path:
-    """Train model `name` on datasets/*, write models_dir/name/ and return that folder."""
+                where: str = "params.yaml", perf_dir: Path | None = None) -> Path:
+    """Train model `name` on datasets/*, write models_dir/name/ and return that folder.
+
+    The training time goes to perf_dir/<name>.train.json (None: nowhere), not to the model folder,
+    so the same data and params give the same bytes in models_dir/name/.
+    """
+    t0 = time.perf_counter()
     s = spec(name)
     cfg = model_config(name, tp.models, where)
     setup_torch(tp.threads, tp.device)
@@ -70,6 +89,7 @@ def train_model(name: str, tp: TrainParams, datasets: Path, models_dir: Path,
     splits = read_json(datasets / "splits.json")
     meta = {"model": name, "family": s.family, "problem": s.problem, "config": config_dict(cfg),
             "seed": tp.seed, "device": str(device)}
+    seconds: dict[str, float] = {}  # motion: fit time per setting (perf only)
     if s.problem == "reach":
         df = read_parquet(datasets / "reach.parquet")
         traj_cfg = traj_preds = None
@@ -99,8 +119,8 @@ def train_model(name: str, tp: TrainParams, datasets: Path, models_dir: Path,
                 states[i] = state
                 history[st.tag] = {"train": [float(f"{v[0]:.6g}") for v in h.train],
                                    "val": [float(f"{v[0]:.6g}") for v in h.val],
-                                   "best_epoch": h.best_epoch, "epochs_run": h.epochs_run,
-                                   "seconds": round(h.seconds, 3)}
+                                   "best_epoch": h.best_epoch, "epochs_run": h.epochs_run}
+                seconds[st.tag] = round(h.seconds, 3)
         for st, state in zip(sts, states, strict=True):
             model = build_forecaster(s.family, config_dict(cfg), len(M.JOINTS))
             if state is not None:
@@ -111,6 +131,12 @@ def train_model(name: str, tp: TrainParams, datasets: Path, models_dir: Path,
     write_json(meta, out / "config.json")
     if history:
         write_json(history, out / "history.json")
+    if perf_dir is not None:
+        perf: dict[str, Any] = {"model": name, "device": str(device),
+                                "train_wall_s": round(time.perf_counter() - t0, 3)}
+        if seconds:
+            perf["fit_s"] = seconds
+        write_perf(perf, perf_dir / f"{name}.train.json")
     return out
 
 
@@ -119,12 +145,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--model", required=True, help="model name (stages.models.registry)")
     parser.add_argument("--datasets", default="data/datasets", help="folder of the datasets")
     parser.add_argument("--models-dir", default="data/models", help="output root")
+    parser.add_argument("--perf-dir", default=str(PERF_DIR),
+                        help="where the training time goes (untracked; '' for nowhere)")
 
 
 def run(args: argparse.Namespace) -> int:
     """Train the model named in args."""
     tp = load_train_params(args.params)
-    out = train_model(args.model, tp, Path(args.datasets), Path(args.models_dir), args.params)
+    perf = Path(args.perf_dir) if args.perf_dir else None
+    out = train_model(args.model, tp, Path(args.datasets), Path(args.models_dir), args.params, perf)
     print(f"train {args.model}: wrote {out}", file=sys.stderr)
     return 0
 

@@ -43,7 +43,8 @@ def evaluated(tmp_path_factory: pytest.TempPathFactory) -> Path:
     ep = from_dict(EvalParams, {**p["evaluate"], "bootstrap": 200, "latency_repeats": 50}, "t")
     for name in MODELS:
         train_model(name, tp, datasets, tmp / "models")
-        evaluate_model(name, ep, datasets, tmp / "models", tmp / "metrics", tmp / "plots")
+        evaluate_model(name, ep, datasets, tmp / "models", tmp / "metrics", tmp / "plots",
+                       tmp / "perf")
     return tmp
 
 
@@ -85,7 +86,13 @@ def test_forecast_metrics(evaluated: Path) -> None:
     st = json.loads((evaluated / "metrics" / "stable_var.json").read_text())
     assert set(st["spectral_radius"]) == {"poses1", "poses1-2"}
     assert all(r < 1 for r in st["spectral_radius"].values())
-    assert st["latency_ms"]["p99"] > 0
+    assert "latency_ms" not in st  # wall clock: in reports/perf, outside what dvc.lock hashes
+    lat = json.loads((evaluated / "perf" / "stable_var.latency.json").read_text())
+    assert lat["model"] == "stable_var" and lat["repeats"] == 50
+    assert 0 < lat["latency_ms"]["p50"] <= lat["latency_ms"]["p99"]
+    assert sorted(p.name for p in (evaluated / "perf").iterdir()) == [
+        "constant_velocity.latency.json", "lstm.latency.json", "stable_var.latency.json",
+        "zero_velocity.latency.json"]
     joints = json.loads((evaluated / "plots" / "lstm" / "mae_per_joint.json").read_text())
     assert len(joints) == 2 * 5 * 24
     ex = json.loads((evaluated / "plots" / "lstm" / "forecast_example.json").read_text())

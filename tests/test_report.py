@@ -60,8 +60,7 @@ def _forecast_metrics(name: str, base: float) -> dict:
             settings[s]["spectral_radius"] = round((0.7 if "stable" in name else 1.5) - 0.05 * i,
                                                    3)
     m = {"problem": "forecast", "model": name, "baseline": name == "zero_velocity",
-         "protocols": {"seed": {"settings": settings}},
-         "latency_ms": {"p50": 0.2, "p99": 0.4, "mean": 0.25}}
+         "protocols": {"seed": {"settings": settings}}}
     if "var" in name:
         m["spectral_radius"] = {s: settings[s]["spectral_radius"] for s in SETTINGS}
     return m
@@ -123,6 +122,11 @@ def write_fixture(root: Path, *, participant: str = EVIL, n_points: int = 24) ->
         "      hash: md5\n      md5: 0123456789abcdef0123456789abcdef.dir\n      size: 42\n"
         "      nfiles: 3\n")
     (root / "params.yaml").write_text(f"report:\n  title: test report\nsample:\n  note: '{EVIL}'\n")
+    lat = {n: {"p50": 0.2 + i, "p99": 0.4 + i, "mean": 0.25 + i, "target_p99_ms": 1.0}
+           for i, n in enumerate(("gru", "var"))}
+    (root / "reports" / "bench.json").write_text(json.dumps(
+        {"machine": {"cpus": 2, "platform": "linux"},
+         "benchmarks": {"models_latency": {**lat, "bench_wall_s": 0.5, "peak_rss_mb": 300.0}}}))
 
 
 def build(root: Path, *extra: str) -> str:
@@ -161,6 +165,38 @@ def test_page_carries_thesis_and_our_numbers(page: str) -> None:
     assert "Not available" not in page.split('id="against"')[0].split('id="bench"')[0]
     assert "0123456789abcdef0123456789abcdef.dir" in page
     assert "no_label: 1" in page and "corrupt JPEG: 1" in page and "truncated recording" in page
+
+
+def test_latency_comes_from_bench_not_from_the_metrics(tmp_path: Path) -> None:
+    """The latency table reads reports/bench.json and says so; metrics never carry a timing."""
+    write_fixture(tmp_path)
+    latency = build(tmp_path).split('id="latency"')[1].split("</section>")[0]
+    assert "<code>make bench</code> on 2 CPUs (linux)" in latency
+    assert "<code>reports/bench.json</code>" in latency and "reports/perf/" in latency
+    rows = re.findall(r"<tr><td>(\w+)</td>(.*?)</tr>", latency)
+    assert [r[0] for r in rows] == ["gru", "var"]  # bench_wall_s and peak_rss_mb are no models
+    assert re.findall(r'<td class="n">([\d.]+)</td>', rows[1][1]) == ["1.2", "1.4", "1.25", "1"]
+    (tmp_path / "reports" / "bench.json").unlink()
+    assert "Not available: no forecaster latency in reports/bench.json" in build(tmp_path)
+
+
+def test_page_names_no_commit_and_not_its_own_hash(tmp_path: Path) -> None:
+    """A commit or the previous page's hash on the page would change its bytes on every re-run."""
+    write_fixture(tmp_path)
+    with (tmp_path / "dvc.lock").open("a") as f:
+        f.write("  report:\n    cmd: y\n    outs:\n    - path: reports/index.html\n"
+                "      hash: md5\n      md5: ffffeeeeddddccccbbbbaaaa99998888\n")
+    _git(tmp_path, "init", "-q")
+    _git(tmp_path, "-c", "user.name=t", "-c", "user.email=t@t", "add", "dvc.lock")
+    _git(tmp_path, "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "one")
+    first = build(tmp_path)
+    _git(tmp_path, "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "two",
+         "--allow-empty")
+    assert build(tmp_path) == first
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=tmp_path, capture_output=True,
+                          text=True, check=True).stdout.strip()
+    assert head[:12] not in first and "ffffeeeeddddccccbbbbaaaa99998888" not in first
+    assert "0123456789abcdef0123456789abcdef.dir" in first
 
 
 def test_strings_from_recordings_are_escaped(page: str) -> None:

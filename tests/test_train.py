@@ -49,7 +49,7 @@ def trained(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path]
     tp = load_train_params(params)
     models = tmp / "models"
     for name in MODELS:
-        train_model(name, tp, datasets, models)
+        train_model(name, tp, datasets, models, perf_dir=tmp / "perf")
     return datasets, models, params
 
 
@@ -78,6 +78,31 @@ def test_histories_hold_losses_per_epoch(trained: tuple[Path, Path, Path]) -> No
     assert len(h["seed/seed/f100"]["train"]) == 2 and len(h["seed/seed/f100"]["test"]) == 2
     g = json.loads((models / "gru" / "history.json").read_text())
     assert len(g["seed/poses1"]["train"]) == 2 and len(g["seed/poses1"]["val"]) == 2
+
+
+def test_training_times_stay_out_of_the_model_folders(trained: tuple[Path, Path, Path]) -> None:
+    _, models, _ = trained
+    for f in models.rglob("*.json"):  # dvc.lock hashes these: no wall clock in them
+        assert "second" not in f.read_text(), f
+    perf = models.parent / "perf"
+    assert sorted(p.name for p in perf.iterdir()) == sorted(f"{n}.train.json" for n in MODELS)
+    gru = json.loads((perf / "gru.train.json").read_text())
+    assert gru["model"] == "gru" and gru["train_wall_s"] > 0
+    assert set(gru["fit_s"]) == {"seed/poses1", "seed/poses1-2"}
+    assert json.loads((perf / "traj_mlp.train.json").read_text())["train_wall_s"] > 0
+
+
+def test_retraining_gives_the_same_bytes(trained: tuple[Path, Path, Path],
+                                         tmp_path: Path) -> None:
+    datasets, models, params = trained
+    tp = load_train_params(params)
+    for name in ("traj_mlp", "gru"):
+        again = train_model(name, tp, datasets, tmp_path / "models", perf_dir=tmp_path / "perf")
+        ours = {f.relative_to(again): f.read_bytes() for f in again.rglob("*") if f.is_file()}
+        first = {f.relative_to(models / name): f.read_bytes()
+                 for f in (models / name).rglob("*") if f.is_file()}
+        assert ours.keys() == first.keys() and len(ours) > 2
+        assert [k for k in ours if ours[k] != first[k]] == []
 
 
 def test_last_point_predictions_are_the_last_point(trained: tuple[Path, Path, Path]) -> None:

@@ -39,7 +39,7 @@ class History:
     monitor: list[list[float]] = field(default_factory=list)  # recorded only; never steers training
     best_epoch: int = -1
     epochs_run: int = 0
-    seconds: float = 0.0
+    seconds: float = 0.0  # wall clock: for progress lines and reports/perf only, never to_dict()
 
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-ready dict."""
@@ -49,7 +49,6 @@ class History:
             "monitor": self.monitor,
             "best_epoch": self.best_epoch,
             "epochs_run": self.epochs_run,
-            "seconds": round(self.seconds, 3),
         }
 
 

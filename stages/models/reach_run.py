@@ -42,7 +42,6 @@ def _hist(h: History, tags: list[str]) -> dict[str, Any]:
     for i, tag in enumerate(tags):
         out[tag] = {("test" if k == "monitor" else k): [float(f"{v:.6g}") for v in a[:, i]]
                     if a.size else [] for k, a in arr.items()}
-        out[tag]["seconds_all_members"] = round(h.seconds, 3)
     return out
 
 
