@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import heapq
 import itertools
 import struct
 import zlib
@@ -11,15 +10,14 @@ from operator import attrgetter
 from pathlib import Path
 from typing import BinaryIO, NamedTuple
 
-import lz4.frame
-import zstandard
-
 from stages.core.errors import RecordingError
 from stages.io.base import ChannelInfo, Recording, Salvage, normalise_type
+from stages.io.chunks import MAX_CHUNK_BYTES, ChunkError, decompress, merge_ordered
 from stages.io.records import RawMessage
 
 MAGIC = b"\x89MCAP0\r\n"
-MAX_CHUNK_BYTES = 1 << 30  # refuse chunks or records that claim more (bomb guard)
+MAX_RECORD_BYTES = MAX_CHUNK_BYTES + (1 << 20)  # read whole: an incompressible chunk + header
+COMPRESSIONS = ("", "zstd", "lz4")  # what the MCAP spec allows in a chunk
 MAX_SUMMARY_BYTES = 64 << 20  # a larger "summary" means a corrupt footer: stream instead
 
 _HDR = struct.Struct("<BQ")  # opcode, record length
@@ -34,8 +32,11 @@ _NAMES = {1: "Header", 2: "Footer", 3: "Schema", 4: "Channel", 5: "Message", 6: 
 _READ_OPS = frozenset({FOOTER, SCHEMA, CHANNEL, MESSAGE, CHUNK})  # others are skipped by seek
 
 
-class _Bad(Exception):
+class _Bad(ChunkError):
     """A record's content is inconsistent (the framing around it may still be sound)."""
+
+    def __init__(self, detail: str, key: str = "malformed_record") -> None:
+        super().__init__(key, detail)
 
 
 class _ChunkRef(NamedTuple):
@@ -78,27 +79,6 @@ class _Fields:
             raise _Bad("a string field is not UTF-8") from err
 
 
-def _decompress(compression: str, data: bytes, size: int) -> bytes:
-    """Return the uncompressed chunk records, refusing output other than `size` bytes."""
-    if compression == "":
-        out = data
-    elif compression == "zstd":
-        declared = zstandard.frame_content_size(data)
-        if declared not in (-1, size):
-            raise _Bad(f"zstd frame says {declared} bytes, chunk says {size}")
-        out = zstandard.ZstdDecompressor().decompress(data, max_output_size=max(size, 1))
-    elif compression == "lz4":
-        dec = lz4.frame.LZ4FrameDecompressor()
-        out = dec.decompress(data, max_length=max(size, 1))
-        if not dec.eof:
-            raise _Bad(f"lz4 frame is longer than the {size} bytes the chunk declares")
-    else:
-        raise _Bad(f"unsupported chunk compression '{compression}'")
-    if len(out) != size:
-        raise _Bad(f"chunk holds {len(out)} bytes uncompressed, its header says {size}")
-    return out
-
-
 class McapRecording(Recording):
     """An MCAP file: indexed files yield in log-time order, others in file order."""
 
@@ -115,6 +95,9 @@ class McapRecording(Recording):
                 self._channels: dict[int, tuple[str, str, str]] = {}  # id -> topic, type, enc
                 self._counts: dict[int, int] | None = None  # from Statistics
                 self._chunks: list[_ChunkRef] = []
+                self._open_notes: list[str] = []  # problems met while opening
+                self._iterating = False
+                self._redefined: set[tuple[str, int]] = set()  # ("channel"|"schema", id) noted
                 self._summary_ok = self._read_summary(f)
         except OSError as err:
             raise RecordingError(path, f"cannot read file: {err.strerror or err}") from err
@@ -123,18 +106,42 @@ class McapRecording(Recording):
 
     # --- records -----------------------------------------------------------------------------
 
+    def _note(self, problem: str) -> None:
+        if self._iterating:
+            self.salvage.note(problem)
+        else:
+            self._open_notes.append(problem)
+
     def _schema(self, body: bytes) -> None:
         r = _Fields(body)
         sid = r.num("H")
-        name = r.text()
+        name = normalise_type(r.text())
         r.text()  # encoding
-        self._schemas[sid] = normalise_type(name)
+        self._define("schema", sid, name, self._schemas)
 
     def _channel(self, body: bytes) -> None:
         r = _Fields(body)
         cid, sid = r.num("H"), r.num("H")
         topic, encoding = r.text(), r.text()
-        self._channels[cid] = (topic, self._schemas.get(sid, ""), encoding)
+        self._define("channel", cid, (topic, self._schemas.get(sid, ""), encoding), self._channels)
+
+    def _define(self, what: str, rid: int, value: object, table: dict) -> None:  # type: ignore[type-arg]
+        """Keep the first definition of an id: a redefinition mid-file is noted, never applied.
+
+        Re-attributing a channel's later messages to another topic or type would silently
+        mix two streams; keeping the first keeps what the file said first, and the problem
+        record says that the file disagrees with itself.
+        """
+        old = table.get(rid)
+        refines = (  # the same channel seen again once its schema (type) is known
+            what == "channel" and isinstance(old, tuple) and isinstance(value, tuple)
+            and old[1] == "" and (old[0], old[2]) == (value[0], value[2])
+        )  # fmt: skip
+        if old is None or refines:
+            table[rid] = value
+        elif old != value and (what, rid) not in self._redefined:
+            self._redefined.add((what, rid))
+            self._note(f"{what} id {rid} redefined as {value!r} (first: {old!r}): first kept")
 
     def _read_summary(self, f: BinaryIO) -> bool:
         """Load schemas, channels, chunk indexes, statistics; False without a sound summary."""
@@ -154,7 +161,7 @@ class McapRecording(Recording):
         f.seek(start)
         summary = f.read(footer_pos - start)
         if crc != 0 and zlib.crc32(tail[: 9 + 16], zlib.crc32(summary)) != crc:
-            self.salvage.note("summary CRC mismatch: summary ignored, file streamed")
+            self._note("summary CRC mismatch: summary ignored, file streamed")
             return False
         chunks: list[_ChunkRef] = []
         try:
@@ -201,18 +208,15 @@ class McapRecording(Recording):
         if len(body) < _CHUNK.size:
             raise _Bad("chunk header cut short")
         t0, t1, size, crc = _CHUNK.unpack_from(body)
-        if size > MAX_CHUNK_BYTES:
-            raise _Bad(f"chunk claims {size} bytes uncompressed (over {MAX_CHUNK_BYTES}): refused")
         r = _Fields(body, _CHUNK.size)
         compression = r.text()
-        data = r.blob("Q")
-        try:
-            buf = _decompress(compression, data, size)
-        except (zstandard.ZstdError, RuntimeError, ValueError, MemoryError) as err:
-            raise _Bad(f"{compression} decompression failed: {err}") from err
+        if compression not in COMPRESSIONS:
+            raise _Bad(f"unsupported chunk compression '{compression}'", "unsupported_compression")
+        buf = decompress(compression, r.blob("Q"), size)  # bounded; raises ChunkError
         if crc and zlib.crc32(buf) != crc:
-            raise _Bad("CRC mismatch")
+            raise _Bad("CRC mismatch", "crc_mismatch")
         out: list[RawMessage] = []
+        undeclared = 0
         chans = self._channels
         pos, n = 0, len(buf)
         unpack_hdr, unpack_msg = _HDR.unpack_from, _MSG.unpack_from
@@ -229,33 +233,37 @@ class McapRecording(Recording):
                     raise _Bad("message record too short")
                 cid, seq, log, pub = unpack_msg(buf, pos)
                 ch = chans.get(cid)
-                if ch is None:
-                    raise _Bad(f"message on undeclared channel {cid}")
-                if wanted is None or ch[0] in wanted:
-                    out.append(RawMessage(ch[0], ch[1], ch[2], log, pub, seq, buf[pos + 22 : end]))
-            elif op == SCHEMA:
-                self._schema(buf[pos:end])
-            elif op == CHANNEL:
-                self._channel(buf[pos:end])
+                if ch is None:  # that message only: the chunk's framing and CRC are sound
+                    undeclared += 1
+                elif wanted is None or ch[0] in wanted:
+                    data = bytes(buf[pos + 22 : end])
+                    out.append(RawMessage(ch[0], ch[1], ch[2], log, pub, seq, data))
+            elif op in (SCHEMA, CHANNEL):
+                try:
+                    (self._schema if op == SCHEMA else self._channel)(buf[pos:end])
+                except _Bad as err:  # its messages then count as undeclared
+                    self._note(f"{_NAMES[op]} record inside a chunk ignored: {err}")
             pos = end
+        if undeclared:
+            self.salvage.drop("undeclared_channel", undeclared,
+                              f"{undeclared} message(s) on an undeclared channel: dropped")
         return t0, t1, out
 
-    def _skip(
-        self, s: Salvage, where: int, length: int, why: str, t: tuple[int, int] | None
-    ) -> None:
-        s.skipped_chunks += 1
-        if t is not None:
-            s.lost_time_ranges.append(t)
-        s.note(f"chunk at byte {where} skipped: {why}", lost_bytes=length)
+    def _skip(self, s: Salvage, where: int, length: int, err: ChunkError,
+              t: tuple[int, int] | None) -> None:  # fmt: skip
+        s.skip_chunk(err.key, f"chunk at byte {where} skipped: {err.key}: {err}",
+                     lost_bytes=length, time_range=t)  # fmt: skip
 
     # --- iteration ---------------------------------------------------------------------------
 
     def messages(self, topics: Collection[str] | None = None) -> Iterator[RawMessage]:
         """Yield raw messages; indexed files in log-time order, others in file order."""
         wanted = None if topics is None else frozenset(topics)
-        self.salvage = Salvage(bytes_total=self.size)
+        self.salvage = s = Salvage(bytes_total=self.size)
+        for problem in self._open_notes:
+            s.note(problem)
+        self._iterating = True
         inner = self._indexed(wanted) if self._chunks else self._streamed(wanted)
-        s = self.salvage
         beyond = 0  # MCAP times are uint64; records promise int64 ns
         try:
             for m in inner:
@@ -269,41 +277,48 @@ class McapRecording(Recording):
         except OSError as err:
             raise RecordingError(self.path, f"read failed: {err.strerror or err}") from err
         if beyond:
-            s.note(f"{beyond} message(s) with a log or publish time beyond int64 ns: skipped")
+            s.drop("time_beyond_int64", beyond,
+                   f"{beyond} message(s) with a log or publish time beyond int64 ns: skipped")
 
     def _indexed(self, wanted: frozenset[str] | None) -> Iterator[RawMessage]:
         chunks = self._chunks
         if wanted is not None:
             known = {cid for cid, ch in self._channels.items() if ch[0] not in wanted}
             chunks = [c for c in chunks if not c.channel_ids or not c.channel_ids <= known]
+        yield from merge_ordered(self._indexed_chunks(chunks, wanted))
+
+    def _indexed_chunks(
+        self, chunks: list[_ChunkRef], wanted: frozenset[str] | None
+    ) -> Iterator[tuple[int | None, list[RawMessage]]]:
+        """Yield (next chunk's start ns, sorted messages) per usable chunk; skip the others."""
         s = self.salvage
-        heap: list[tuple[int, int, RawMessage]] = []
-        order = 0
         with open(self.path, "rb") as f:
             for i, ref in enumerate(chunks):
                 bound = chunks[i + 1].start if i + 1 < len(chunks) else None
                 f.seek(ref.offset)
                 hdr = f.read(9)
                 op, length = _HDR.unpack(hdr) if len(hdr) == 9 else (0, 0)
+                span = (ref.start, ref.end)
                 if op != CHUNK or length + 9 != ref.length:
-                    self._skip(s, ref.offset, ref.length, "chunk index points elsewhere",
-                               (ref.start, ref.end))
+                    err = _Bad("chunk index points elsewhere", "index_mismatch")
+                    self._skip(s, ref.offset, ref.length, err, span)
+                    continue
+                if length > MAX_RECORD_BYTES:
+                    err = _Bad(f"chunk record of {length} bytes (over {MAX_RECORD_BYTES}): "
+                               "refused", "too_large")  # fmt: skip
+                    self._skip(s, ref.offset, ref.length, err, span)
                     continue
                 try:
                     _, _, msgs = self._chunk_messages(f.read(length), wanted)
-                except (_Bad, struct.error) as err:
-                    self._skip(s, ref.offset, ref.length, str(err), (ref.start, ref.end))
+                except ChunkError as err:
+                    self._skip(s, ref.offset, ref.length, err, span)
+                    continue
+                except struct.error as err:
+                    self._skip(s, ref.offset, ref.length, _Bad(str(err)), span)
                     continue
                 if any(a.log_time > b.log_time for a, b in itertools.pairwise(msgs)):
                     msgs.sort(key=attrgetter("log_time"))
-                if not heap and (bound is None or not msgs or msgs[-1].log_time <= bound):
-                    yield from msgs
-                    continue
-                for m in msgs:
-                    heapq.heappush(heap, (m.log_time, order, m))
-                    order += 1
-                while heap and (bound is None or heap[0][0] <= bound):
-                    yield heapq.heappop(heap)[2]
+                yield bound, msgs
 
     def _streamed(self, wanted: frozenset[str] | None) -> Iterator[RawMessage]:
         s, size = self.salvage, self.size
@@ -313,23 +328,21 @@ class McapRecording(Recording):
             while True:
                 hdr = f.read(9)
                 if len(hdr) < 9:
-                    s.truncated = True
-                    s.bytes_unread += size - pos
-                    s.reason = (
+                    s.stop(
                         f"file ends without a footer at byte {size}"
                         if not hdr
-                        else f"file ends inside a record header at byte {pos}"
+                        else f"file ends inside a record header at byte {pos}",
+                        lost_bytes=size - pos,
                     )
                     return
                 op, length = _HDR.unpack(hdr)
                 left = size - pos - 9
                 if length > left:
                     name = _NAMES.get(op, f"opcode-0x{op:02x}")
-                    s.truncated = True
-                    s.bytes_unread += size - pos
-                    s.reason = (
+                    s.stop(
                         f"file ends inside a {name} record at byte {pos} "
-                        f"(record needs {length} bytes, {left} remain)"
+                        f"(record needs {length} bytes, {left} remain)",
+                        lost_bytes=size - pos,
                     )
                     if op == CHUNK and left >= 16:
                         t0, t1 = struct.unpack("<QQ", f.read(16))
@@ -339,11 +352,16 @@ class McapRecording(Recording):
                     f.seek(length, 1)
                     pos += 9 + length
                     continue
-                if length > MAX_CHUNK_BYTES:
-                    s.truncated = True
-                    s.bytes_unread += size - pos
-                    s.reason = f"record at byte {pos} claims {length} bytes: refused; stopped"
-                    return
+                if length > MAX_RECORD_BYTES:  # the framing holds: step over it, read on
+                    detail = f"{_NAMES[op]} of {length} bytes (over {MAX_RECORD_BYTES}): refused"
+                    if op == CHUNK:
+                        t = struct.unpack("<QQ", f.read(16)) if length >= 16 else None
+                        self._skip(s, pos, 9 + length, _Bad(detail, "too_large"), t)
+                    else:
+                        s.note(f"record at byte {pos} skipped: {detail}", lost_bytes=9 + length)
+                    f.seek(pos + 9 + length)
+                    pos += 9 + length
+                    continue
                 body = f.read(length)
                 where, pos = pos, pos + 9 + length
                 try:
@@ -353,15 +371,16 @@ class McapRecording(Recording):
                         cid, seq, log, pub = _MSG.unpack_from(body)
                         ch = self._channels.get(cid)
                         if ch is None:
-                            raise _Bad(f"message on undeclared channel {cid}")
-                        if wanted is None or ch[0] in wanted:
+                            s.drop("undeclared_channel", 1,
+                                   f"message at byte {where} on undeclared channel {cid}: dropped")
+                        elif wanted is None or ch[0] in wanted:
                             yield RawMessage(ch[0], ch[1], ch[2], log, pub, seq, body[22:])
                     elif op == CHUNK:
                         try:
                             _, _, msgs = self._chunk_messages(body, wanted)
-                        except _Bad as err:
+                        except ChunkError as err:
                             t = struct.unpack_from("<QQ", body) if length >= 16 else None
-                            self._skip(s, where, 9 + length, str(err), t)
+                            self._skip(s, where, 9 + length, err, t)
                             continue
                         yield from msgs
                     elif op == SCHEMA:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import stat
 from pathlib import Path
 
 from stages.core.errors import RecordingError
@@ -29,6 +31,22 @@ def _sniff(path: Path) -> bytes:
         raise RecordingError(path, f"cannot read file: {err.strerror or err}") from err
 
 
+def _require_regular(path: Path) -> None:
+    """Refuse a FIFO, socket or device at once: opening one would block or never end."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError as err:
+        raise RecordingError(path, f"cannot read file: {err.strerror or err}") from err
+    if not stat.S_ISREG(mode):
+        kind = (
+            "a FIFO (named pipe)" if stat.S_ISFIFO(mode)
+            else "a socket" if stat.S_ISSOCK(mode)
+            else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode)
+            else "not a regular file"
+        )  # fmt: skip
+        raise RecordingError(path, f"{kind}, not a recording file: give a regular file or folder")
+
+
 def open_recording(path: str | Path) -> Recording:
     """Open a recording by its content; raise RecordingError (naming the file) if unreadable."""
     p = Path(path)
@@ -40,6 +58,7 @@ def open_recording(path: str | Path) -> Recording:
         from stages.io.bags import Rosbag2Recording
 
         return Rosbag2Recording(p)
+    _require_regular(p)
     head = _sniff(p)
     if head.startswith(MAGIC):
         return McapRecording(p)

@@ -1,0 +1,142 @@
+"""Decompress one chunk within a memory budget, and merge chunks' messages into log-time order.
+
+The budget, whatever a file claims (a 132 KB file can claim four 1 GiB chunks):
+- a chunk may hold at most MAX_CHUNK_BYTES uncompressed (refused as `too_large`);
+- a chunk claiming more than MIN_RATIO_CHECK_BYTES may not claim more than MAX_RATIO times its
+  compressed size (refused as `ratio_refused`: real sensor data compresses 2-50x, zeros ~10^4x);
+- output is produced in PIECE_BYTES pieces into one buffer of the declared size, and a stream
+  that would grow past it is stopped there (`size_lies`), so nothing is ever allocated beyond
+  the declared (and already capped) size;
+- merge_ordered holds at most MAX_REORDER_BYTES of messages waiting for a later chunk.
+Together a reader holds one chunk (<= 256 MiB) plus its messages' copies plus the reorder
+buffer (<= 128 MiB): under 1 GB of RSS for any file.
+"""
+
+from __future__ import annotations
+
+import bz2
+import heapq
+import io
+from collections.abc import Iterable, Iterator
+from typing import Protocol
+
+import lz4.frame
+import zstandard
+
+from stages.io.records import RawMessage
+
+MAX_CHUNK_BYTES = 256 << 20  # uncompressed bytes of one chunk
+MAX_RATIO = 1000  # uncompressed / compressed, checked for chunks over MIN_RATIO_CHECK_BYTES
+MIN_RATIO_CHECK_BYTES = 16 << 20  # small chunks cannot hurt memory, whatever their ratio
+MAX_REORDER_BYTES = 128 << 20  # message bytes held back to restore log-time order
+PIECE_BYTES = 1 << 20  # decompressed per step
+
+
+class ChunkError(Exception):
+    """A chunk cannot be used; `key` is one of base.CHUNK_REASONS, the message says why."""
+
+    def __init__(self, key: str, detail: str) -> None:
+        self.key = key
+        super().__init__(detail)
+
+
+def check_claim(claimed: int, compressed: int, compression: str) -> None:
+    """Refuse a chunk whose declared uncompressed size breaks the memory budget."""
+    if claimed > MAX_CHUNK_BYTES:
+        raise ChunkError(
+            "too_large",
+            f"chunk claims {claimed} bytes uncompressed (over {MAX_CHUNK_BYTES}): refused",
+        )
+    if compression and claimed > MIN_RATIO_CHECK_BYTES and claimed > MAX_RATIO * max(compressed, 1):
+        raise ChunkError(
+            "ratio_refused",
+            f"chunk claims {claimed} bytes from {compressed} {compression} bytes "
+            f"(over {MAX_RATIO}x): refused",
+        )
+
+
+def _fill(pieces: Iterator[bytes], size: int, compression: str) -> bytearray:
+    out = bytearray(size)
+    view = memoryview(out)
+    pos = 0
+    for piece in pieces:
+        if pos + len(piece) > size:
+            raise ChunkError("size_lies", f"{compression} data holds more than the {size} bytes "
+                             "the chunk declares")  # fmt: skip
+        view[pos : pos + len(piece)] = piece
+        pos += len(piece)
+    view.release()
+    if pos != size:
+        raise ChunkError("size_lies", f"chunk holds {pos} bytes uncompressed, header says {size}")
+    return out
+
+
+def _zstd(data: bytes) -> Iterator[bytes]:
+    reader = zstandard.ZstdDecompressor().stream_reader(io.BytesIO(data), read_across_frames=True)
+    while piece := reader.read(PIECE_BYTES):
+        yield piece
+
+
+class _Stepper(Protocol):
+    eof: bool
+    needs_input: bool
+
+    def decompress(self, data: bytes, max_length: int = -1) -> bytes: ...
+
+
+def _stepped(dec: _Stepper, data: bytes, compression: str) -> Iterator[bytes]:
+    piece = dec.decompress(data, max_length=PIECE_BYTES)
+    while True:
+        if piece:
+            yield piece
+        if dec.eof:
+            return
+        if dec.needs_input:
+            raise ChunkError("bad_compression", f"{compression} stream ends before its end mark")
+        piece = dec.decompress(b"", max_length=PIECE_BYTES)
+
+
+def decompress(compression: str, data: bytes, size: int) -> bytes | bytearray:
+    """Return the `size` uncompressed bytes of a chunk, in bounded pieces; raise ChunkError."""
+    check_claim(size, len(data), compression)
+    if compression in ("", "none"):
+        if len(data) != size:
+            raise ChunkError("size_lies", f"uncompressed chunk holds {len(data)} bytes, "
+                             f"its header says {size}")  # fmt: skip
+        return data
+    try:
+        if compression == "zstd":
+            declared = zstandard.frame_content_size(data)
+            if declared not in (-1, size):
+                raise ChunkError("size_lies", f"zstd frame says {declared} bytes, chunk {size}")
+            return _fill(_zstd(data), size, compression)
+        if compression == "lz4":
+            return _fill(_stepped(lz4.frame.LZ4FrameDecompressor(), data, "lz4"), size, "lz4")
+        if compression == "bz2":
+            return _fill(_stepped(bz2.BZ2Decompressor(), data, "bz2"), size, "bz2")
+    except (zstandard.ZstdError, RuntimeError, ValueError, OSError, EOFError) as err:
+        raise ChunkError("bad_compression", f"{compression} decompression failed: {err}") from err
+    raise ChunkError("unsupported_compression", f"unsupported chunk compression '{compression}'")
+
+
+def merge_ordered(chunks: Iterable[tuple[int | None, list[RawMessage]]]) -> Iterator[RawMessage]:
+    """Yield messages in log-time order from chunks given as (next chunk's start ns, messages).
+
+    Each chunk's messages must be sorted; a message waits while a later chunk may still hold
+    an earlier one, up to MAX_REORDER_BYTES (beyond it the earliest are let go, out of order).
+    """
+    heap: list[tuple[int, int, RawMessage]] = []
+    held = 0
+    order = 0
+    for bound, msgs in chunks:
+        if not heap and (bound is None or not msgs or msgs[-1].log_time <= bound):
+            yield from msgs
+            continue
+        for m in msgs:
+            heapq.heappush(heap, (m.log_time, order, m))
+            held += len(m.data)
+            order += 1
+        while heap and (bound is None or heap[0][0] <= bound or held > MAX_REORDER_BYTES):
+            m = heapq.heappop(heap)[2]
+            held -= len(m.data)
+            yield m
