@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stages.kinematics import ur5
+from stages.kinematics import arm, ur5
 
 # UR5 DH parameters (Universal Robots), metres and radians.
 D = (0.089159, 0.0, 0.0, 0.10915, 0.09465, 0.0823)
@@ -98,7 +98,7 @@ def test_rotation_about_an_unaligned_axis_is_rodrigues() -> None:
     k = np.array([1.0, 2.0, 2.0]) / 3.0
     angle = np.array([0.3, -1.2])
     v = [np.array([0.1, 0.5]), np.array([-0.4, 0.2]), np.array([0.9, 0.0])]
-    got = np.stack(ur5._rotate(k, np.cos(angle), np.sin(angle), v), axis=1)
+    got = np.stack(arm._rotate(k, np.cos(angle), np.sin(angle), v), axis=1)
     kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
     for i, a in enumerate(angle):
         r = np.eye(3) + np.sin(a) * kx + (1 - np.cos(a)) * kx @ kx
