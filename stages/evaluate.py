@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from stages.core.errors import ReachcastError
-from stages.core.params import from_dict, load_yaml
+from stages.core.params import at_least, from_dict, load_yaml, param
 from stages.core.schema import write_json
 from stages.models import motion as M
 from stages.models.loop import load_checkpoint, setup_torch
@@ -23,12 +23,12 @@ from stages.train import PERF_DIR, read_json, read_parquet, write_perf
 class EvalParams:
     """params.yaml `evaluate`."""
 
-    seed: int = 0  # bootstrap seed
-    bootstrap: int = 1000  # resamples
-    ci: float = 0.95  # interval level
-    horizon: int = 5  # roll-out steps (10 fps: 100 .. 500 ms)
-    first_origin: int = 9  # first forecast origin (index): every model sees >= 10 steps
-    latency_repeats: int = 2000  # timed steps (batch 1, CPU) -> reports/perf, not metrics; 0: skip
+    seed: int = at_least(0, default=0)  # bootstrap seed
+    bootstrap: int = at_least(1, default=1000)  # resamples
+    ci: float = param(0.95, gt=0, lt=1)  # interval level
+    horizon: int = at_least(1, default=5)  # roll-out steps (10 fps: 100 .. 500 ms)
+    first_origin: int = at_least(0, default=9)  # first forecast origin (index)
+    latency_repeats: int = at_least(0, default=2000)  # timed steps -> reports/perf; 0: skip
     fingertips: bool = True  # fingertip error through Shadow Hand forward kinematics
 
 

@@ -25,7 +25,7 @@ import polars as pl
 from scipy.signal import resample_poly
 
 from stages.core.errors import MissingRoleError, ParamsError
-from stages.core.params import load_section
+from stages.core.params import choice, load_section, positive
 from stages.core.schema import write_json, write_table
 from stages.io.reader import open_recording
 from stages.io.records import Text
@@ -42,13 +42,13 @@ _NS = 1_000_000_000
 class GloveParams:
     """params.yaml `glove` (see the comments there)."""
 
-    hand: str = "right"
+    hand: str = choice("right", "left")
     actor: str = ""
-    norm_tol: float = 1e-3
-    input_rate_hz: float = 100.0
-    output_rate_hz: float = 10.0
-    max_gap_s: float = 0.05
-    scale_deg: float = 360.0
+    norm_tol: float = positive(1e-3)
+    input_rate_hz: float = positive(100.0)
+    output_rate_hz: float = positive(10.0)
+    max_gap_s: float = positive(0.05)
+    scale_deg: float = positive(360.0)
 
     def periods_ns(self) -> tuple[int, int]:
         """Return (input, output) periods in integer ns; raise ParamsError if they do not nest."""

@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 import argparse
-from collections import Counter, deque
-from collections.abc import Iterable
+from collections import Counter
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -12,13 +11,13 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from stages.core import geometry
+from stages.core import tf
 from stages.core.errors import MissingRoleError, RecordingError
 from stages.core.parallel import resolve_workers
-from stages.core.params import load_section
+from stages.core.params import at_least, choice, load_section, param, positive
 from stages.core.schema import write_json, write_table
 from stages.io.reader import open_recording
-from stages.io.records import CameraInfo, TFMessage, Transform
+from stages.io.records import CameraInfo
 from stages.io.roles import Roles
 from stages.vision import frames, marker, stream
 
@@ -27,19 +26,24 @@ from stages.vision import frames, marker, stream
 class HandTrackParams:
     """params.yaml `hand_track`."""
 
-    workers: int = 0  # worker processes; 0: every core
-    chunk_frames: int = 16  # frames per task sent to a worker
-    dictionary: str = "DICT_4X4_50"  # cv2.aruco predefined dictionary
-    marker_id: int = 7  # the glove's marker
-    marker_size_m: float = 0.05  # side of the marker's black square, metres
+    workers: int = at_least(0, default=0)  # worker processes; 0: every core
+    chunk_frames: int = at_least(1, default=16)  # frames per task sent to a worker
+    dictionary: str = choice(  # cv2.aruco predefined dictionary
+        *(f"DICT_{n}X{n}_{k}" for n in (4, 5, 6, 7) for k in (50, 100, 250, 1000)),
+        "DICT_ARUCO_ORIGINAL", "DICT_APRILTAG_16h5", "DICT_APRILTAG_25h9", "DICT_APRILTAG_36h10",
+        "DICT_APRILTAG_36h11", "DICT_ARUCO_MIP_36h12",
+    )
+    marker_id: int = at_least(0, default=7)  # the glove's marker
+    marker_size_m: float = positive(0.05)  # side of the marker's black square, metres
     edge_refine: bool = True  # re-fit corners from the four edges after cornerSubPix
     roi_search: bool = True  # search near the previous frame's marker first (then whole frame)
-    camera_frame: str = "camera_b_optical"  # /tf_static child frame of the hand camera
+    camera_frame: str = "camera_b_optical"  # the hand camera's frame in /tf_static or /tf
     base_frame: str = "base_link"  # output frame (UR5 base)
-    max_speed_m_s: float = 3.0  # faster than this between accepted points is impossible for a hand
-    jump_tolerance_m: float = 0.03  # allowance for measurement noise on top of the speed limit
-    reanchor_frames: int = 5  # this many mutually consistent rejected points restart the filter
-    intrinsics: tuple[float, ...] | None = None  # [fx, fy, cx, cy] px, used only without CameraInfo
+    extrinsics: tf.Extrinsics | None = None  # camera_frame's pose in base_frame, if not in tf
+    max_speed_m_s: float = positive(3.0)  # faster than this between accepted points: impossible
+    jump_tolerance_m: float = at_least(0, default=0.03)  # noise allowance on top of the speed limit
+    reanchor_frames: int = at_least(1, default=5)  # consistent rejected points restart the filter
+    intrinsics: tuple[float, ...] | None = param(None, gt=0, length=4)  # [fx, fy, cx, cy] px
 
 
 _WORKER: dict[str, Any] = {}
@@ -78,30 +82,6 @@ def _process_chunk(chunk: list[stream.Frame]) -> list[tuple[Any, ...]]:
             x, y, z = (float(v) for v in m.tvec)
             out.append(("row", t, i, True, m.marker_id, x, y, z, m.reproj_err_px))
     return out
-
-
-def _tf(tr: Transform) -> np.ndarray:
-    return geometry.transform(
-        geometry.quat_to_matrix(np.asarray(tr.rotation)), np.asarray(tr.translation)
-    )
-
-
-def frame_pose(transforms: Iterable[Transform], parent: str, child: str) -> np.ndarray | None:
-    """Return T_parent_child (4x4, metres) by chaining transforms either way, or None."""
-    edges: dict[str, list[tuple[str, np.ndarray]]] = {}
-    for tr in transforms:
-        t = _tf(tr)
-        edges.setdefault(tr.parent, []).append((tr.child, t))
-        edges.setdefault(tr.child, []).append((tr.parent, np.linalg.inv(t)))
-    seen = {parent: np.eye(4)}
-    todo = deque([parent])
-    while todo:
-        f = todo.popleft()
-        for nxt, t in edges.get(f, []):
-            if nxt not in seen:
-                seen[nxt] = seen[f] @ t
-                todo.append(nxt)
-    return seen.get(child)
 
 
 def speed_filter(
@@ -151,14 +131,22 @@ _ROW = {
 
 
 def hand_track_table(
-    rows: list[tuple[Any, ...]], t_base_cam: np.ndarray, p: HandTrackParams
+    rows: list[tuple[Any, ...]], t_base_cam: np.ndarray | tf.CameraPose, p: HandTrackParams
 ) -> pl.DataFrame:
-    """Sort rows by time, move positions to the base frame, flag impossible jumps."""
+    """Sort rows by time, move positions to the base frame, flag impossible jumps.
+
+    t_base_cam: the camera's pose (4x4, metres), or a CameraPose looked up at each frame time
+    (a frame before the camera's first /tf pose keeps its camera-frame point, x, y, z null).
+    """
     rows = sorted(rows, key=lambda r: (r[0], r[1]))
     df = pl.DataFrame(rows, schema=_ROW, orient="row").drop("_i")
     cam = df.select("cam_x", "cam_y", "cam_z").to_numpy().astype(np.float64)
-    base = cam @ t_base_cam[:3, :3].T + t_base_cam[:3, 3]
-    det = df["detected"].to_numpy().astype(bool)
+    if isinstance(t_base_cam, tf.CameraPose):
+        m = t_base_cam.at(df["time_ns"].to_numpy())  # (N, 4, 4)
+        base = np.einsum("nij,nj->ni", m[:, :3, :3], cam) + m[:, :3, 3]
+    else:
+        base = cam @ t_base_cam[:3, :3].T + t_base_cam[:3, 3]
+    det = df["detected"].to_numpy().astype(bool) & np.isfinite(base).all(axis=1)
     rejected = speed_filter(df["time_ns"].to_numpy(), base, det, p)
     base[rejected] = np.nan
     return df.with_columns(
@@ -187,32 +175,14 @@ def _camera(
 
 
 def _extrinsics(
-    rec: Any, path: Path, topic: str, p: HandTrackParams, topics: list[str]
-) -> np.ndarray:
-    if topic not in topics:
-        raise MissingRoleError(path, "tf_static", topic, topics)
-    transforms = [
-        tr
-        for _raw, r, _e in rec.decoded([topic])
-        if isinstance(r, TFMessage)
-        for tr in r.transforms
-    ]
-    with np.errstate(invalid="ignore", divide="ignore"):  # a zero quaternion: checked below
-        t = frame_pose(transforms, p.base_frame, p.camera_frame)
-    if t is not None and not np.all(np.isfinite(t)):
-        raise RecordingError(
-            path,
-            f"{topic}: the transform chain {p.base_frame} -> {p.camera_frame} is not finite "
-            "(NaN translation or a zero/NaN quaternion)",
-        )
-    if t is None:
-        names = sorted({f for tr in transforms for f in (tr.parent, tr.child)})
-        raise RecordingError(
-            path,
-            f"{topic} has no transform chain {p.base_frame} -> "
-            f"{p.camera_frame} (frames: {', '.join(names) or 'none'})",
-        )
-    return t
+    rec: Any, path: Path, roles: Roles, p: HandTrackParams, topics: list[str]
+) -> tf.CameraPose:
+    """Return the hand camera's pose in base_frame: /tf_static, else /tf, else params."""
+    return tf.camera_pose(
+        rec, path, topics=topics, static_topic=roles.tf_static, tf_topic=roles.tf,
+        time_source=roles.time_source, base_frame=p.base_frame, camera_frame=p.camera_frame,
+        extrinsics=p.extrinsics, section="hand_track",
+    )  # fmt: skip
 
 
 def hand_track(path: Path, p: HandTrackParams, roles: Roles) -> tuple[pl.DataFrame, dict[str, Any]]:
@@ -223,7 +193,7 @@ def hand_track(path: Path, p: HandTrackParams, roles: Roles) -> tuple[pl.DataFra
         if roles.hand_image not in topics:
             raise MissingRoleError(path, "hand_image", roles.hand_image, topics)
         k, d, source = _camera(rec, path, roles.hand_info, p, topics)
-        t_base_cam = _extrinsics(rec, path, roles.tf_static, p, topics)
+        t_base_cam = _extrinsics(rec, path, roles, p, topics)
         rows = stream.collect_rows(
             rec.decoded([roles.hand_image]),
             _process_chunk,
@@ -248,6 +218,11 @@ def hand_track(path: Path, p: HandTrackParams, roles: Roles) -> tuple[pl.DataFra
             round(float(np.nanmedian(df["reproj_err_px"].to_numpy())), 4) if n_det else None
         ),
         "intrinsics_source": source,
+        "extrinsics_source": t_base_cam.source,  # tf_static | tf | params
+        "camera_pose": t_base_cam.describe(int(df["time_ns"][0]) if df.height else None),
+        "no_camera_pose": (  # detections before the camera's first /tf pose: x, y, z null
+            int((df["detected"] & ~df["rejected"] & df["x"].is_null()).sum()) if df.height else 0
+        ),
     }
     return df, metrics
 

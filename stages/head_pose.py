@@ -15,7 +15,7 @@ import polars as pl
 from stages.core import geometry
 from stages.core.errors import MissingRoleError, ParamsError, RecordingError
 from stages.core.parallel import resolve_workers
-from stages.core.params import load_section
+from stages.core.params import at_least, choice, fraction, load_section, param, positive
 from stages.core.schema import write_json, write_table
 from stages.io.reader import open_recording
 from stages.io.records import CameraInfo, Text
@@ -27,17 +27,17 @@ from stages.vision import face, frames, stream
 class HeadPoseParams:
     """params.yaml `head_pose`."""
 
-    workers: int = 0  # worker processes; 0: every core
-    chunk_frames: int = 64  # frames per task; tracking restarts per chunk (workers-independent)
-    track_score: float = 0.5  # face score (0..1) below which tracking is lost and the detector runs
-    detect_score: float = 0.6  # BlazeFace score threshold
-    jump_deg: float = 15.0  # a frame this far (any angle) from its neighbours' median is a jump
-    jump_window: int = 2  # neighbours on each side for the jump test
-    neutral: str = (
-        "before_first_trial"  # before_first_trial (else first_seconds) | first_seconds | none
+    workers: int = at_least(0, default=0)  # worker processes; 0: every core
+    chunk_frames: int = at_least(1, default=64)  # frames per task; tracking restarts per chunk
+    track_score: float = fraction(0.5)  # face score (0..1) below which tracking is lost
+    detect_score: float = fraction(0.6)  # BlazeFace score threshold
+    jump_deg: float = positive(15.0)  # a frame this far (any angle) from its neighbours' median
+    jump_window: int = at_least(1, default=2)  # neighbours on each side for the jump test
+    neutral: str = choice(  # before_first_trial (else first_seconds) | first_seconds | none
+        "before_first_trial", "first_seconds", "none"
     )
-    neutral_window_s: float = 2.0  # first_seconds window length (also the fallback), seconds
-    intrinsics: tuple[float, ...] | None = None  # [fx, fy, cx, cy] px, used only without CameraInfo
+    neutral_window_s: float = positive(2.0)  # first_seconds window length (also the fallback), s
+    intrinsics: tuple[float, ...] | None = param(None, gt=0, length=4)  # [fx, fy, cx, cy] px
 
 
 NEUTRAL_METHODS = ("before_first_trial", "first_seconds", "none")

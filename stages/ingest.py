@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import zlib
 from collections import Counter
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -15,9 +16,13 @@ import numpy as np
 import polars as pl
 import pyarrow as pa
 
-from stages.core.params import from_dict, load_yaml
+from stages.core.errors import printable
+from stages.core.outputs import replace_folder
+from stages.core.params import from_dict, load_yaml, param
 from stages.core.recordings import session_name
 from stages.core.schema import empty, load_schema, write_json, write_table
+from stages.io.base import describe_record
+from stages.io.decode import DECODABLE_ENCODINGS
 from stages.io.reader import open_recording
 from stages.io.records import CameraInfo, CompressedImage, Image, JointState, Text, TFMessage
 from stages.io.roles import Roles
@@ -35,11 +40,20 @@ ROLE_TABLES: dict[str, tuple[str, type | tuple[type, ...]]] = {
 }
 
 
+# drop reasons of joint states (keys of a role's `dropped` in the manifest)
+NAME_POSITION_MISMATCH = "joint_names_positions_mismatch"
+NAME_VELOCITY_MISMATCH = "joint_names_velocities_mismatch"
+NON_FINITE_POSITION = "non_finite_position"
+NON_FINITE_VELOCITY = "non_finite_velocity"
+
+OUTPUT_IS_FOLDER = True  # `-o` names a folder, replaced as a whole (stages.cli.run_command)
+
+
 @dataclass(frozen=True)
 class IngestParams:
     """params.yaml `ingest`."""
 
-    gap_factor: float = 3.0  # an interval longer than gap_factor x the median period is a gap
+    gap_factor: float = param(3.0, gt=1)  # an interval over gap_factor x the median period: a gap
 
 
 @dataclass
@@ -100,6 +114,7 @@ def _row(role: str, rec: Any, t: int) -> list[dict[str, Any]]:
             )
         ]
     if isinstance(rec, JointState):
+        _check_joints(rec)
         return [
             dict(
                 time_ns=t,
@@ -130,6 +145,18 @@ def _row(role: str, rec: Any, t: int) -> list[dict[str, Any]]:
     if isinstance(rec, Text) and role == "trials":
         return [_trial_row(rec.data, t)]
     raise ValueError(f"unexpected record {type(rec).__name__}")
+
+
+def _check_joints(rec: JointState) -> None:
+    """Refuse a JointState whose values cannot be right (ee_labels drops the same ones)."""
+    if len(rec.position) != len(rec.name):
+        raise ValueError(NAME_POSITION_MISMATCH)
+    if rec.velocity and len(rec.velocity) != len(rec.name):
+        raise ValueError(NAME_VELOCITY_MISMATCH)
+    if not all(math.isfinite(v) for v in rec.position):
+        raise ValueError(NON_FINITE_POSITION)
+    if not all(math.isfinite(v) for v in rec.velocity):
+        raise ValueError(NON_FINITE_VELOCITY)
 
 
 def _trial_row(text: str, t: int) -> dict[str, Any]:
@@ -230,11 +257,19 @@ def ingest(path: Path, roles: Roles, p: IngestParams) -> tuple[dict[str, pl.Data
     }
     compact = _Compact()
     other: Counter[str] = Counter()
+    undecodable: dict[str, dict[str, Any]] = {}
     with open_recording(path) as rec:
         channels = rec.channels()
         for ch in channels:
-            if ch.topic in by_topic:
-                collected[by_topic[ch.topic]] = _Role(topic=ch.topic, msgtype=ch.msgtype)
+            if ch.topic not in by_topic:
+                continue
+            if ch.encoding not in DECODABLE_ENCODINGS:  # this role is lost, the others are not
+                undecodable[by_topic[ch.topic]] = {
+                    "topic": ch.topic, "msgtype": ch.msgtype, "encoding": ch.encoding,
+                    "messages": ch.count,
+                }  # fmt: skip
+                continue
+            collected[by_topic[ch.topic]] = _Role(topic=ch.topic, msgtype=ch.msgtype)
         wanted = [c.topic for c in collected.values()]
         for raw, record, error in rec.decoded(wanted) if wanted else ():
             r = collected[by_topic[raw.topic]]
@@ -271,34 +306,43 @@ def ingest(path: Path, roles: Roles, p: IngestParams) -> tuple[dict[str, pl.Data
         "session": session_name(path),
         "recording": str(path),
         "roles": role_info,
-        "roles_missing": sorted(set(roles.by_role()) - set(collected)),
+        "roles_missing": sorted(set(roles.by_role()) - set(collected) - set(undecodable)),
+        "roles_undecodable": dict(sorted(undecodable.items())),
         "other_topics": {
             c.topic: {"msgtype": c.msgtype, "messages": c.count}
             for c in sorted(channels, key=lambda c: c.topic)
             if c.topic not in by_topic
         },
-        "salvage": _salvage_dict(salvage),
+        "salvage": salvage.record(),
     }
     return tables, manifest
 
 
-def _salvage_dict(s: Any) -> dict[str, Any]:
-    if s is None:
-        return {"truncated": False}
-    return dict(s._asdict() if hasattr(s, "_asdict") else asdict(s))
-
-
 def write_outputs(tables: dict[str, pl.DataFrame], manifest: dict, out_dir: Path) -> None:
-    """Write one Parquet per role and manifest.json (last) into out_dir."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    for old in out_dir.glob("*.parquet"):
-        if old.stem not in tables:
-            old.unlink()
-    for partial in out_dir.glob(".*.tmp"):  # left by a run killed mid-write (schema._atomic)
-        partial.unlink()
-    for role, df in tables.items():
-        write_table(df, ROLE_TABLES[role][0], out_dir / f"{role}.parquet")
-    write_json(manifest, out_dir / "manifest.json")
+    """Write one Parquet per role and manifest.json as a new folder swapped in whole.
+
+    The manifest lists the files; a folder holding anything else (files ingest did not write)
+    is refused, never emptied.
+    """
+    files = sorted([f"{role}.parquet" for role in tables] + ["manifest.json"])
+
+    def fill(tmp: Path) -> None:
+        for role, df in tables.items():
+            write_table(df, ROLE_TABLES[role][0], tmp / f"{role}.parquet")
+        write_json({**manifest, "files": files}, tmp / "manifest.json")
+
+    replace_folder(out_dir, fill, ours=_is_ingest_output)
+
+
+def _is_ingest_output(folder: Path) -> bool:
+    """Return whether every entry of `folder` is a file an earlier ingest listed as its own."""
+    try:
+        listed = json.loads((folder / "manifest.json").read_text()).get("files")
+    except (OSError, ValueError, AttributeError):
+        return False
+    if not isinstance(listed, list):  # a manifest from before `files`: the names ingest writes
+        listed = [f"{role}.parquet" for role in ROLE_TABLES] + ["manifest.json"]
+    return {p.name for p in folder.iterdir()} <= set(map(str, listed))
 
 
 def _load(params_path: str) -> tuple[Roles, IngestParams]:
@@ -329,9 +373,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _warn(manifest: dict) -> None:
-    s = manifest["salvage"]
-    if s.get("truncated"):
-        print(
-            f"warning: {manifest['recording']}: damaged, salvaged: {json.dumps(s)}",
-            file=sys.stderr,
-        )
+    """Print one `warning:` line per kind of loss: a damaged file, roles that could not be read."""
+    rec = printable(str(manifest["recording"]))
+    lost = describe_record(manifest["salvage"])
+    if lost:
+        print(f"warning: {rec}: damaged recording, salvaged: {printable(lost)}", file=sys.stderr)
+    for role, u in manifest.get("roles_undecodable", {}).items():
+        print(f"warning: {rec}: role '{role}' ({printable(u['topic'])}) has message encoding "
+              f"'{printable(str(u['encoding']))}', which reachcast cannot decode: role skipped",
+              file=sys.stderr)

@@ -24,7 +24,7 @@ import numpy as np
 import polars as pl
 
 from stages.core.errors import ParamsError, ReachcastError
-from stages.core.params import load_section
+from stages.core.params import at_least, choice, load_section, pattern
 from stages.core.schema import empty, write_json, write_table
 from stages.core.trials import pair_events, participant_of, session_matches
 from stages.kinematics.rokoko import SHADOW_JOINTS
@@ -45,10 +45,10 @@ STD_FLOOR_DEG = 1e-6  # below this a joint is constant in training: std 1 instea
 class MotionParams:
     """params.yaml `motion_dataset`."""
 
-    normalization: str = "divide360"  # divide360 | zscore
+    normalization: str = choice("divide360", "zscore")  # divide360 | zscore
     zscore_fold: str = "seed/poses1-5"  # protocol/fold of split.py whose train set fits z-score
-    min_steps: int = 2
-    session_regex: str = ""
+    min_steps: int = at_least(1, default=2)
+    session_regex: str = pattern("")
     participant_separator: str = "-"
     participants: dict[str, str] = field(default_factory=dict)
 

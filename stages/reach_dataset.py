@@ -20,7 +20,7 @@ import numpy as np
 import polars as pl
 
 from stages.core.errors import ParamsError, ReachcastError
-from stages.core.params import load_section
+from stages.core.params import at_least, choice, load_section, param, pattern, positive
 from stages.core.schema import empty, write_json, write_table
 from stages.core.timeseries import MIN_SPLINE_POINTS, NS_PER_S, asof_join, fit_spline, window_mean
 from stages.core.trials import (
@@ -51,34 +51,35 @@ DROP_REASONS = (
 class ReachParams:
     """params.yaml `reach_dataset`: see the comments there for units."""
 
-    n_points: int = 20
-    hand_max_reproj_px: float | None = None
-    fractions: tuple[float, ...] = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
-    session_regex: str = ""
+    n_points: int = at_least(1, default=20)
+    hand_max_reproj_px: float | None = positive(None)
+    fractions: tuple[float, ...] = param((0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0),
+                                         gt=0, le=1)
+    session_regex: str = pattern("")
     participant_separator: str = "-"
     participants: dict[str, str] = field(default_factory=dict)
-    onset_speed_mps: float = 0.1
-    stop_speed_mps: float = 0.1
-    min_peak_speed_mps: float = 0.25
-    min_duration_s: float = 0.3
-    merge_gap_s: float = 0.15
-    speed_lam: float = 1e-4
-    speed_grid_s: float = 0.005
-    max_gap_s: float = 0.5
-    refine: str = "minimum_jerk"
-    refine_pad_s: float = 0.5
-    max_submovements: int = 2
-    submovement_gain: float = 30.0
-    min_submovement_m: float = 0.02
-    spline_lam: float = 1e-5
-    context_s: float = 0.1
-    hand_edge_tolerance_s: float = 0.07
-    gaze_tolerance_s: float = 0.05
+    onset_speed_mps: float = positive(0.1)
+    stop_speed_mps: float = positive(0.1)
+    min_peak_speed_mps: float = positive(0.25)
+    min_duration_s: float = at_least(0, default=0.3)
+    merge_gap_s: float = at_least(0, default=0.15)
+    speed_lam: float = at_least(0, default=1e-4)
+    speed_grid_s: float = positive(0.005)
+    max_gap_s: float = positive(0.5)
+    refine: str = choice("minimum_jerk", "none")
+    refine_pad_s: float = at_least(0, default=0.5)
+    max_submovements: int = param(2, ge=1, le=2)
+    submovement_gain: float = at_least(0, default=30.0)
+    min_submovement_m: float = at_least(0, default=0.02)
+    spline_lam: float = at_least(0, default=1e-5)
+    context_s: float = at_least(0, default=0.1)
+    hand_edge_tolerance_s: float = at_least(0, default=0.07)
+    gaze_tolerance_s: float = at_least(0, default=0.05)
     gaze_drop_jumps: bool = True
-    gaze_window_s: float = 0.5
-    min_gaze_samples: int = 3
-    label_tolerance_s: float = 0.02
-    robot_still_m: float = 0.005
+    gaze_window_s: float = at_least(0, default=0.5)
+    min_gaze_samples: int = at_least(1, default=3)
+    label_tolerance_s: float = at_least(0, default=0.02)
+    robot_still_m: float = at_least(0, default=0.005)
 
     def refinement(self) -> Refine:
         """Return the minimum-jerk refinement settings."""

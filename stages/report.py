@@ -13,7 +13,7 @@ from pathlib import Path
 
 from stages import report_forecast as rf
 from stages import report_models as rm
-from stages.core.params import from_dict, load_yaml
+from stages.core.params import at_least, from_dict, load_yaml, param
 from stages.plots.scatter3d import SCRIPT
 from stages.plots.svg import esc
 from stages.report_inputs import Inputs, gather
@@ -30,9 +30,9 @@ class ReportParams:
     """params.yaml `report`."""
 
     title: str = "reachcast report"
-    table_fraction: float = 1.0  # observed fraction of Table 5.1 (the thesis: complete reaches)
-    max_scatter_points: int = 300  # test end-points drawn per 3D figure, first N in file order
-    max_diff_rows: int = 200  # changed metrics listed per model against the baseline revision
+    table_fraction: float = param(1.0, gt=0, le=1)  # observed fraction of Table 5.1
+    max_scatter_points: int = at_least(0, default=300)  # test end-points drawn per 3D figure
+    max_diff_rows: int = at_least(0, default=200)  # changed metrics listed per model vs baseline
     # our model -> the thesis's Table 5.1 column it reproduces
     thesis_columns: dict[str, str] = field(default_factory=lambda: {
         "gaze_mlp": "Gaze-EE", "traj_mlp": "Traj-EE", "fusion_mlp": "Gaze, Traj-EE",

@@ -13,7 +13,15 @@ from pathlib import Path
 from typing import Any
 
 from stages.core.errors import ParamsError
-from stages.core.params import from_dict, load_section, load_yaml
+from stages.core.params import (
+    at_least,
+    fraction,
+    from_dict,
+    load_section,
+    load_yaml,
+    param,
+    positive,
+)
 from stages.io.roles import Roles
 from stages.sim.session import SessionSpec, SimConfig, simulate_session
 
@@ -22,33 +30,33 @@ from stages.sim.session import SessionSpec, SimConfig, simulate_session
 class SmallPreset:
     """The --small preset: a tiny sample for tests."""
 
-    participants: int
-    trials: int
-    poses: int
-    repetitions: int
+    participants: int = at_least(1)
+    trials: int = at_least(0)
+    poses: int = param(ge=0, le=5)
+    repetitions: int = at_least(0)
 
 
 @dataclass(frozen=True)
 class SampleParams:
     """params.yaml `sample`."""
 
-    seed: int
-    participants: int
-    trials: int  # reaching trials in all, split as evenly as possible over participants
-    poses: int  # report poses per participant (1..5)
-    repetitions: int  # repetitions of each pose
-    workers: int  # worker processes; 0 = one per CPU core
-    start_unix_s: int  # session clock origin, seconds since the Unix epoch
-    fps: float  # camera frame rate
-    joint_rate_hz: float
-    glove_rate_hz: float
-    jpeg_quality: int
-    marker_id: int  # cv2.aruco DICT_4X4_50 id on the glove
-    marker_size_m: float  # side of the marker's black square
-    noise_sigma: float  # sensor noise, grey levels (1 sigma)
-    exposure_s: float  # shutter time: motion-blur length = image speed x exposure
-    robot_moved_fraction: float  # share of trials in which the robot moves during the reach
-    corrective_fraction: float  # share of (other) trials with a corrective sub-movement
+    seed: int = at_least(0)
+    participants: int = at_least(1)
+    trials: int = at_least(0)  # reaching trials in all, split as evenly as possible
+    poses: int = param(ge=0, le=5)  # report poses per participant (1..5)
+    repetitions: int = at_least(0)  # repetitions of each pose
+    workers: int = at_least(0)  # worker processes; 0 = one per CPU core
+    start_unix_s: int = at_least(0)  # session clock origin, seconds since the Unix epoch
+    fps: float = positive()  # camera frame rate
+    joint_rate_hz: float = positive()
+    glove_rate_hz: float = positive()
+    jpeg_quality: int = param(ge=0, le=100)
+    marker_id: int = param(ge=0, le=49)  # cv2.aruco DICT_4X4_50 id on the glove
+    marker_size_m: float = positive()  # side of the marker's black square
+    noise_sigma: float = at_least(0)  # sensor noise, grey levels (1 sigma)
+    exposure_s: float = at_least(0)  # shutter time: motion-blur length = image speed x exposure
+    robot_moved_fraction: float = fraction()  # share of trials in which the robot moves
+    corrective_fraction: float = fraction()  # share of (other) trials with a corrective one
     small: SmallPreset
 
 

@@ -22,7 +22,7 @@ import numpy as np
 import polars as pl
 
 from stages.core.errors import ParamsError, ReachcastError
-from stages.core.params import load_section
+from stages.core.params import at_least, fraction, load_section, param
 from stages.core.schema import write_json
 
 _PROTOCOL_IDS = {"reach/seed": 0, "reach/lpo": 1, "motion/seed": 2, "motion/lpo": 3}
@@ -32,12 +32,12 @@ _PROTOCOL_IDS = {"reach/seed": 0, "reach/lpo": 1, "motion/seed": 2, "motion/lpo"
 class SplitParams:
     """params.yaml `split`."""
 
-    seed: int = 0
-    reach_seed_train: int = 300  # thesis 5: 300 trials train ...
-    reach_seed_test: int = 30  # ... and 30 test, scaled to the data size by their ratio
-    motion_fractions: tuple[float, float, float] = (0.6, 0.2, 0.2)  # report 4.4: train/val/test
-    motion_poses: tuple[int, ...] = (1, 2, 3, 4, 5)  # seed folds: poses {1}, {1,2}, ...
-    motion_lpo_val_fraction: float = 0.2  # lpo: share of the other participants' repetitions
+    seed: int = at_least(0, default=0)
+    reach_seed_train: int = at_least(0, default=300)  # thesis 5: 300 trials train ...
+    reach_seed_test: int = at_least(1, default=30)  # ... and 30 test, scaled by their ratio
+    motion_fractions: tuple[float, float, float] = fraction((0.6, 0.2, 0.2))  # train/val/test
+    motion_poses: tuple[int, ...] = param((1, 2, 3, 4, 5), ge=1, le=5)  # seed folds: {1}, {1,2}..
+    motion_lpo_val_fraction: float = fraction(0.2, lt=1)  # lpo: share of the others' repetitions
 
 
 def _rng(p: SplitParams, protocol: str, fold: int) -> np.random.Generator:

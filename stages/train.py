@@ -14,7 +14,7 @@ from typing import Any
 import polars as pl
 
 from stages.core.errors import ReachcastError
-from stages.core.params import from_dict, load_yaml
+from stages.core.params import at_least, choice, from_dict, load_yaml
 from stages.core.schema import write_json, write_table
 from stages.models import motion as M
 from stages.models.loop import resolve_device, save_checkpoint, setup_torch
@@ -27,9 +27,9 @@ from stages.models.registry import build_forecaster, config_dict, model_config, 
 class TrainParams:
     """params.yaml `train`: shared settings and one subsection per model (train.models.<name>)."""
 
-    seed: int = 0
-    device: str = "auto"  # auto: cuda when present, else cpu
-    threads: int = 1  # torch CPU threads; same count, same weights (parallelism: workers)
+    seed: int = at_least(0, default=0)
+    device: str = choice("auto", "cpu", "cuda")  # auto: cuda when present, else cpu
+    threads: int = at_least(1, default=1)  # torch CPU threads; same count, same weights
     reach: ReachParams = field(default_factory=ReachParams)
     motion: M.MotionParams = field(default_factory=M.MotionParams)
     models: dict[str, Any] = field(default_factory=dict)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from stages.core.params import choice
+
 
 @dataclass(frozen=True)
 class Roles:
@@ -17,7 +19,8 @@ class Roles:
     glove: str = "/glove/rokoko"
     trials: str = "/trial"
     tf_static: str = "/tf_static"
-    time_source: str = "header"  # "header": header stamp where present; "log": log time
+    tf: str = "/tf"  # tf2_msgs/TFMessage over time: camera poses not in /tf_static
+    time_source: str = choice("header", "log")  # header: header stamp where present; log: log time
 
     def by_role(self) -> dict[str, str]:
         """Return {role: topic}."""
@@ -30,6 +33,7 @@ class Roles:
             "glove": self.glove,
             "trials": self.trials,
             "tf_static": self.tf_static,
+            "tf": self.tf,
         }
 
 

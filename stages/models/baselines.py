@@ -8,6 +8,7 @@ import numpy as np
 import torch
 from scipy.optimize import least_squares
 
+from stages.core.params import at_least, positive
 from stages.models.forecast import WindowForecaster
 
 
@@ -20,8 +21,8 @@ class NoConfig:
 class MinJerkConfig:
     """Minimum-jerk fit (Flash and Hogan 1985) of the observed part of a reach."""
 
-    t_max_s: float = 3.0  # longest reach duration T the fit may choose, seconds
-    grid: int = 60  # durations tried (log-spaced in [t_obs, t_max_s]) before the joint refinement
+    t_max_s: float = positive(3.0)  # longest reach duration T the fit may choose, seconds
+    grid: int = at_least(1, default=60)  # durations tried (log-spaced) before the joint refinement
 
 
 def last_point(traj: np.ndarray) -> np.ndarray:

@@ -8,6 +8,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from stages.core.params import at_least, param, positive
 from stages.models.forecast import WindowForecaster
 
 
@@ -15,14 +16,14 @@ from stages.models.forecast import WindowForecaster
 class LinearConfig:
     """A VAR(P) forecaster and its next-step L1/Adam training (report 3.2.1, 5.1.2)."""
 
-    lag: int  # P, number of past steps (report search space 1..10)
-    lr: float  # Adam learning rate
-    epochs: int  # report: 150
-    batch_size: int = 5  # sequences per Adam step
-    patience: int = 0  # early stopping on validation loss; 0: off
+    lag: int = at_least(1)  # P, number of past steps (report search space 1..10)
+    lr: float = positive()  # Adam learning rate
+    epochs: int = at_least(1)  # report: 150
+    batch_size: int = at_least(0, default=5)  # sequences per Adam step; 0: full batch
+    patience: int = at_least(0, default=0)  # early stopping on validation loss; 0: off
     bias: bool = False  # eq. 1 has no intercept
     init_gain: float = 0.5  # A_1 starts as init_gain * I, the other lags at 0
-    rho_max: float = 0.99  # stable variant: sum_i ||A_i||_2 < rho_max, hence rho(companion) < 1
+    rho_max: float = param(0.99, gt=0, lt=1)  # stable variant: sum_i ||A_i||_2 < rho_max < 1
 
 
 class VAR(WindowForecaster):

@@ -9,6 +9,8 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from stages.core.params import at_least, choice, fraction, positive
+
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
 
 
@@ -16,14 +18,14 @@ ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
 class MLPConfig:
     """One reach MLP (thesis 4.2): layer widths, activation and its Adam/MSE training."""
 
-    hidden: tuple[int, ...]  # hidden layer widths; the 3-wide output layer is added
-    lr: float  # Adam learning rate
-    epochs: int  # full passes over the training set (thesis: 1500)
-    activation: str = "tanh"  # tanh (thesis's final choice) or relu
-    batch_size: int = 0  # 0: full batch (one Adam step per epoch)
-    patience: int = 0  # early stopping on validation loss; 0: off (reproduces the thesis)
+    hidden: tuple[int, ...] = at_least(1)  # hidden layer widths; the 3-wide output layer is added
+    lr: float = positive()  # Adam learning rate
+    epochs: int = at_least(1)  # full passes over the training set (thesis: 1500)
+    activation: str = choice("tanh", "relu")  # tanh (thesis's final choice) or relu
+    batch_size: int = at_least(0, default=0)  # 0: full batch (one Adam step per epoch)
+    patience: int = at_least(0, default=0)  # early stopping on validation loss; 0: off
     standardize: bool = True  # z-score inputs and labels with training-set statistics
-    val_fraction: float = 0.0  # share of training trials held out for validation/early stopping
+    val_fraction: float = fraction(0.0, lt=1)  # share of training trials held out for validation
     relative: bool = False  # predict an offset from an anchor point in the input (see reach.anchor)
 
 

@@ -14,6 +14,7 @@ import torch
 
 from stages.core.errors import ReachcastError
 from stages.core.parallel import parallel_map
+from stages.core.params import at_least, param
 from stages.kinematics.rokoko import SHADOW_JOINTS
 from stages.models.forecast import Forecaster, next_step_l1, pad_sequences, rollout
 from stages.models.loop import FitSpec, History, fit
@@ -25,8 +26,8 @@ JOINTS: tuple[str, ...] = SHADOW_JOINTS  # the 24 Shadow joints, report Table 2 
 class MotionParams:
     """params.yaml train.motion: which split protocols to train (seed: the report's 5 settings)."""
 
-    protocols: tuple[str, ...] = ("seed",)
-    workers: int = 2  # processes the settings are trained in on CPU (one torch thread each)
+    protocols: tuple[str, ...] = param(("seed",), choices=("seed", "lpo"))
+    workers: int = at_least(0, default=2)  # processes the settings are trained in on CPU
 
 
 @dataclass(frozen=True)

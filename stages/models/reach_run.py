@@ -10,6 +10,7 @@ import polars as pl
 import torch
 
 from stages.core.errors import ReachcastError
+from stages.core.params import at_least, param
 from stages.models import reach as R
 from stages.models.loop import History
 from stages.models.mlp import MLP, MLPConfig
@@ -20,10 +21,10 @@ from stages.models.registry import spec
 class ReachParams:
     """params.yaml train.reach: protocols, gaze features, OOF folds for fusion_mlp_oof, workers."""
 
-    protocols: tuple[str, ...] = ("seed", "lpo")
-    gaze: str = "onset"  # onset: head pose at reach onset; mean: averaged over a window before it
-    oof_folds: int = 2  # K of the cross-fitted trajectory predictions fusion_mlp_oof trains on
-    workers: int = 2  # processes the members are split over on CPU (one torch thread each)
+    protocols: tuple[str, ...] = param(("seed", "lpo"), choices=("seed", "lpo"))
+    gaze: str = param("onset", choices=("onset", "mean"))  # onset: at reach onset; mean: before it
+    oof_folds: int = at_least(2, default=2)  # K of the cross-fitted predictions fusion_mlp_oof uses
+    workers: int = at_least(0, default=2)  # processes the members are split over on CPU
 
 
 @dataclass

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from stages.core.params import at_least, fraction, positive
 from stages.models.forecast import Forecaster, State
 
 
@@ -14,13 +15,13 @@ from stages.models.forecast import Forecaster, State
 class RNNConfig:
     """A recurrent forecaster and its next-step L1/Adam training (report 5.1.2 best configs)."""
 
-    hidden: int  # hidden state size H (search space 16, 32, 48)
-    layers: int  # stacked recurrent layers L (search space 1, 2, 3)
-    lr: float  # Adam learning rate (search space 1e-5 .. 1e-3)
-    epochs: int  # report: 500
-    dropout: float = 0.0  # between layers; on the read-out input when layers == 1
-    batch_size: int = 5  # sequences per Adam step
-    patience: int = 0  # early stopping on validation loss; 0: off (reproduces the report)
+    hidden: int = at_least(1)  # hidden state size H (search space 16, 32, 48)
+    layers: int = at_least(1)  # stacked recurrent layers L (search space 1, 2, 3)
+    lr: float = positive()  # Adam learning rate (search space 1e-5 .. 1e-3)
+    epochs: int = at_least(1)  # report: 500
+    dropout: float = fraction(0.0, lt=1)  # between layers; on the read-out input when layers == 1
+    batch_size: int = at_least(0, default=5)  # sequences per Adam step; 0: full batch
+    patience: int = at_least(0, default=0)  # early stopping on validation loss; 0: off
     residual: bool = True  # read-out predicts the change from the last step (not in the report)
 
 

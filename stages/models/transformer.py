@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from stages.core.params import at_least, fraction, positive
 from stages.models.forecast import WindowForecaster
 
 
@@ -14,16 +15,16 @@ from stages.models.forecast import WindowForecaster
 class TransformerConfig:
     """A windowed transformer forecaster and its next-step L1/Adam training."""
 
-    context: int  # K, steps attended to (10 steps = 1 s at 10 fps)
-    d_model: int  # token width
-    heads: int  # attention heads
-    layers: int  # encoder layers
-    lr: float  # Adam learning rate
-    epochs: int
-    ff: int = 64  # feed-forward width
-    dropout: float = 0.0
-    batch_size: int = 5  # sequences per Adam step
-    patience: int = 0  # early stopping on validation loss; 0: off
+    context: int = at_least(1)  # K, steps attended to (10 steps = 1 s at 10 fps)
+    d_model: int = at_least(1)  # token width
+    heads: int = at_least(1)  # attention heads
+    layers: int = at_least(1)  # encoder layers
+    lr: float = positive()  # Adam learning rate
+    epochs: int = at_least(1)
+    ff: int = at_least(1, default=64)  # feed-forward width
+    dropout: float = fraction(0.0, lt=1)
+    batch_size: int = at_least(0, default=5)  # sequences per Adam step; 0: full batch
+    patience: int = at_least(0, default=0)  # early stopping on validation loss; 0: off
     residual: bool = True  # predict the change from the last step
 
 
