@@ -1,57 +1,98 @@
-"""Read rosbag2 bags (sqlite3 .db3 and .mcap storage, split or not) and ROS 1 .bag files."""
+"""Read rosbag2 bags (sqlite3 .db3 and .mcap storage, split or not); ROS 1 is in ros1file."""
 
 from __future__ import annotations
 
 import heapq
 import re
+import shutil
 import sqlite3
 import struct
+import tempfile
 from collections.abc import Collection, Iterator
 from operator import attrgetter
 from pathlib import Path
 
 import yaml
-from rosbags.rosbag1 import Reader as Ros1Reader
-from rosbags.rosbag1 import ReaderError as Ros1ReaderError
 
 from stages.core.errors import RecordingError
-from stages.io.base import ChannelInfo, Recording, Salvage, normalise_type
+from stages.io.base import ChannelInfo, Recording, Salvage, merge_channels, normalise_type
 from stages.io.mcapfile import McapRecording
 from stages.io.records import RawMessage
+from stages.io.ros1file import Ros1Recording
+
+__all__ = ["Ros1Recording", "Rosbag2Recording", "merge_channels"]
 
 _STORAGE_SUFFIXES = (".db3", ".mcap")
-# What rosbags' ROS 1 reader raises on a damaged bag besides its own ReaderError.
-_ROS1_ERRORS = (Ros1ReaderError, struct.error, ValueError, KeyError, IndexError, EOFError,
-                RuntimeError, OSError, AssertionError, TypeError)
+_SPLIT_NAME = re.compile(r"^(?P<name>.+)_(?P<index>\d+)\.(?P<ext>mcap|db3)$")
 
 
 def _split_index(p: Path) -> tuple[int, str]:
-    m = re.search(r"_(\d+)$", p.stem)
-    return (int(m.group(1)) if m else -1, p.name)
+    m = _SPLIT_NAME.match(p.name)
+    return (int(m.group("index")) if m else -1, p.name)
 
 
-def merge_channels(parts: list[list[ChannelInfo]]) -> list[ChannelInfo]:
-    """Merge per-file channel lists: counts add up, time ranges widen (None stays unknown)."""
-    out: dict[tuple[str, str, str], ChannelInfo] = {}
-    for infos in parts:
-        for c in infos:
-            key = (c.topic, c.msgtype, c.encoding)
-            prev = out.get(key)
-            if prev is None:
-                out[key] = c
-                continue
-            count = None if prev.count is None or c.count is None else prev.count + c.count
-            firsts = [t for t in (prev.first_log_time, c.first_log_time) if t is not None]
-            lasts = [t for t in (prev.last_log_time, c.last_log_time) if t is not None]
-            out[key] = ChannelInfo(*key, count, min(firsts, default=None), max(lasts, default=None))
-    return sorted(out.values())
+def _one_bag(folder: Path, files: list[Path]) -> None:
+    """Refuse a folder whose storage files are not one split bag (`<name>_<index>.ext`, 0..n-1).
+
+    rosbag2 names a split bag's files `<bag>_0.db3`, `<bag>_1.db3`, ...; a folder of files named
+    otherwise (four session .mcap files, say) holds several recordings, not one bag.
+    """
+    if len(files) < 2:
+        return
+    matches = [_SPLIT_NAME.match(f.name) for f in files]
+    keys = {(m.group("name"), m.group("ext")) for m in matches if m}
+    indices = sorted(int(m.group("index")) for m in matches if m)
+    if all(matches) and len(keys) == 1 and indices == list(range(len(files))):
+        return
+    names = ", ".join(f.name for f in files[:4]) + (", ..." if len(files) > 4 else "")
+    why = ""
+    if all(matches) and len(keys) == 1:
+        why = f" (split-style names, but indices {indices} are not 0..{len(files) - 1})"
+    raise RecordingError(
+        folder,
+        f"holds {len(files)} recordings ({names}), not one rosbag2 bag{why}: a split bag "
+        "without metadata.yaml names its files <name>_0, <name>_1, ...; give one file at a "
+        "time, or point dataset.raw_dir at this folder to process each as a session",
+    )
+
+
+def _db3_pages(path: Path) -> tuple[int, int, int] | None:
+    """Return (pages declared, pages present, page size) when a .db3 file is cut short."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(100)
+        size = path.stat().st_size
+    except OSError:
+        return None
+    if len(head) < 100:
+        return None
+    (page,) = struct.unpack_from(">H", head, 16)
+    page = 65536 if page == 1 else page
+    (declared,) = struct.unpack_from(">I", head, 28)
+    valid = head[24:28] == head[92:96]  # the header's page count is trusted only then
+    if not valid or page < 512 or declared * page <= size:
+        return None
+    return declared, size // page, page
 
 
 class _Db3:
-    """One rosbag2 sqlite3 storage file, opened read-only (immutable: no locks, no WAL writes)."""
+    """One rosbag2 sqlite3 storage file, opened read-only (immutable: no locks, no WAL writes).
+
+    A file cut short (its header declares more pages than it holds) is read from a copy whose
+    header declares the pages present (sqlite refuses the original outright); a damaged page
+    met while reading ends the read there, keeping every row before it.
+    """
 
     def __init__(self, path: Path) -> None:
         self.path = path
+        self.salvage = Salvage()
+        self.open_notes: list[str] = []
+        self.cut: str | None = None  # why the file is known to be cut short
+        self._copy: Path | None = None
+        pages = _db3_pages(path)
+        if pages is not None:
+            self.cut = f"file holds {pages[1]} of the {pages[0]} pages its header declares"
+            self._copy = self._patched_copy(pages[1], pages[2])
         try:
             con = self._connect()
             try:
@@ -64,49 +105,112 @@ class _Db3:
                     if not all(isinstance(v, str) for v in (name, msgtype, fmt)):
                         raise RecordingError(path, f"malformed row {tid!r} in the topics table")
                     self.topics[tid] = (name, normalise_type(msgtype), fmt)
-                self.stats = {
-                    r[0]: (r[1], r[2], r[3])
-                    for r in con.execute(
-                        "SELECT topic_id, COUNT(*), MIN(timestamp), MAX(timestamp) "
-                        "FROM messages GROUP BY topic_id"
-                    )
-                }
             finally:
                 con.close()
         except (sqlite3.Error, UnicodeDecodeError) as err:
+            self.close()
             raise RecordingError(path, f"unreadable rosbag2 database: {err}") from err
+        except BaseException:
+            self.close()
+            raise
+        self.stats: dict[object, tuple[int, int | None, int | None]] = {}
+        self.counted = self._count()
         self.orphans = sum(n for tid, (n, _, _) in self.stats.items() if tid not in self.topics)
 
+    def _patched_copy(self, pages: int, page: int) -> Path:
+        """Copy the file (streamed) with its header's page count set to the pages present."""
+        tmp = Path(tempfile.mkdtemp(prefix="reachcast-db3-"))
+        out = tmp / "salvage.db3"
+        try:
+            with open(self.path, "rb") as src, open(out, "wb") as dst:
+                shutil.copyfileobj(src, dst, 1 << 20)
+                dst.truncate(pages * page)
+                dst.seek(28)
+                dst.write(struct.pack(">I", pages))
+        except OSError as err:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise RecordingError(self.path, f"cannot salvage a cut-short database: {err}") from err
+        return out
+
+    def _count(self) -> bool:
+        """Read per-topic counts and time ranges; False (counts unknown) on a damaged page."""
+        query = (
+            "SELECT topic_id, COUNT(*), "
+            "MIN(CASE WHEN typeof(timestamp) = 'integer' THEN timestamp END), "
+            "MAX(CASE WHEN typeof(timestamp) = 'integer' THEN timestamp END) "
+            "FROM messages GROUP BY topic_id"
+        )
+        try:
+            con = self._connect()
+            try:
+                self.stats = {r[0]: (r[1], r[2], r[3]) for r in con.execute(query)}
+            finally:
+                con.close()
+        except sqlite3.Error as err:
+            self.stats = {}
+            self.open_notes.append(f"message counts unreadable ({err}): counts unknown")
+            return False
+        return True
+
     def _connect(self) -> sqlite3.Connection:
-        return sqlite3.connect(self.path.resolve().as_uri() + "?immutable=1", uri=True)
+        path = self._copy or self.path
+        return sqlite3.connect(path.resolve().as_uri() + "?immutable=1", uri=True)
 
     def channels(self) -> list[ChannelInfo]:
         out = []
         for tid, key in self.topics.items():
-            n, t0, t1 = self.stats.get(tid, (0, None, None))
-            out.append(ChannelInfo(*key, n, t0, t1))
+            if self.counted:
+                n, t0, t1 = self.stats.get(tid, (0, None, None))
+                out.append(ChannelInfo(*key, n, t0, t1))
+            else:
+                out.append(ChannelInfo(*key, None))
         return merge_channels([out])
 
     def messages(self, wanted: frozenset[str] | None) -> Iterator[RawMessage]:
+        """Yield rows in time order; bad rows are counted drops, a damaged page ends the read."""
+        self.salvage = s = Salvage(bytes_total=self.path.stat().st_size)
+        for problem in self.open_notes:
+            s.note(problem)
+        if self.orphans:
+            s.drop("orphan_topic_id", self.orphans,
+                   f"{self.orphans} message row(s) refer to no topic: not read")  # fmt: skip
+        if self.cut:
+            s.stop(f"{self.cut}: read up to the damage")
         ids = [t for t, key in self.topics.items() if wanted is None or key[0] in wanted]
         if not ids:
             return
         topics = self.topics
-        query = "SELECT topic_id, timestamp, data FROM messages"
-        query += f" WHERE topic_id IN ({','.join('?' * len(ids))})"
-        try:
-            con = self._connect()
+        query = (  # typeof() first: no TEXT is ever decoded, no value of the wrong type used
+            "SELECT topic_id, CASE WHEN typeof(timestamp) = 'integer' THEN timestamp END, "
+            "CASE WHEN typeof(data) = 'blob' THEN data END FROM messages"
+            f" WHERE topic_id IN ({','.join('?' * len(ids))})"
+        )
+        read = 0
+        for order in ("timestamp, id", "id"):  # unsorted when sorting meets the damage first
             try:
-                rows = con.execute(query + " ORDER BY timestamp, id", ids)
-                for tid, ts, data in rows:
-                    key = topics[tid]
-                    if type(ts) is not int or type(data) is not bytes:
-                        raise RecordingError(self.path, f"malformed message row (topic id {tid})")
-                    yield RawMessage(key[0], key[1], key[2], ts, ts, 0, data)
-            finally:
-                con.close()
-        except (sqlite3.Error, UnicodeDecodeError) as err:
-            raise RecordingError(self.path, f"rosbag2 database read failed: {err}") from err
+                con = self._connect()
+                try:
+                    for tid, ts, data in con.execute(f"{query} ORDER BY {order}", ids):
+                        read += 1
+                        if ts is None:
+                            s.drop("row_timestamp_not_integer")
+                        elif data is None:
+                            s.drop("row_data_not_blob")
+                        else:
+                            key = topics[tid]
+                            yield RawMessage(key[0], key[1], key[2], ts, ts, 0, data)
+                finally:
+                    con.close()
+                return
+            except sqlite3.Error as err:
+                if read or order == "id":
+                    s.stop(f"database damaged after {read} row(s): {err}")
+                    return
+
+    def close(self) -> None:
+        if self._copy is not None:
+            shutil.rmtree(self._copy.parent, ignore_errors=True)
+            self._copy = None
 
 
 class Rosbag2Recording(Recording):
@@ -115,11 +219,15 @@ class Rosbag2Recording(Recording):
     def __init__(self, path: Path) -> None:
         super().__init__(path)
         files = self._storage_files(path) if path.is_dir() else [path]
-        self._parts: list[_Db3 | McapRecording] = [
-            _Db3(f) if f.suffix == ".db3" else McapRecording(f) for f in files
-        ]
+        self._parts: list[_Db3 | McapRecording] = []
+        try:
+            for f in files:
+                self._parts.append(_Db3(f) if f.suffix == ".db3" else McapRecording(f))
+        except BaseException:
+            self.close()
+            raise
         self.log_time_ordered = all(
-            isinstance(p, _Db3) or p.log_time_ordered for p in self._parts
+            p.cut is None if isinstance(p, _Db3) else p.log_time_ordered for p in self._parts
         )
 
     @staticmethod
@@ -157,6 +265,7 @@ class Rosbag2Recording(Recording):
         if not found:
             what = "metadata.yaml names no existing file and " if meta.is_file() else ""
             raise RecordingError(folder, f"not a recording: {what}no .db3 or .mcap storage file")
+        _one_bag(folder, found)
         return found
 
     def channels(self) -> list[ChannelInfo]:
@@ -172,61 +281,16 @@ class Rosbag2Recording(Recording):
             streams[0] if len(streams) == 1 else heapq.merge(*streams, key=attrgetter("log_time"))
         )
         s = self.salvage
-        for p in self._parts:
-            if isinstance(p, _Db3) and p.orphans:
-                s.note(f"{p.path.name}: {p.orphans} messages refer to no topic: not read")
         for m in merged:
             s.messages_read += 1
             if s.last_good_log_time is None or m.log_time > s.last_good_log_time:
                 s.last_good_log_time = m.log_time
             yield m
         for p in self._parts:
-            if isinstance(p, McapRecording) and p.salvage.damaged:
-                ps = p.salvage
-                s.truncated |= ps.truncated
-                if ps.reason:
-                    s.reason = "; ".join(filter(None, [s.reason, f"{p.path.name}: {ps.reason}"]))
-                s.bytes_unread += ps.bytes_unread
-                s.skipped_chunks += ps.skipped_chunks
-                s.lost_time_ranges += ps.lost_time_ranges
-                s.problems += [f"{p.path.name}: {x}" for x in ps.problems]
-
-
-class Ros1Recording(Recording):
-    """A ROS 1 .bag file read through rosbags (bz2/lz4 chunks, unsorted chunks)."""
-
-    def __init__(self, path: Path) -> None:
-        super().__init__(path)
-        try:
-            self._reader = Ros1Reader(path)
-            self._reader.open()
-        except _ROS1_ERRORS as err:
-            raise RecordingError(path, f"unreadable ROS 1 bag: {err}") from err
-        self.log_time_ordered = True
-
-    def channels(self) -> list[ChannelInfo]:
-        """Return one entry per topic and type, counts from the bag's index."""
-        return merge_channels([
-            [ChannelInfo(c.topic, normalise_type(c.msgtype), "ros1", c.msgcount)
-             for c in self._reader.connections]
-        ])
-
-    def messages(self, topics: Collection[str] | None = None) -> Iterator[RawMessage]:
-        """Yield raw messages in time order; publish_time = log_time, sequence 0."""
-        conns = [c for c in self._reader.connections if topics is None or c.topic in topics]
-        if not conns:
-            return
-        types = {c.id: normalise_type(c.msgtype) for c in conns}
-        self.salvage = Salvage(bytes_total=self.path.stat().st_size)
-        s = self.salvage
-        try:
-            for c, ts, data in self._reader.messages(conns):
-                s.messages_read += 1
-                s.last_good_log_time = ts
-                yield RawMessage(c.topic, types[c.id], "ros1", ts, ts, 0, bytes(data))
-        except _ROS1_ERRORS as err:
-            raise RecordingError(self.path, f"damaged ROS 1 bag: {err}") from err
+            if p.salvage.damaged:
+                s.absorb(p.salvage, p.path.name)
 
     def close(self) -> None:
-        """Close the bag."""
-        self._reader.close()
+        """Remove any salvage copy of a cut-short database."""
+        for p in self._parts:
+            p.close()

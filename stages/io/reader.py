@@ -67,7 +67,7 @@ def open_recording(path: str | Path) -> Recording:
 
         return Rosbag2Recording(p)
     if head.startswith(_ROS1_MAGIC[:8]):
-        from stages.io.bags import Ros1Recording
+        from stages.io.ros1file import Ros1Recording
 
         return Ros1Recording(p)
     if not head:

@@ -104,10 +104,12 @@ def test_json_channels(tmp_path: Path) -> None:
     with open_recording(path) as rec:
         out = list(rec.decoded())
         assert rec.channels()[0].msgtype == "rokoko" and rec.channels()[0].encoding == "json"
+        samples = rec.decode_problems
     assert out[0][1] == Text(S, S, "hello")
     assert out[1][1] == Text(2 * S, 2 * S, '{"scene": {"actors": [1, 2]}}')
-    assert out[2][1] is None and "JSONDecodeError" in (out[2][2] or "")
-    assert out[3][1] is None and out[3][2]
+    assert out[2][1] is None and out[2][2] == "undecodable:rokoko"  # a fixed drop-reason key
+    assert out[3][1] is None and out[3][2] == "undecodable:rokoko"
+    assert len(samples) == 2 and "JSONDecodeError" in samples[0] and str(3 * S) in samples[0]
 
 
 def test_truncated_cdr_payload_gives_reason(tmp_path: Path) -> None:
