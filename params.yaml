@@ -26,6 +26,8 @@ head_pose:                   # stages/head_pose.py (HeadPoseParams)
   neutral: before_first_trial  # neutral pose = median before the first /trial start (else first_seconds) | first_seconds | none
   neutral_window_s: 2.0      # first_seconds window length (also the fallback), seconds
   intrinsics: null           # [fx, fy, cx, cy] px, used only when the recording has no CameraInfo
+  focal_range: [0.1, 20.0]   # plausible fx, fy as multiples of max(width, height) px (157 to 3 deg of view); else error
+  max_image_pixels: 16777216 # 4096 x 4096: a frame whose header says more is dropped (image_too_large), never decoded
 
 reach_dataset:               # stages/reach_dataset.py (ReachParams); times s, speeds m/s, positions m
   n_points: 20               # N trajectory points per observed part (thesis 4.1.2: 20; 4.2.2: 190)
@@ -213,6 +215,8 @@ hand_track:                  # stages/hand_track.py (HandTrackParams)
   jump_tolerance_m: 0.03     # measurement-noise allowance on top of the speed limit, metres
   reanchor_frames: 5         # this many mutually consistent rejected points restart the filter
   intrinsics: null           # [fx, fy, cx, cy] px, used only when the recording has no CameraInfo
+  focal_range: [0.1, 20.0]   # plausible fx, fy as multiples of max(width, height) px (157 to 3 deg of view); else error
+  max_image_pixels: 16777216 # 4096 x 4096: a frame whose header says more is dropped (image_too_large), never decoded
 
 sample:                      # the simulated sample recordings (stage sample, DESIGN.md "sample")
   seed: 20240611

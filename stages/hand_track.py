@@ -17,7 +17,6 @@ from stages.core.parallel import resolve_workers
 from stages.core.params import at_least, choice, load_section, param, positive
 from stages.core.schema import write_json, write_table
 from stages.io.reader import open_recording
-from stages.io.records import CameraInfo
 from stages.io.roles import Roles
 from stages.vision import frames, marker, stream
 
@@ -44,6 +43,8 @@ class HandTrackParams:
     jump_tolerance_m: float = at_least(0, default=0.03)  # noise allowance on top of the speed limit
     reanchor_frames: int = at_least(1, default=5)  # consistent rejected points restart the filter
     intrinsics: tuple[float, ...] | None = param(None, gt=0, length=4)  # [fx, fy, cx, cy] px
+    focal_range: tuple[float, float] = param((0.1, 20.0), gt=0, length=2)  # fx, fy / max(w, h)
+    max_image_pixels: int = at_least(1, 4096 * 4096)  # larger frames: dropped, image_too_large
 
 
 _WORKER: dict[str, Any] = {}
@@ -158,17 +159,20 @@ def hand_track_table(
 
 
 def _camera(
-    rec: Any, path: Path, topic: str, p: HandTrackParams, topics: list[str]
-) -> tuple[np.ndarray, np.ndarray, str]:
-    if topic in topics:
-        for _raw, r, _err in rec.decoded([topic]):
-            if isinstance(r, CameraInfo) and (got := stream.intrinsics_from_info(r)) is not None:
-                return got[0], got[1], "camera_info"
-    if p.intrinsics is not None:
-        if len(p.intrinsics) != 4:
-            raise RecordingError(path, "params hand_track.intrinsics must be [fx, fy, cx, cy]")
-        k, d = stream.intrinsics_from_params(p.intrinsics)
-        return k, d, "params"
+    rec: Any, path: Path, roles: Roles, p: HandTrackParams, topics: list[str]
+) -> tuple[np.ndarray, stream.Distortion, str]:
+    """Return (K, D, source) from the first calibrated CameraInfo, else params, else raise."""
+    topic = roles.hand_info
+    infos = (r for _raw, r, _err in rec.decoded([topic])) if topic in topics else ()
+    try:
+        got = stream.camera(
+            infos, lambda: stream.first_image_size(rec.decoded([roles.hand_image])), p.intrinsics,
+            info_topic=topic, section="hand_track", focal_range=p.focal_range,
+        )  # fmt: skip
+    except stream.IntrinsicsError as err:
+        raise RecordingError(path, str(err)) from err
+    if got is not None:
+        return got
     if topic not in topics:
         raise MissingRoleError(path, "hand_info", topic, topics)
     raise RecordingError(path, f"no usable CameraInfo on {topic} and no intrinsics in params")
@@ -192,7 +196,7 @@ def hand_track(path: Path, p: HandTrackParams, roles: Roles) -> tuple[pl.DataFra
         topics = [c.topic for c in rec.channels()]
         if roles.hand_image not in topics:
             raise MissingRoleError(path, "hand_image", roles.hand_image, topics)
-        k, d, source = _camera(rec, path, roles.hand_info, p, topics)
+        k, d, source = _camera(rec, path, roles, p, topics)
         t_base_cam = _extrinsics(rec, path, roles, p, topics)
         rows = stream.collect_rows(
             rec.decoded([roles.hand_image]),
@@ -203,6 +207,7 @@ def hand_track(path: Path, p: HandTrackParams, roles: Roles) -> tuple[pl.DataFra
             workers=resolve_workers(p.workers or None),
             initializer=_init_worker,
             initargs=(asdict(p), k, d),
+            max_image_pixels=p.max_image_pixels,
         )
     df = hand_track_table(rows, t_base_cam, p)
     n_det = int(df["detected"].sum()) if df.height else 0

@@ -18,7 +18,7 @@ from stages.core.parallel import resolve_workers
 from stages.core.params import at_least, choice, fraction, load_section, param, positive
 from stages.core.schema import write_json, write_table
 from stages.io.reader import open_recording
-from stages.io.records import CameraInfo, Text
+from stages.io.records import Text
 from stages.io.roles import Roles
 from stages.vision import face, frames, stream
 
@@ -38,6 +38,8 @@ class HeadPoseParams:
     )
     neutral_window_s: float = positive(2.0)  # first_seconds window length (also the fallback), s
     intrinsics: tuple[float, ...] | None = param(None, gt=0, length=4)  # [fx, fy, cx, cy] px
+    focal_range: tuple[float, float] = param((0.1, 20.0), gt=0, length=2)  # fx, fy / max(w, h)
+    max_image_pixels: int = at_least(1, 4096 * 4096)  # larger frames: dropped, image_too_large
 
 
 NEUTRAL_METHODS = ("before_first_trial", "first_seconds", "none")
@@ -190,20 +192,20 @@ def _first_trial_start(rec: Any, topic: str) -> int | None:
 
 
 def _camera(
-    rec: Any, path: Path, topic: str, params_k: tuple[float, ...] | None, topics: list[str]
-) -> tuple[np.ndarray, np.ndarray, str]:
-    """Return (K, D, source) from the first usable CameraInfo, else params, else raise."""
-    if topic in topics:
-        for _raw, r, _err in rec.decoded([topic]):
-            if isinstance(r, CameraInfo):
-                got = stream.intrinsics_from_info(r)
-                if got is not None:
-                    return got[0], got[1], "camera_info"
-    if params_k is not None:
-        if len(params_k) != 4:
-            raise RecordingError(path, "params intrinsics must be [fx, fy, cx, cy]")
-        k, d = stream.intrinsics_from_params(params_k)
-        return k, d, "params"
+    rec: Any, path: Path, roles: Roles, p: HeadPoseParams, topics: list[str]
+) -> tuple[np.ndarray, stream.Distortion, str]:
+    """Return (K, D, source) from the first calibrated CameraInfo, else params, else raise."""
+    topic = roles.face_info
+    infos = (r for _raw, r, _err in rec.decoded([topic])) if topic in topics else ()
+    try:
+        got = stream.camera(
+            infos, lambda: stream.first_image_size(rec.decoded([roles.face_image])), p.intrinsics,
+            info_topic=topic, section="head_pose", focal_range=p.focal_range,
+        )  # fmt: skip
+    except stream.IntrinsicsError as err:
+        raise RecordingError(path, str(err)) from err
+    if got is not None:
+        return got
     if topic not in topics:
         raise MissingRoleError(path, "face_info", topic, topics)
     raise RecordingError(path, f"no usable CameraInfo on {topic} and no intrinsics in params")
@@ -218,7 +220,7 @@ def head_pose(path: Path, p: HeadPoseParams, roles: Roles) -> tuple[pl.DataFrame
         topics = [c.topic for c in rec.channels()]
         if roles.face_image not in topics:
             raise MissingRoleError(path, "face_image", roles.face_image, topics)
-        k, d, source = _camera(rec, path, roles.face_info, p.intrinsics, topics)
+        k, d, source = _camera(rec, path, roles, p, topics)
         first_trial = _first_trial_start(rec, roles.trials) if roles.trials in topics else None
         rows = stream.collect_rows(
             rec.decoded([roles.face_image]),
@@ -229,6 +231,7 @@ def head_pose(path: Path, p: HeadPoseParams, roles: Roles) -> tuple[pl.DataFrame
             workers=resolve_workers(p.workers or None),
             initializer=_init_worker,
             initargs=(asdict(p), k, d),
+            max_image_pixels=p.max_image_pixels,
         )
     df, neutral = head_pose_table(rows, p, first_trial)
     found = int(df["face_found"].sum()) if df.height else 0

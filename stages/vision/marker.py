@@ -7,6 +7,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from stages.vision import stream
+
 
 @dataclass(frozen=True)
 class MarkerPose:
@@ -158,12 +160,12 @@ def object_points(size_m: float) -> np.ndarray:
 
 
 def solve_marker(
-    corners: np.ndarray, size_m: float, k: np.ndarray, dist: np.ndarray | None = None
+    corners: np.ndarray, size_m: float, k: np.ndarray, dist: stream.Distortion | None = None
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Return (rvec, tvec metres, RMS reprojection error px) of one square marker (IPPE_SQUARE)."""
     obj = object_points(size_m)
-    img = np.asarray(corners, dtype=np.float64).reshape(4, 1, 2)
-    d = np.zeros(5) if dist is None else np.asarray(dist, dtype=np.float64)
+    pts = np.asarray(corners, dtype=np.float64).reshape(4, 1, 2)
+    img, d = stream.for_pnp(pts, k, dist)  # fisheye: undistorted points, zero distortion
     ok, rvec, tvec = cv2.solvePnP(obj, img, k, d, flags=cv2.SOLVEPNP_IPPE_SQUARE)
     if not ok:
         return np.full(3, np.nan), np.full(3, np.nan), float("nan")
@@ -178,7 +180,7 @@ def find_marker(
     marker_id: int,
     size_m: float,
     k: np.ndarray,
-    dist: np.ndarray | None = None,
+    dist: stream.Distortion | None = None,
     *,
     edge_refine: bool = True,
     near: np.ndarray | None = None,

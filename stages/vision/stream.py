@@ -8,11 +8,14 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 
+from stages.core.errors import ParamsError, ReachcastError
 from stages.core.parallel import chunked, parallel_map
 from stages.io.records import CameraInfo, CompressedImage, Image, RawMessage, Record
 from stages.vision import frames
@@ -24,32 +27,195 @@ NOT_AN_IMAGE = "not_an_image_message"
 DUPLICATE_STAMP = "duplicate_stamp"
 
 
-def intrinsics_from_info(info: CameraInfo) -> tuple[np.ndarray, np.ndarray] | None:
-    """Return (K (3, 3) px, distortion (n,)) of a CameraInfo, or None when K is unusable."""
+FOCAL_RANGE = (0.1, 20.0)  # plausible fx, fy as multiples of max(width, height) px (params)
+_PINHOLE = {"plumb_bob": (4, 5), "rational_polynomial": (8,)}  # model: coefficient counts allowed
+_FISHEYE = ("equidistant", "fisheye")  # cv2.fisheye: k1..k4
+
+
+class IntrinsicsError(ReachcastError):
+    """Camera intrinsics that cannot be right; the stage adds the recording and topic."""
+
+
+@dataclass(frozen=True)
+class Fisheye:
+    """Equidistant (fisheye) lens distortion, k1..k4 as cv2.fisheye takes them."""
+
+    coeffs: np.ndarray  # (4,)
+
+
+Distortion = np.ndarray | Fisheye  # (n,) OpenCV pinhole coefficients (0, 4, 5 or 8), or Fisheye
+
+
+def _show(v: float) -> str:
+    return f"{v:.6g}"
+
+
+def check_intrinsics(
+    k: np.ndarray, size: tuple[int, int] | None, focal_range: tuple[float, float] = FOCAL_RANGE
+) -> None:
+    """Raise IntrinsicsError unless K (3, 3) px is plausible for an image of `size` (w, h) px.
+
+    fx, fy must lie in focal_range x max(width, height) (0.1 to 20: a 157 to 3 degree horizontal
+    view), cx in [0, width], cy in [0, height]; every entry finite, the last row (0, 0, 1).
+    Without a size, an image of twice the principal point is assumed.
+    """
+    vals = ", ".join(
+        f"{n}={_show(k[i, j])}" for n, i, j in (("fx", 0, 0), ("fy", 1, 1), ("cx", 0, 2),
+                                                 ("cy", 1, 2))
+    )
+    if not np.all(np.isfinite(k)):
+        raise IntrinsicsError(f"camera matrix K is not finite ({vals})")
+    if abs(k[1, 0]) > 1e-9 or np.abs(k[2] - (0.0, 0.0, 1.0)).max() > 1e-9:
+        raise IntrinsicsError(f"camera matrix K is not of the form [fx s cx; 0 fy cy; 0 0 1] "
+                              f"({vals}, last rows {k[1].tolist()}, {k[2].tolist()})")
+    fx, fy, cx, cy = k[0, 0], k[1, 1], k[0, 2], k[1, 2]
+    width, height = size if size is not None else (max(round(2 * cx), 1), max(round(2 * cy), 1))
+    lo, hi = (f * max(width, height) for f in focal_range)
+    if not (lo <= fx <= hi and lo <= fy <= hi and 0 <= cx <= width and 0 <= cy <= height):
+        raise IntrinsicsError(
+            f"implausible intrinsics for a {width}x{height} image: {vals} (fx, fy must lie in "
+            f"[{_show(lo)}, {_show(hi)}] px = {_show(focal_range[0])} to "
+            f"{_show(focal_range[1])} x {max(width, height)}; cx in [0, {width}], "
+            f"cy in [0, {height}])"
+        )
+
+
+def distortion(model: str, d: tuple[float, ...] | np.ndarray) -> Distortion:
+    """Return the distortion of a CameraInfo model and coefficients; raise IntrinsicsError."""
+    coeffs = np.asarray(d, dtype=np.float64).ravel()
+    name = model.strip().lower()
+    if not np.all(np.isfinite(coeffs)):
+        raise IntrinsicsError(f"distortion coefficients are not finite ({coeffs.tolist()})")
+    if coeffs.size == 0 or (name in ("", "none") and not coeffs.any()):
+        return np.zeros(0)  # no distortion given
+    if name in _FISHEYE:
+        if coeffs.size != 4:
+            raise IntrinsicsError(f"distortion model '{model}' needs 4 coefficients, "
+                                  f"got {coeffs.size}")
+        return Fisheye(coeffs)
+    if name in _PINHOLE:
+        if coeffs.size not in _PINHOLE[name]:
+            want = " or ".join(str(n) for n in _PINHOLE[name])
+            raise IntrinsicsError(f"distortion model '{model}' needs {want} coefficients, "
+                                  f"got {coeffs.size}")
+        return coeffs
+    known = ", ".join([*_PINHOLE, *_FISHEYE])
+    raise IntrinsicsError(f"unknown distortion model '{model}' (known: {known})")
+
+
+def intrinsics_from_info(
+    info: CameraInfo,
+    *,
+    size: tuple[int, int] | None = None,
+    focal_range: tuple[float, float] = FOCAL_RANGE,
+) -> tuple[np.ndarray, Distortion] | None:
+    """Return (K (3, 3) px, distortion) of a CameraInfo; None for an all-zero (uncalibrated) K.
+
+    Raises IntrinsicsError for a K that is not plausible for the image size (the CameraInfo's
+    width x height, else `size` (width, height) px from a frame), or for a bad distortion.
+    """
     k = np.asarray(info.k, dtype=np.float64)
-    if k.size != 9 or not np.all(np.isfinite(k)):
+    if k.size != 9:
+        raise IntrinsicsError(f"camera matrix K has {k.size} values, not 9")
+    if np.all(k == 0):
         return None
     k = k.reshape(3, 3)
-    if k[0, 0] <= 0 or k[1, 1] <= 0:
+    wh = (info.width, info.height) if info.width > 0 and info.height > 0 else size
+    check_intrinsics(k, wh, focal_range)
+    return k, distortion(info.distortion_model, info.d)
+
+
+def intrinsics_from_params(
+    values: tuple[float, ...],
+    *,
+    size: tuple[int, int] | None = None,
+    focal_range: tuple[float, float] = FOCAL_RANGE,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Return (K, no distortion) from params [fx, fy, cx, cy] px; raise IntrinsicsError.
+
+    `size`: (width, height) px of the camera's frames, to check K against; without it, an image
+    of twice the principal point is assumed.
+    """
+    if len(values) != 4:
+        raise IntrinsicsError(f"intrinsics must be [fx, fy, cx, cy], got {len(values)} values")
+    fx, fy, cx, cy = (float(v) for v in values)
+    k = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+    check_intrinsics(k, size, focal_range)
+    return k, np.zeros(0)
+
+
+def camera(
+    infos: Iterable[Record | None],
+    image_size: Callable[[], tuple[int, int] | None],
+    params_k: tuple[float, ...] | None,
+    *,
+    info_topic: str,
+    section: str,
+    focal_range: tuple[float, float] = FOCAL_RANGE,
+) -> tuple[np.ndarray, Distortion, str] | None:
+    """Return (K, distortion, "camera_info" | "params") or None when neither gives intrinsics.
+
+    The first CameraInfo with a non-zero K is used (an all-zero K means uncalibrated; the next
+    one is tried), else `params_k` ([fx, fy, cx, cy] px of `section`.intrinsics). `image_size`
+    gives a frame's (width, height) px when a CameraInfo lacks one, or to check params against.
+    Raises IntrinsicsError naming the topic or key and the values when they cannot be right.
+    """
+    lo, hi = focal_range
+    if not 0 < lo < hi:
+        raise ParamsError(f"{section}.focal_range must be [low, high] with 0 < low < high, "
+                          f"got [{_show(lo)}, {_show(hi)}]")
+    for info in infos:
+        if not isinstance(info, CameraInfo):
+            continue
+        size = None if info.width > 0 and info.height > 0 else image_size()
+        try:
+            got = intrinsics_from_info(info, size=size, focal_range=focal_range)
+        except IntrinsicsError as err:
+            raise IntrinsicsError(f"CameraInfo on {info_topic}: {err}") from err
+        if got is not None:
+            return got[0], got[1], "camera_info"
+    if params_k is None:
         return None
-    d = np.asarray(info.d, dtype=np.float64)
-    if d.size not in (0, 4, 5, 8, 12, 14) or not np.all(np.isfinite(d)):
-        d = np.zeros(0)
-    return k, d
+    try:
+        k, d = intrinsics_from_params(params_k, size=image_size(), focal_range=focal_range)
+    except IntrinsicsError as err:
+        raise IntrinsicsError(f"params {section}.intrinsics: {err}") from err
+    return k, d, "params"
 
 
-def intrinsics_from_params(values: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray]:
-    """Return (K, no distortion) from params [fx, fy, cx, cy] in pixels."""
-    fx, fy, cx, cy = values
-    return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]), np.zeros(0)
+def first_image_size(
+    decoded: Iterable[tuple[RawMessage, Record | None, str | None]], *, look: int = 16
+) -> tuple[int, int] | None:
+    """Return (width, height) px of the first readable frame among the first `look` messages."""
+    for n, (_raw, rec, _err) in enumerate(decoded):
+        if isinstance(rec, CompressedImage | Image) and (wh := frames.image_size(rec)):
+            return wh
+        if n + 1 >= look:
+            break
+    return None
+
+
+def for_pnp(
+    points_px: np.ndarray, k: np.ndarray, dist: Distortion | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Return (points px, coefficients) for cv2.solvePnP and projectPoints with K.
+
+    Fisheye points are undistorted onto the pinhole image of K (cv2.fisheye.undistortPoints),
+    so PnP then runs with zero distortion; pinhole coefficients pass through unchanged.
+    """
+    if isinstance(dist, Fisheye):
+        pts = np.asarray(points_px, dtype=np.float64)
+        flat = cv2.fisheye.undistortPoints(pts.reshape(-1, 1, 2), k, dist.coeffs, P=k)
+        return flat.reshape(pts.shape), np.zeros(5)
+    return points_px, np.zeros(5) if dist is None else np.asarray(dist, dtype=np.float64)
 
 
 def drop_reason(raw: RawMessage, error: str | None) -> str:
     """Name the reason an image message could not be decoded (a key of metrics["dropped"])."""
     if raw.msgtype.endswith("CompressedImage"):
         return frames.CORRUPT_COMPRESSED
-    if raw.msgtype.endswith("/Image") and error and "needs" in error:
-        return frames.SIZE_MISMATCH
+    if raw.msgtype.endswith("/Image") and error:
+        return frames.SIZE_MISMATCH  # stages.io checks len(data) == height * step as it decodes
     return DECODE_FAILED
 
 
@@ -58,8 +224,13 @@ def image_frames(
     *,
     time_source: str,
     counts: Counter[str],
+    max_pixels: int | None = frames.MAX_PIXELS,
 ) -> Iterator[Frame]:
-    """Yield (time ns, index, record) for each image; count every message and each one dropped."""
+    """Yield (time ns, index, record) for each image; count every message and each one dropped.
+
+    A frame whose header says it cannot be decoded (over `max_pixels`, a size that does not match
+    its data, an unknown encoding) is dropped here, before any pixel is decoded.
+    """
     for i, (raw, rec, err) in enumerate(decoded):
         counts["messages_in"] += 1
         if rec is None:
@@ -67,6 +238,9 @@ def image_frames(
             continue
         if not isinstance(rec, CompressedImage | Image):
             counts["dropped:" + NOT_AN_IMAGE] += 1
+            continue
+        if (reason := frames.check(rec, max_pixels=max_pixels)) is not None:
+            counts["dropped:" + reason] += 1
             continue
         t = rec.stamp if time_source == "header" and rec.stamp > 0 else rec.log_time
         yield int(t), i, rec
@@ -102,13 +276,15 @@ def collect_rows(
     workers: int | None,
     initializer: Callable[..., Any],
     initargs: tuple[Any, ...],
+    max_image_pixels: int | None = frames.MAX_PIXELS,
 ) -> list[tuple[Any, ...]]:
     """Run `worker` over an image stream; return its rows in time order, every drop counted.
 
     A worker result is ("drop", reason) or a row tuple after a leading tag; repeated stamps are
-    dropped as DUPLICATE_STAMP.
+    dropped as DUPLICATE_STAMP; frames over `max_image_pixels` never reach a worker.
     """
-    items = image_frames(decoded, time_source=time_source, counts=counts)
+    items = image_frames(decoded, time_source=time_source, counts=counts,
+                         max_pixels=max_image_pixels)
     rows: list[tuple[Any, ...]] = []
     for res in process_frames(items, worker, chunk_frames=chunk_frames, workers=workers,
                               initializer=initializer, initargs=initargs):

@@ -40,7 +40,7 @@ def test_raw_encodings_with_row_padding(enc: str, arr: np.ndarray, expect: np.nd
 def test_bad_raw_and_compressed_images_give_reasons() -> None:
     short = Image(1, 1, "cam", 480, 640, "rgb8", 0, 1920, bytes(30))
     assert frames.decode(short) == (None, frames.SIZE_MISMATCH)
-    odd = _image("bgr8", BGR)._replace(encoding="yuv422")
+    odd = _image("bgr8", BGR)._replace(encoding="bogus16")
     assert frames.decode(odd) == (None, frames.UNSUPPORTED_ENCODING)
     bad = CompressedImage(1, 1, "cam", "jpeg", b"\xff\xd8\xff" + bytes(50))
     assert frames.decode(bad) == (None, frames.CORRUPT_COMPRESSED)
@@ -68,9 +68,10 @@ def test_image_frames_counts_and_times() -> None:
         return RawMessage("/cam", msgtype, "cdr", 5, 5, 0, b"")
 
     ci = "sensor_msgs/msg/CompressedImage"
+    jpg = cv2.imencode(".jpg", BGR)[1].tobytes()
     items = [
-        (raw(ci), CompressedImage(7, 9, "cam", "jpeg", b"x"), None),
-        (raw(ci), CompressedImage(0, 11, "cam", "jpeg", b"x"), None),  # no stamp: log time
+        (raw(ci), CompressedImage(7, 9, "cam", "jpeg", jpg), None),
+        (raw(ci), CompressedImage(0, 11, "cam", "jpeg", jpg), None),  # no stamp: log time
         (raw(ci), None, "cannot decode: truncated"),
         (raw("sensor_msgs/msg/Image"), None, "640x480 rgb8 image with step 1920 needs 921600"),
         (raw("std_msgs/msg/String"), Text(1, 1, "hi"), None),
