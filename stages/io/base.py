@@ -172,7 +172,11 @@ def describe_record(s: dict[str, Any]) -> str | None:
     if s.get("truncated"):
         parts.append(f"truncated ({s['reason']})" if s.get("reason") else "truncated")
     if s.get("skipped_chunks"):
-        parts.append(f"{s['skipped_chunks']} chunk(s) skipped")
+        why = _counts(s.get("skipped_by_reason") or {})
+        parts.append(f"{s['skipped_chunks']} chunk(s) skipped" + (f" ({why})" if why else ""))
+    if s.get("dropped"):
+        n = sum(s["dropped"].values())
+        parts.append(f"{n} message(s) dropped ({_counts(s['dropped'])})")
     ranges = s.get("lost_time_ranges") or []
     if ranges:
         lo, hi = min(r[0] for r in ranges), max(r[1] for r in ranges)
@@ -184,6 +188,23 @@ def describe_record(s: dict[str, Any]) -> str | None:
         total = s.get("problems_total", len(problems))
         parts.append(str(problems[0]) + (f" (+{total - 1} more)" if total > 1 else ""))
     return "; ".join(parts)
+
+
+def merge_channels(parts: list[list[ChannelInfo]]) -> list[ChannelInfo]:
+    """Merge per-file channel lists: counts add up, time ranges widen (None stays unknown)."""
+    out: dict[tuple[str, str, str], ChannelInfo] = {}
+    for infos in parts:
+        for c in infos:
+            key = (c.topic, c.msgtype, c.encoding)
+            prev = out.get(key)
+            if prev is None:
+                out[key] = c
+                continue
+            count = None if prev.count is None or c.count is None else prev.count + c.count
+            firsts = [t for t in (prev.first_log_time, c.first_log_time) if t is not None]
+            lasts = [t for t in (prev.last_log_time, c.last_log_time) if t is not None]
+            out[key] = ChannelInfo(*key, count, min(firsts, default=None), max(lasts, default=None))
+    return sorted(out.values())
 
 
 def normalise_type(name: str) -> str:
