@@ -11,7 +11,7 @@ export DVC_NO_ANALYTICS := 1
 export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 ASSETS := .assets/.ok
 
-.PHONY: setup repro test lint bench determinism clean-venv remote-local remote-ssh remote-s3 push pull plots-template
+.PHONY: setup repro test lint bench determinism determinism-small clean-venv remote-local remote-ssh remote-s3 push pull plots-template
 
 $(VENV)/.installed: pyproject.toml requirements.lock
 	python3 -m venv $(VENV)
@@ -40,9 +40,12 @@ lint: setup
 bench: setup
 	$(PY) -m stages.bench -o reports/bench.json
 
-# Run the whole pipeline twice from scratch and compare every output byte for byte.
+# Run the whole pipeline twice from scratch and compare every output byte for byte (full size).
 determinism: setup
 	$(PY) -m stages.determinism
+# The same on a small sample in a temporary copy (a few minutes; `make test` runs it too).
+determinism-small: setup
+	$(PY) -m stages.determinism --small
 
 # Sharing datasets through a DVC remote (README, "Sharing data").
 remote-local: setup   ## make remote-local DIR=/mnt/share/reachcast-dvc

@@ -1,4 +1,5 @@
-# reachcast pipeline (DESIGN.md). Each stage names exactly the params and code it depends on.
+# reachcast pipeline (DESIGN.md). Each stage names exactly the params and code it depends on; the
+# code deps cover the import closure of the module its cmd runs (tests/test_deps.py checks it).
 stages:
   sample:
     cmd: python -m stages.cli simulate data/raw/sample --params params.yaml
@@ -15,6 +16,15 @@ stages:
       - stages/core/assets.py
       - .assets/face_landmarker.task
       - schemas/truth.yaml
+      - stages/__init__.py
+      - stages/cli.py
+      - stages/core/__init__.py
+      - stages/core/errors.py
+      - stages/core/outputs.py
+      - stages/core/params.py
+      - stages/io/__init__.py
+      - stages/io/base.py
+      - stages/io/decode.py
     params:
       - sample
       - roles
@@ -24,7 +34,7 @@ stages:
   ingest:
     cmd: >-
       python -m stages.per_recording ingest --out data/interim --suffix ''
-      --sections roles ingest --code stages/core stages/ingest.py stages/io
+      --sections roles ingest
     deps:
       - ${dataset.raw_dir}
       - stages/ingest.py
@@ -37,6 +47,9 @@ stages:
       - schemas/image_index.yaml
       - schemas/camera_info.yaml
       - schemas/tf_static.yaml
+      - stages/__init__.py
+      - stages/cli.py
+      - stages/code_deps.py
     params:
       - dataset.raw_dir
       - roles
@@ -48,7 +61,7 @@ stages:
   head_pose:
     cmd: >-
       python -m stages.per_recording head-pose --out data/features/head_pose
-      --sections roles head_pose --code stages/core stages/head_pose.py stages/vision stages/io
+      --sections roles head_pose
     deps:
       - ${dataset.raw_dir}
       - stages/head_pose.py
@@ -59,6 +72,9 @@ stages:
       - .assets/face_landmarker.task
       - .assets/face_detection_full_range.tflite
       - schemas/head_pose.yaml
+      - stages/__init__.py
+      - stages/cli.py
+      - stages/code_deps.py
     params:
       - dataset.raw_dir
       - roles
@@ -70,7 +86,7 @@ stages:
   hand_track:
     cmd: >-
       python -m stages.per_recording hand-track --out data/features/hand_track
-      --sections roles hand_track --code stages/core stages/hand_track.py stages/vision stages/io
+      --sections roles hand_track
     deps:
       - ${dataset.raw_dir}
       - stages/hand_track.py
@@ -79,6 +95,9 @@ stages:
       - stages/vision
       - stages/io
       - schemas/hand_track.yaml
+      - stages/__init__.py
+      - stages/cli.py
+      - stages/code_deps.py
     params:
       - dataset.raw_dir
       - roles
@@ -90,7 +109,7 @@ stages:
   ee_labels:
     cmd: >-
       python -m stages.per_recording ee-labels --out data/features/ee
-      --sections roles ee_labels --code stages/core stages/ee_labels.py stages/kinematics stages/io
+      --sections roles ee_labels
     deps:
       - ${dataset.raw_dir}
       - stages/ee_labels.py
@@ -99,6 +118,9 @@ stages:
       - stages/kinematics
       - stages/io
       - schemas/ee.yaml
+      - stages/__init__.py
+      - stages/cli.py
+      - stages/code_deps.py
     params:
       - dataset.raw_dir
       - roles
@@ -110,7 +132,7 @@ stages:
   glove:
     cmd: >-
       python -m stages.per_recording glove --out data/features/glove
-      --sections roles glove --code stages/core stages/glove.py stages/kinematics stages/io
+      --sections roles glove
     deps:
       - ${dataset.raw_dir}
       - stages/glove.py
@@ -119,6 +141,9 @@ stages:
       - stages/kinematics
       - stages/io
       - schemas/glove.yaml
+      - stages/__init__.py
+      - stages/cli.py
+      - stages/code_deps.py
     params:
       - dataset.raw_dir
       - roles
@@ -142,6 +167,17 @@ stages:
       - stages/core/trials.py
       - stages/core/timeseries.py
       - schemas/reach.yaml
+      - stages/__init__.py
+      - stages/cli.py
+      - stages/core/__init__.py
+      - stages/core/errors.py
+      - stages/core/outputs.py
+      - stages/core/params.py
+      - stages/core/schema.py
+      - stages/io/__init__.py
+      - stages/io/base.py
+      - stages/io/decode.py
+      - stages/io/records.py
     params:
       - reach_dataset
     outs:
@@ -163,6 +199,20 @@ stages:
       - stages/core/trials.py
       - stages/kinematics/rokoko.py
       - schemas/hand_motion.yaml
+      - stages/__init__.py
+      - stages/cli.py
+      - stages/core/__init__.py
+      - stages/core/errors.py
+      - stages/core/geometry.py
+      - stages/core/outputs.py
+      - stages/core/params.py
+      - stages/core/schema.py
+      - stages/core/timeseries.py
+      - stages/io/__init__.py
+      - stages/io/base.py
+      - stages/io/decode.py
+      - stages/io/records.py
+      - stages/kinematics/__init__.py
     params:
       - motion_dataset
       - split
@@ -181,6 +231,17 @@ stages:
       - data/datasets/reach.parquet
       - data/datasets/hand_motion.parquet
       - stages/split.py
+      - stages/__init__.py
+      - stages/cli.py
+      - stages/core/__init__.py
+      - stages/core/errors.py
+      - stages/core/outputs.py
+      - stages/core/params.py
+      - stages/core/schema.py
+      - stages/io/__init__.py
+      - stages/io/base.py
+      - stages/io/decode.py
+      - stages/io/records.py
     params:
       - split
     outs:
@@ -195,6 +256,21 @@ stages:
       - data/datasets/splits.json
       - stages/train.py
       - stages/models
+      - stages/__init__.py
+      - stages/cli.py
+      - stages/core/__init__.py
+      - stages/core/errors.py
+      - stages/core/geometry.py
+      - stages/core/outputs.py
+      - stages/core/parallel.py
+      - stages/core/params.py
+      - stages/core/schema.py
+      - stages/io/__init__.py
+      - stages/io/base.py
+      - stages/io/decode.py
+      - stages/io/records.py
+      - stages/kinematics/__init__.py
+      - stages/kinematics/rokoko.py
     params:
       - train.seed
       - train.device
@@ -214,6 +290,21 @@ stages:
       - data/models/traj_mlp
       - stages/train.py
       - stages/models
+      - stages/__init__.py
+      - stages/cli.py
+      - stages/core/__init__.py
+      - stages/core/errors.py
+      - stages/core/geometry.py
+      - stages/core/outputs.py
+      - stages/core/parallel.py
+      - stages/core/params.py
+      - stages/core/schema.py
+      - stages/io/__init__.py
+      - stages/io/base.py
+      - stages/io/decode.py
+      - stages/io/records.py
+      - stages/kinematics/__init__.py
+      - stages/kinematics/rokoko.py
     params:
       - train.seed
       - train.device
@@ -234,6 +325,21 @@ stages:
       - data/datasets/splits.json
       - stages/train.py
       - stages/models
+      - stages/__init__.py
+      - stages/cli.py
+      - stages/core/__init__.py
+      - stages/core/errors.py
+      - stages/core/geometry.py
+      - stages/core/outputs.py
+      - stages/core/parallel.py
+      - stages/core/params.py
+      - stages/core/schema.py
+      - stages/io/__init__.py
+      - stages/io/base.py
+      - stages/io/decode.py
+      - stages/io/records.py
+      - stages/kinematics/__init__.py
+      - stages/kinematics/rokoko.py
     params:
       - train.seed
       - train.device
@@ -251,6 +357,21 @@ stages:
       - data/datasets/splits.json
       - stages/train.py
       - stages/models
+      - stages/__init__.py
+      - stages/cli.py
+      - stages/core/__init__.py
+      - stages/core/errors.py
+      - stages/core/geometry.py
+      - stages/core/outputs.py
+      - stages/core/parallel.py
+      - stages/core/params.py
+      - stages/core/schema.py
+      - stages/io/__init__.py
+      - stages/io/base.py
+      - stages/io/decode.py
+      - stages/io/records.py
+      - stages/kinematics/__init__.py
+      - stages/kinematics/rokoko.py
     params:
       - train.seed
     outs:
@@ -267,6 +388,23 @@ stages:
       - stages/evaluate.py
       - stages/models
       - stages/kinematics/shadow.py
+      - stages/__init__.py
+      - stages/bench_models.py
+      - stages/cli.py
+      - stages/core/__init__.py
+      - stages/core/errors.py
+      - stages/core/geometry.py
+      - stages/core/outputs.py
+      - stages/core/parallel.py
+      - stages/core/params.py
+      - stages/core/schema.py
+      - stages/io/__init__.py
+      - stages/io/base.py
+      - stages/io/decode.py
+      - stages/io/records.py
+      - stages/kinematics/__init__.py
+      - stages/kinematics/rokoko.py
+      - stages/train.py
     params:
       - evaluate
     metrics:
@@ -276,7 +414,7 @@ stages:
       - reports/plots/${item.model}
 
   report:
-    cmd: python -m stages.cli report --params params.yaml
+    cmd: python -m stages.report --params params.yaml
     deps:
       - stages/report.py
       - stages/report_inputs.py
@@ -287,10 +425,21 @@ stages:
       - stages/plots
       - reports/metrics
       - reports/plots
+      - data/models
       - data/interim
       - data/features
       - data/datasets
       - reports/bench.json
+      - stages/__init__.py
+      - stages/cli.py
+      - stages/core/__init__.py
+      - stages/core/errors.py
+      - stages/core/outputs.py
+      - stages/core/params.py
+      - stages/io/__init__.py
+      - stages/io/base.py
+      - stages/io/decode.py
+      - stages/io/records.py
     params:
       - report
     outs:

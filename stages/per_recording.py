@@ -1,8 +1,8 @@
 """Run a per-recording stage over every recording of dataset.raw_dir (the DVC entry point).
 
-`python -m stages.per_recording head-pose --out data/features/head_pose --sections roles head_pose
---code stages/head_pose.py stages/vision` runs `reachcast head-pose REC -o OUT/<session>.parquet`
-for each recording whose bytes, params sections or code changed since its last run (stamps,
+`python -m stages.per_recording head-pose --out data/features/head_pose --sections roles head_pose`
+runs `reachcast head-pose REC -o OUT/<session>.parquet` for each recording whose bytes, params
+sections or code (its import closure) changed since its last run (stamps,
 stages/core/incremental.py); recordings without the stage's role (say, no face camera) are listed
 as skipped in OUT/_summary.json, and an error is raised only when no recording has the role.
 """
@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from stages.cli import COMMANDS, guarded
+from stages.code_deps import ROOT, closure
 from stages.core.errors import MissingRoleError, ReachcastError
 from stages.core.incremental import prune, run_each
 from stages.core.params import load_yaml
@@ -23,10 +24,18 @@ from stages.core.recordings import find_recordings, ignored_entries, session_nam
 from stages.core.schema import write_json
 
 
-def code_version(paths: list[str]) -> str:
-    """Return a digest of the stage's .py files (so a code change re-runs every recording)."""
+def code_version(command: str, extra: list[str] | None = None) -> str:
+    """Return a digest of the code `command` runs: its import closure, as the stage's deps list.
+
+    That is every `stages.*` module reached from this module and the command's (stages.code_deps),
+    plus any `extra` files or folders (the old `--code`, still accepted); a change to any of them
+    re-runs every recording.
+    """
     h = hashlib.blake2b(digest_size=16)
-    for root in sorted(paths):
+    for rel in closure([__name__, COMMANDS[command]]):
+        h.update(f"{rel.as_posix()}\0".encode())
+        h.update((ROOT / rel).read_bytes())
+    for root in sorted(extra or []):
         p = Path(root)
         files = [p] if p.is_file() else sorted(p.rglob("*.py"))
         for f in files:
@@ -40,11 +49,14 @@ def run_all(
     out_dir: Path,
     params_path: str,
     sections: list[str],
-    code: list[str],
+    code: list[str] | None = None,
     suffix: str = ".parquet",
     shard: tuple[int, int] = (0, 1),
 ) -> dict[str, Any]:
-    """Run one per-recording command over all recordings (or one shard of them); summarise."""
+    """Run one per-recording command over all recordings (or one shard of them); summarise.
+
+    `code`: extra files or folders for the code digest, on top of the command's import closure.
+    """
     mod = importlib.import_module(COMMANDS[command])
     params = load_yaml(params_path)
     raw_dir = params["dataset"]["raw_dir"]
@@ -69,13 +81,14 @@ def run_all(
             raise _Skip from err
 
     done: dict[str, list[str]] = {"ran": [], "skipped": []}
+    version = code_version(command, code)
     for rec in recs:
         try:
             d = run_each(
                 [rec],
                 lambda r: out_dir / f"{session_name(r)}{suffix}",
                 config,
-                code_version(code),
+                version,
                 guarded_work,
             )
         except _Skip:
@@ -129,7 +142,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--params", default="params.yaml")
     ap.add_argument("--sections", nargs="+", required=True, help="params sections the stage reads")
-    ap.add_argument("--code", nargs="+", required=True, help="code files/folders of the stage")
+    ap.add_argument("--code", nargs="+", default=[],
+                    help="extra code files/folders for the digest (the import closure is in it)")
     ap.add_argument("--suffix", default=".parquet", help="output suffix ('' for a folder)")
     ap.add_argument("--shard", default="0/1", help="I/N: recordings I, I+N, ... only")
     args = ap.parse_args(argv)

@@ -180,3 +180,14 @@ def run(args: argparse.Namespace) -> int:
     print(f"report: wrote {out} ({len(inputs.metrics)} model metrics, "
           f"{len(inputs.manifests)} sessions)", file=sys.stderr)
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run as `python -m stages.report` (the DVC stage; `reachcast report` is the same)."""
+    from stages.cli import stage_main
+
+    return stage_main(sys.modules[__name__], "python -m stages.report", argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -4,6 +4,7 @@ folders) and the dataset stages built on them (reach, hand motion, splits)."""
 from __future__ import annotations
 
 import json
+import subprocess
 import sys
 from pathlib import Path
 
@@ -91,3 +92,20 @@ def test_two_runs_give_the_same_bytes(raw: Path, tmp_path: Path,
     motion = json.loads(fa["datasets/motion.json"])
     assert motion["kept"] == 10, motion  # 5 poses x 2 repetitions: the datasets are not empty
     assert json.loads(fa["head_pose/s01-reach.metrics.json"])["face_found"] == 8
+
+
+@pytest.mark.slow
+def test_whole_pipeline_twice_from_scratch_gives_the_same_bytes(tmp_path: Path) -> None:
+    """`make determinism-small`: all of dvc.yaml run twice from scratch on a small sample."""
+    out = tmp_path / "result.json"
+    res = subprocess.run([sys.executable, "-m", "stages.determinism", "--small", "--keep",
+                          str(tmp_path / "runs"), "--json", str(out)], cwd=ROOT,
+                         capture_output=True, text=True)  # fmt: skip
+    assert res.returncode == 0, res.stdout + res.stderr[-3000:]
+    got = json.loads(out.read_text())
+    assert got["stages"] == 36 and got["stages_differ"] == [] and got["files_differ"] == []
+    assert got["files"] > 150  # every output file of every stage, models and plots included
+    work = tmp_path / "runs" / "work"
+    assert (work / "reports" / "index.html").stat().st_size > 10_000
+    perf = sorted(p.name for p in (work / "reports" / "perf").iterdir())
+    assert "gru.train.json" in perf and "gru.latency.json" in perf  # timings went somewhere
