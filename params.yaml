@@ -69,6 +69,10 @@ split:                       # stages/split.py (SplitParams); keys "{session}/{t
 
 ee_labels:                   # stages/ee_labels.py (EeParams); tool0 in base_link, metres
   check_limits: true         # drop joint states with a joint outside the URDF's position limits
+  robot: ur5                 # ur3 | ur5 | ur10 (example-robot-data's URDFs) | path/to/arm.urdf
+  ee_frame: tool0            # URDF frame whose origin is the end-effector position
+  base_frame: base_link      # URDF frame positions are expressed in (hand_track.base_frame's)
+  joint_prefix: ""           # JointState names = joint_prefix + URDF joint names, e.g. "ur_"
 
 glove:                       # stages/glove.py (GloveParams); angles in degrees, times in ns
   hand: right                # which glove hand maps to the Shadow Hand: right | left
