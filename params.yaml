@@ -11,6 +11,7 @@ roles:                       # topic name per role (DESIGN.md, "Recordings and t
   glove: /glove/rokoko
   trials: /trial
   tf_static: /tf_static
+  tf: /tf                    # tf2_msgs/TFMessage over time: camera poses not in /tf_static
   time_source: header        # header: header stamp where present; log: log time
 
 ingest:
@@ -25,6 +26,9 @@ head_pose:                   # stages/head_pose.py (HeadPoseParams)
   jump_window: 2             # neighbours on each side for the jump test
   neutral: before_first_trial  # neutral pose = median before the first /trial start (else first_seconds) | first_seconds | none
   neutral_window_s: 2.0      # first_seconds window length (also the fallback), seconds
+  camera_frame: camera_a_optical  # the face camera's frame in /tf_static or /tf
+  base_frame: base_link      # the camera's pose in this frame goes to metrics (angles stay camera-frame)
+  extrinsics: null           # {translation: [x, y, z] m, rotation_xyzw: [x, y, z, w]}: camera_frame in base_frame, used without /tf_static or /tf
   intrinsics: null           # [fx, fy, cx, cy] px, used only when the recording has no CameraInfo
   focal_range: [0.1, 20.0]   # plausible fx, fy as multiples of max(width, height) px (157 to 3 deg of view); else error
   max_image_pixels: 16777216 # 4096 x 4096: a frame whose header says more is dropped (image_too_large), never decoded
@@ -213,8 +217,9 @@ hand_track:                  # stages/hand_track.py (HandTrackParams)
   marker_size_m: 0.05        # side of the marker's black square, metres
   edge_refine: true          # re-fit corners from the four edges after cornerSubPix (removes ~0.3 px inward bias)
   roi_search: true           # search near the previous frame's marker first, then the whole frame
-  camera_frame: camera_b_optical  # /tf_static frame of the hand camera
+  camera_frame: camera_b_optical  # the hand camera's frame in /tf_static or /tf
   base_frame: base_link      # output frame
+  extrinsics: null           # {translation: [x, y, z] m, rotation_xyzw: [x, y, z, w]}: camera_frame in base_frame, used without /tf_static or /tf
   max_speed_m_s: 3.0         # hand speed above this between accepted points is an outlier
   jump_tolerance_m: 0.03     # measurement-noise allowance on top of the speed limit, metres
   reanchor_frames: 5         # this many mutually consistent rejected points restart the filter

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from stages.core import geometry
+from stages.core import geometry, tf
 from stages.core.errors import MissingRoleError, ParamsError, RecordingError
 from stages.core.parallel import resolve_workers
 from stages.core.params import at_least, choice, fraction, load_section, param, positive
@@ -40,6 +40,9 @@ class HeadPoseParams:
     intrinsics: tuple[float, ...] | None = param(None, gt=0, length=4)  # [fx, fy, cx, cy] px
     focal_range: tuple[float, float] = param((0.1, 20.0), gt=0, length=2)  # fx, fy / max(w, h)
     max_image_pixels: int = at_least(1, 4096 * 4096)  # larger frames: dropped, image_too_large
+    camera_frame: str = "camera_a_optical"  # the face camera's frame in /tf_static or /tf
+    base_frame: str = "base_link"  # frame the camera's pose is recorded in (metrics)
+    extrinsics: tf.Extrinsics | None = None  # camera_frame's pose in base_frame, if not in tf
 
 
 NEUTRAL_METHODS = ("before_first_trial", "first_seconds", "none")
@@ -211,6 +214,25 @@ def _camera(
     raise RecordingError(path, f"no usable CameraInfo on {topic} and no intrinsics in params")
 
 
+def _extrinsics(
+    rec: Any, path: Path, roles: Roles, p: HeadPoseParams, topics: list[str]
+) -> dict[str, Any]:
+    """Describe the face camera's pose in base_frame for metrics; head pose stays camera-frame.
+
+    Nothing downstream needs this pose, so a recording without one is not an error: the
+    source is then null and the reason is recorded.
+    """
+    try:
+        pose = tf.camera_pose(
+            rec, path, topics=topics, static_topic=roles.tf_static, tf_topic=roles.tf,
+            time_source=roles.time_source, base_frame=p.base_frame,
+            camera_frame=p.camera_frame, extrinsics=p.extrinsics, section="head_pose",
+        )  # fmt: skip
+    except RecordingError as err:
+        return {"source": None, "translation": None, "rotation_xyzw": None, "why": err.reason}
+    return pose.describe(None)
+
+
 def head_pose(path: Path, p: HeadPoseParams, roles: Roles) -> tuple[pl.DataFrame, dict[str, Any]]:
     """Run the stage on one recording; return (table, metrics)."""
     if p.neutral not in NEUTRAL_METHODS:
@@ -222,6 +244,7 @@ def head_pose(path: Path, p: HeadPoseParams, roles: Roles) -> tuple[pl.DataFrame
             raise MissingRoleError(path, "face_image", roles.face_image, topics)
         k, d, source = _camera(rec, path, roles, p, topics)
         first_trial = _first_trial_start(rec, roles.trials) if roles.trials in topics else None
+        camera_pose = _extrinsics(rec, path, roles, p, topics)
         rows = stream.collect_rows(
             rec.decoded([roles.face_image]),
             _process_chunk,
@@ -248,6 +271,8 @@ def head_pose(path: Path, p: HeadPoseParams, roles: Roles) -> tuple[pl.DataFrame
             round(float(np.nanmedian(df["reproj_err_px"].to_numpy())), 4) if found else None
         ),
         "intrinsics_source": source,
+        "extrinsics_source": camera_pose["source"],  # tf_static | tf | params | null
+        "camera_pose": camera_pose,  # T_base_camera; angles and head_* stay in the camera frame
         "neutral": {
             key: (round(v, 4) if isinstance(v, float) else v) for key, v in neutral.items()
         },

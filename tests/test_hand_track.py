@@ -11,6 +11,7 @@ import pytest
 
 from stages import hand_track as ht
 from stages.core import geometry
+from stages.core import tf as tfm
 from stages.core.errors import MissingRoleError, RecordingError
 from stages.io.records import CameraInfo, CompressedImage, TFMessage, Transform
 from stages.io.roles import Roles
@@ -58,16 +59,19 @@ def _write(
     pts: np.ndarray,
     *,
     info: bool = True,
-    tf: bool = True,
+    tf: bool | str = True,
     extra: list[bytes] | None = None,
 ) -> Path:
+    """Write the marker at camera-frame points; tf: True | "/tf_static" | "/tf" (1 s period)."""
     rng = np.random.default_rng(4)
     k = render.camera_matrix()
     with RecordingWriter(path) as w:
         if info:
             w.write("/camera_b/camera_info", _info(k, T0))
         if tf:
-            w.write("/tf_static", _tf(T0))
+            topic = tf if isinstance(tf, str) else "/tf_static"
+            for j in range(1 + (topic == "/tf") * (len(pts) * FPS_NS // 1_000_000_000)):
+                w.write(topic, _tf(T0 + j * 1_000_000_000))
         t = T0
         for p in pts:
             img = render.marker_image(R_CAM_MARKER, p, k=k, rng=rng)
@@ -133,9 +137,15 @@ def test_missing_camera_info_and_tf(tmp_path: Path) -> None:
     df, m = ht.hand_track(rec, _params(intrinsics=(k[0, 0], k[1, 1], k[0, 2], k[1, 2])), Roles())
     assert m["intrinsics_source"] == "params" and df["detected"].all()
     rec = _write(tmp_path / "notf.mcap", _cam_points(1), tf=False)
-    with pytest.raises(MissingRoleError, match="tf_static"):
+    three_ways = (
+        r"no pose of camera_b_optical in base_link: give it on /tf_static \(roles.tf_static\) "
+        r"or /tf \(roles.tf\), or as hand_track.extrinsics \{translation: \[x, y, z\], "
+        r"rotation_xyzw: \[x, y, z, w\]\} in params.yaml \(frames present: none\)"
+    )
+    with pytest.raises(RecordingError, match=three_ways):
         ht.hand_track(rec, _params(), Roles())
-    with pytest.raises(RecordingError, match="no transform chain base_link -> cam_x"):
+    frames = r"no pose of cam_x in base_link: .*frames present: base_link, camera_b_link, camera_b_"
+    with pytest.raises(RecordingError, match=frames):
         ht.hand_track(
             recording_path := _write(tmp_path / "x.mcap", _cam_points(1)),
             _params(camera_frame="cam_x"),
@@ -160,12 +170,110 @@ def test_speed_filter_rejects_single_jump_and_reanchors() -> None:
 
 
 def test_frame_pose_chains_and_inverts() -> None:
-    tfm = _tf(0).transforms
-    t = ht.frame_pose(tfm, "base_link", "camera_b_optical")
+    tfs = _tf(0).transforms
+    t = tfm.frame_pose(tfs, "base_link", "camera_b_optical")
     assert t is not None
     np.testing.assert_allclose(t[:3, :3], R_BASE_CAM, atol=1e-9)
     np.testing.assert_allclose(t[:3, 3], T_BASE_CAM, atol=1e-9)
-    back = ht.frame_pose(tfm, "camera_b_optical", "base_link")
+    back = tfm.frame_pose(tfs, "camera_b_optical", "base_link")
     assert back is not None
     np.testing.assert_allclose(back @ t, np.eye(4), atol=1e-9)
-    assert ht.frame_pose(tfm, "base_link", "nowhere") is None
+    assert tfm.frame_pose(tfs, "base_link", "nowhere") is None
+
+
+def _base_err_mm(df: pl.DataFrame, truth: np.ndarray) -> np.ndarray:
+    got = df.select("x", "y", "z").to_numpy()[: len(truth)]
+    return np.linalg.norm(got - truth, axis=1) * 1000
+
+
+def test_camera_pose_from_tf_alone_equals_tf_static(recording: Path, tmp_path: Path) -> None:
+    """The same chain on /tf (re-published each second) instead of /tf_static: same table."""
+    static, ms = ht.hand_track(recording, _params(), Roles())
+    rec = _write(tmp_path / "tf.mcap", _cam_points(40), tf="/tf")
+    dyn, md = ht.hand_track(rec, _params(), Roles())
+    assert ms["extrinsics_source"] == "tf_static" and md["extrinsics_source"] == "tf"
+    assert md["camera_pose"] == ms["camera_pose"] | {"source": "tf"}
+    assert md["no_camera_pose"] == 0 and md["detected"] == 40
+    truth = _cam_points(40) @ R_BASE_CAM.T + T_BASE_CAM
+    err = _base_err_mm(dyn, truth)
+    assert np.median(err) < 5.0 and err.max() < 15.0, err
+    # frame 0 is the same image as the static recording's first: the same base_link point
+    np.testing.assert_allclose(
+        dyn.select("x", "y", "z").to_numpy()[:1], static.select("x", "y", "z").to_numpy()[:1]
+    )
+
+
+def test_camera_pose_from_params_alone(tmp_path: Path) -> None:
+    rec = _write(tmp_path / "p.mcap", _cam_points(10), tf=False)
+    q = geometry.matrix_to_quat(R_BASE_CAM)
+    ext = tfm.Extrinsics(tuple(T_BASE_CAM), tuple(q))
+    df, m = ht.hand_track(rec, _params(extrinsics=ext), Roles())
+    assert m["extrinsics_source"] == "params" and df["detected"].all()
+    assert m["camera_pose"]["translation"] == pytest.approx(list(T_BASE_CAM), abs=1e-6)
+    err = _base_err_mm(df, _cam_points(10) @ R_BASE_CAM.T + T_BASE_CAM)
+    assert err.max() < 15.0, err
+    # tf_static, when present, wins over params (a wrong extrinsic is then not used)
+    wrong = tfm.Extrinsics((9.0, 9.0, 9.0), (0.0, 0.0, 0.0, 1.0))
+    rec2 = _write(tmp_path / "both.mcap", _cam_points(1))
+    _df, m2 = ht.hand_track(rec2, _params(extrinsics=wrong), Roles())
+    assert m2["extrinsics_source"] == "tf_static"
+    with pytest.raises(RecordingError, match=r"params hand_track.extrinsics: .*zero norm"):
+        ht.hand_track(rec, _params(extrinsics=tfm.Extrinsics((0.0,) * 3, (0.0,) * 4)), Roles())
+
+
+def test_params_extrinsics_load_from_yaml(tmp_path: Path) -> None:
+    from stages.core.params import load_section
+
+    f = tmp_path / "params.yaml"
+    f.write_text(
+        "hand_track:\n  extrinsics: {translation: [0.4, -0.6, 0.8], rotation_xyzw: [0, 0, 0, 1]}\n"
+    )
+    p = load_section(ht.HandTrackParams, "hand_track", f)
+    assert p.extrinsics == tfm.Extrinsics((0.4, -0.6, 0.8), (0.0, 0.0, 0.0, 1.0))
+
+
+def test_moving_camera_on_tf_is_looked_up_per_frame(tmp_path: Path) -> None:
+    """A camera sliding 2 cm per frame along base x, published on /tf through a 3-hop chain.
+
+    The marker stays put in base_link, so every frame must land on the same point; the first
+    frame comes before the first /tf transform and has no base_link point.
+    """
+    rng = np.random.default_rng(5)
+    k = render.camera_matrix()
+    marker_base = R_BASE_CAM @ np.array([-0.05, 0.0, 0.6]) + T_BASE_CAM
+    q = tuple(geometry.matrix_to_quat(R_BASE_CAM))
+    n = 8
+    with RecordingWriter(tmp_path / "moving.mcap") as w:
+        w.write("/camera_b/camera_info", _info(k, T0))
+        w.write(
+            "/tf_static",  # base_link -> table static; the mount moves on /tf
+            TFMessage(T0, T0, (Transform(T0, "base_link", "table", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)),)),  # noqa: E501
+        )
+        for i in range(n):
+            t = T0 + i * FPS_NS
+            cam_t = T_BASE_CAM + np.array([0.02 * i, 0.0, 0.0])
+            if i > 0:  # camera_b_mount in table, published the other way round (table in mount)
+                inv = (-cam_t[0], -cam_t[1], -cam_t[2])
+                w.write(
+                    "/tf",
+                    TFMessage(t, t, (
+                        Transform(t, "camera_b_mount", "table", inv, (0.0, 0.0, 0.0, 1.0)),
+                        Transform(t, "camera_b_mount", "camera_b_optical", (0.0, 0.0, 0.0), q),  # type: ignore[arg-type]
+                    )),
+                )  # fmt: skip
+            p_cam = R_BASE_CAM.T @ (marker_base - cam_t)
+            img = render.marker_image(R_CAM_MARKER, p_cam, k=k, rng=rng)
+            w.write(
+                "/camera_b/image/compressed",
+                CompressedImage(t, t, "camera_b_optical", "jpeg", render.encode_jpeg(img, 92)),
+            )
+    df, m = ht.hand_track(tmp_path / "moving.mcap", _params(), Roles())
+    assert m["extrinsics_source"] == "tf" and m["detected"] == n
+    assert m["no_camera_pose"] == 1 and df["x"].to_list()[0] is None
+    assert m["camera_pose"] == {"source": "tf", "translation": None, "rotation_xyzw": None}
+    got = df.select("x", "y", "z").to_numpy()[1:]
+    err = np.linalg.norm(got - marker_base, axis=1) * 1000
+    assert err.max() < 10.0, err
+    # had the first /tf pose been used throughout, the points would spread 2 cm per frame
+    cam = df.select("cam_x", "cam_y", "cam_z").to_numpy()
+    assert np.linalg.norm(cam[-1] - cam[1]) == pytest.approx(0.12, abs=0.01)

@@ -10,8 +10,9 @@ import polars as pl
 import pytest
 
 from stages import head_pose as hp
+from stages.core import tf as tfm
 from stages.core.errors import MissingRoleError, ParamsError
-from stages.io.records import CameraInfo, CompressedImage, Image, Text
+from stages.io.records import CameraInfo, CompressedImage, Image, Text, TFMessage, Transform
 from stages.io.roles import Roles
 from stages.io.writer import RecordingWriter
 from stages.sim import render
@@ -43,10 +44,18 @@ def _info(k: np.ndarray, t: int) -> CameraInfo:
     )
 
 
-def _write(path: Path, *, with_info: bool = True, trial_at: int | None = None) -> Path:
+def _write(
+    path: Path,
+    *,
+    with_info: bool = True,
+    trial_at: int | None = None,
+    tf: tuple[str, TFMessage] | None = None,
+) -> Path:
     rng = np.random.default_rng(3)
     k = render.camera_matrix()
     with RecordingWriter(path) as w:
+        if tf is not None:
+            w.write(*tf)
         if with_info:
             w.write("/camera_a/camera_info", _info(k, T0))
         if trial_at is not None:
@@ -189,3 +198,26 @@ def test_neutral_before_first_trial(tmp_path: Path) -> None:
     assert np.all(np.abs(df.select("roll", "pitch", "yaw").to_numpy()[:3]) < 1.5)
     with pytest.raises(ParamsError, match="neutral"):
         hp.head_pose(rec, _params(neutral="mean"), Roles())
+
+
+def test_face_camera_pose_is_recorded_from_tf_static_tf_or_params(
+    recording: Path, tmp_path: Path
+) -> None:
+    """Head pose stays in the camera frame; the camera's pose in base_link goes to metrics."""
+    _df, m = hp.head_pose(recording, _params(), Roles())
+    assert m["extrinsics_source"] is None and m["camera_pose"]["translation"] is None
+    assert "head_pose.extrinsics" in m["camera_pose"]["why"]
+    ext = tfm.Extrinsics((1.0, 0.0, 0.5), (0.0, 0.0, 0.7071068, 0.7071068))
+    _df, m = hp.head_pose(recording, _params(extrinsics=ext), Roles())
+    assert m["extrinsics_source"] == "params"
+    assert m["camera_pose"]["rotation_xyzw"] == pytest.approx([0, 0, 0.7071068, 0.7071068])
+    hops = (  # base_link -> table -> camera_a_optical, the second hop published reversed
+        Transform(T0, "base_link", "table", (1.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)),
+        Transform(T0, "camera_a_optical", "table", (0.0, 0.0, -0.5), (0.0, 0.0, 0.0, 1.0)),
+    )
+    for topic, source in (("/tf_static", "tf_static"), ("/tf", "tf")):
+        rec = _write(tmp_path / f"{source}.mcap", tf=(topic, TFMessage(T0, T0, hops)))
+        df, m = hp.head_pose(rec, _params(extrinsics=ext), Roles())
+        assert m["extrinsics_source"] == source and df["face_found"].sum() == len(POSES)
+        assert m["camera_pose"]["translation"] == pytest.approx([1.0, 0.0, 0.5])
+        assert m["camera_pose"]["rotation_xyzw"] == pytest.approx([0.0, 0.0, 0.0, 1.0])
