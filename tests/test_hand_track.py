@@ -277,3 +277,136 @@ def test_moving_camera_on_tf_is_looked_up_per_frame(tmp_path: Path) -> None:
     # had the first /tf pose been used throughout, the points would spread 2 cm per frame
     cam = df.select("cam_x", "cam_y", "cam_z").to_numpy()
     assert np.linalg.norm(cam[-1] - cam[1]) == pytest.approx(0.12, abs=0.01)
+
+
+# Another lab's files (UbiquityRobotics/fiducials, BSD-3-Clause): their topic and frame names,
+# DICT_5X5_1000, their lens distortion; tests/data/external/fiducials/SOURCES.md.
+FID = Path(__file__).parent / "data" / "external" / "fiducials"
+FID_ROLES = Roles(
+    hand_image="/raspicam_node/image/compressed", hand_info="/raspicam_node/camera_info"
+)
+FID_T0 = 1_491_682_361_073_137_962  # the bag's first message, ns
+# truth: base_link -> table -> camera_mount -> raspicam, the middle hop published reversed
+FID_HOPS = (
+    geometry.transform(geometry.rz(90.0), np.array([0.8, 0.2, 0.0])),  # table in base_link
+    geometry.transform(geometry.rx(-120.0), np.array([0.1, -0.3, 0.9])),  # mount in table
+    geometry.transform(geometry.rz(-90.0), np.array([0.0, 0.03, 0.01])),  # optical in mount
+)
+FID_TRUTH = FID_HOPS[0] @ FID_HOPS[1] @ FID_HOPS[2]  # T_base_raspicam
+
+
+def _transform(parent: str, child: str, m: np.ndarray, t: int) -> Transform:
+    q = geometry.matrix_to_quat(m[:3, :3])
+    return Transform(t, parent, child, tuple(m[:3, 3]), tuple(q))  # type: ignore[arg-type]
+
+
+def _fid_chain(t: int) -> TFMessage:
+    return TFMessage(t, t, (
+        _transform("base_link", "table", FID_HOPS[0], t),
+        _transform("camera_mount", "table", np.linalg.inv(FID_HOPS[1]), t),
+        _transform("camera_mount", "raspicam", FID_HOPS[2], t),
+    ))  # fmt: skip
+
+
+def _fid_params(**kw: object) -> ht.HandTrackParams:
+    base: dict[str, object] = {
+        "workers": 1, "dictionary": "DICT_5X5_1000", "marker_size_m": 0.145,
+        "camera_frame": "raspicam", "marker_id": 1,
+    }  # fmt: skip
+    base.update(kw)
+    return ht.HandTrackParams(**base)  # type: ignore[arg-type]
+
+
+def _fid_variant(path: Path, images: list[CompressedImage], info: CameraInfo, way: str) -> Path:
+    """Write the lab's frames and CameraInfo, with the chain on /tf_static, on /tf, or nowhere."""
+    with RecordingWriter(path) as w:
+        w.write(FID_ROLES.hand_info, info)
+        if way == "tf_static":
+            w.write("/tf_static", _fid_chain(FID_T0))
+        for i, img in enumerate(images):
+            if way == "tf":  # re-published at 10 Hz from before the first frame
+                w.write("/tf", _fid_chain(img.stamp - 50_000_000 - i))
+            w.write(FID_ROLES.hand_image, img)
+    return path
+
+
+def _fid_extrinsics() -> tfm.Extrinsics:
+    q = geometry.matrix_to_quat(FID_TRUTH[:3, :3])
+    return tfm.Extrinsics(tuple(FID_TRUTH[:3, 3]), tuple(q))
+
+
+@pytest.mark.parametrize("way", ["tf_static", "tf", "params"])
+def test_real_photo_lands_on_the_lab_reference(way: str, tmp_path: Path) -> None:
+    """tag_01_d7_14cm.png (1280x960, marker 1 of 0.145 m) in base_link within 1 mm of the lab's.
+
+    The reference: the vertices the lab's aruco_detect test asserts, solved with the same
+    IPPE_SQUARE and their intrinsics and distortion, then moved by the known chain.
+    """
+    import cv2
+
+    from stages.vision import marker
+
+    exp = json.loads((FID / "expected.json").read_text())
+    ci = exp["camera_info"]
+    k, d = np.array(ci["K"]).reshape(3, 3), np.array(ci["D"])
+    vertices = np.array(exp["expected_vertices_px"]["tag_01_d7_14cm.png"]["1"])
+    ok, _r, t_ref = cv2.solvePnP(
+        marker.object_points(0.145), vertices.reshape(4, 1, 2), k, d, flags=cv2.SOLVEPNP_IPPE_SQUARE
+    )
+    assert ok
+    ref = FID_TRUTH[:3, :3] @ t_ref.ravel() + FID_TRUTH[:3, 3]
+    info = CameraInfo(
+        FID_T0, FID_T0, "raspicam", ci["height"], ci["width"], ci["distortion_model"],
+        tuple(ci["D"]), tuple(ci["K"]), (1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0), tuple(ci["P"]),
+    )  # fmt: skip
+    png = (FID / "tag_01_d7_14cm.png").read_bytes()
+    images = [
+        CompressedImage(FID_T0 + (i + 1) * 100_000_000, FID_T0, "raspicam", "png", png)
+        for i in range(3)
+    ]
+    rec = _fid_variant(tmp_path / f"{way}.mcap", images, info, way)
+    p = _fid_params(extrinsics=_fid_extrinsics() if way == "params" else None)
+    df, m = ht.hand_track(rec, p, FID_ROLES)
+    assert m["extrinsics_source"] == way and m["intrinsics_source"] == "camera_info"
+    assert df["detected"].to_list() == [True] * 3
+    err_mm = np.linalg.norm(df.select("x", "y", "z").to_numpy() - ref, axis=1) * 1000
+    assert err_mm.max() < 1.0, err_mm  # measured: 0.54 mm each way
+    assert np.linalg.norm(ref - FID_TRUTH[:3, 3]) == pytest.approx(0.728, abs=0.001)
+
+
+def test_real_ros1_bag_marker_map_matches_the_lab(tmp_path: Path) -> None:
+    """aruco_images.bag read as the lab recorded it, and rewritten with /tf_static and /tf.
+
+    The lab's map (fiducial_slam/test/create_map_aruco.xml) puts each marker relative to 111,
+    tolerance 0.1 m (EPSILON in their map_test.py); distances from 111 do not depend on the
+    camera's pose, and the three ways of giving it must agree to the micrometre.
+    """
+    from stages.io.reader import open_recording
+
+    lab = {100: (-0.27, 0.82, -1.77), 103: (-1.86, -0.59, -1.04), 106: (0.22, 0.0, 0.0),
+           107: (0.2, -0.28, 0.0), 110: (0.7, 0.05, 0.0), 112: (0.0, -0.3, 0.0)}  # fmt: skip
+    bag = FID / "aruco_images.bag"
+    with open_recording(bag) as rec:
+        records = [r for _raw, r, _e in rec.decoded([FID_ROLES.hand_image, FID_ROLES.hand_info])]
+    images = [r for r in records if isinstance(r, CompressedImage)]
+    info = next(r for r in records if isinstance(r, CameraInfo))
+    assert len(images) == 1 and images[0].frame_id == "raspicam"
+    variants = {
+        "params": bag,
+        "tf_static": _fid_variant(tmp_path / "s.mcap", images, info, "tf_static"),
+        "tf": _fid_variant(tmp_path / "d.mcap", images, info, "tf"),
+    }
+    got: dict[str, dict[int, np.ndarray]] = {}
+    for way, path in variants.items():
+        got[way] = {}
+        for mid in (111, *lab):  # aruco_detect's default fiducial_len: 0.14 m
+            p = _fid_params(marker_id=mid, marker_size_m=0.14, extrinsics=_fid_extrinsics())
+            df, m = ht.hand_track(path, p, FID_ROLES)
+            assert m["extrinsics_source"] == way and df["detected"].to_list() == [True]
+            got[way][mid] = df.select("x", "y", "z").to_numpy()[0]
+    for way in ("tf_static", "tf"):
+        for mid, xyz in got[way].items():
+            np.testing.assert_allclose(xyz, got["params"][mid], atol=1e-6)
+    for mid, rel in lab.items():
+        dist = np.linalg.norm(got["params"][mid] - got["params"][111])
+        assert abs(dist - np.linalg.norm(rel)) < 0.1, (mid, dist)  # measured: 2-29 mm off
