@@ -18,7 +18,6 @@ import polars as pl
 from stages.core.errors import MissingRoleError, ParamsError
 from stages.core.params import load_section
 from stages.core.schema import write_json, write_table
-from stages.io.base import salvage_seen
 from stages.io.reader import open_recording
 from stages.io.records import JointState
 from stages.io.roles import Roles
@@ -145,7 +144,6 @@ def ee_labels(path: Path, p: EeParams, roles: Roles) -> tuple[pl.DataFrame, dict
         "states_in": len(times) + sum(read_drops.values()),
         "states_kept": df.height,
         "dropped": dropped,
-        "salvage": salvage_seen(path),  # what reading a damaged file lost
     }
     return df, metrics
 
