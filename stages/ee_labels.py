@@ -48,8 +48,8 @@ def load_arm(p: EeParams) -> arm.Arm:
     try:
         a = arm.load(p.robot, p.ee_frame, p.base_frame)
     except arm.UrdfError:
-        raise
-    except arm.KinematicsError as err:
+        raise  # names the URDF file and the reason already
+    except arm.KinematicsError as err:  # not a bundled arm's name nor a .urdf path
         raise ParamsError(f"ee_labels.robot: {err}") from err
     if len(a.joint_names) != len(JOINT_COLUMNS):
         raise arm.UrdfError(
