@@ -19,6 +19,7 @@ COMMANDS: dict[str, str] = {
     "hand-track": "stages.hand_track",
     "ee-labels": "stages.ee_labels",
     "glove": "stages.glove",
+    "roles": "stages.roles_guess",
     "report": "stages.report",
 }
 
