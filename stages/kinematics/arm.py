@@ -156,6 +156,7 @@ def _rotate(
     return [v[i] * c + cross[i] * s + k[i] * kv * (1 - c) for i in range(3)]
 
 
+@cache
 def bundled_urdf(name: str) -> Path:
     """Return the path of a bundled arm's URDF (ur3, ur5, ur10) in example-robot-data."""
     import example_robot_data

@@ -14,6 +14,7 @@ vectorised over configurations (tests check it against pinocchio and against the
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import cache
 
 import numpy as np
 import pinocchio as pin
@@ -39,8 +40,9 @@ class UnreachableError(KinematicsError):
     """IK found no configuration that puts tool0 at the target."""
 
 
+@cache
 def ur5() -> arm.Arm:
-    """Return the bundled UR5 arm (tool0 in base_link), checked to have the six UR joints."""
+    """Return the bundled UR5 arm (tool0 in base_link, built once), with the six UR joints."""
     a = arm.load("ur5", TOOL_FRAME, BASE_FRAME)
     if a.joint_names != JOINT_NAMES or a.model.nq != 6:
         raise KinematicsError(f"{a.urdf}: joints {a.joint_names}, expected {JOINT_NAMES}")
