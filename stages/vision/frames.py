@@ -124,21 +124,20 @@ def check(record: CompressedImage | Image, *, max_pixels: int | None = MAX_PIXEL
         if size is None:
             return _not_png_or_jpeg(record.format)
         w, h = size[0], size[1]
-    else:
-        layout = _RAW.get(record.encoding.strip().lower())
-        if layout is None:
-            return UNSUPPORTED_ENCODING
-        w, h = record.width, record.height
-        if w <= 0 or h <= 0:
-            return SIZE_MISMATCH
+        return TOO_LARGE if max_pixels is not None and w * h > max_pixels else None
+    layout = _RAW.get(record.encoding.strip().lower())
+    if layout is None:
+        return UNSUPPORTED_ENCODING
+    w, h = record.width, record.height
+    if w <= 0 or h <= 0:
+        return SIZE_MISMATCH
     if max_pixels is not None and w * h > max_pixels:
         return TOO_LARGE
-    if isinstance(record, Image):
-        bpp, kind = layout[0], layout[1]
-        if record.step < w * bpp or len(record.data) != record.step * h:
-            return SIZE_MISMATCH
-        if kind == "yuv" and w % 2:
-            return SIZE_MISMATCH  # a UYVY/YUYV pair covers two pixels
+    bpp, kind = layout[0], layout[1]
+    if record.step < w * bpp or len(record.data) != record.step * h:
+        return SIZE_MISMATCH
+    if kind == "yuv" and w % 2:
+        return SIZE_MISMATCH  # a UYVY/YUYV pair covers two pixels
     return None
 
 
