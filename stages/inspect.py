@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from stages.io.base import Salvage
 from stages.io.reader import open_recording
 
 
@@ -59,11 +60,21 @@ def inspect_recording(path: Path) -> dict[str, Any]:
             out["problems"].append(f"{name}: {t.out_of_order} message(s) out of log-time order")
         if t.count == 0:
             out["problems"].append(f"{name}: no messages")
-    s = dict(salvage._asdict()) if hasattr(salvage, "_asdict") else dict(vars(salvage))
-    out["salvage"] = s
-    if s.get("truncated"):
-        out["problems"].append(f"damaged file: {s.get('reason')}")
+    out["salvage"] = salvage.record()
+    out["problems"].extend(_damage(salvage))
     return out
+
+
+def _damage(s: Salvage) -> list[str]:
+    """Return one line per kind of loss in a salvage record (none when nothing was lost)."""
+    if not s.damaged:
+        return []
+    lines = [f"damaged file, salvaged: {s.describe()}"]
+    for key, n in sorted(s.skipped_by_reason.items()):
+        lines.append(f"{n} chunk(s) skipped: {key}")
+    for key, n in sorted(s.dropped.items()):
+        lines.append(f"{n} message(s) dropped: {key}")
+    return lines
 
 
 def format_report(info: dict[str, Any]) -> str:

@@ -263,6 +263,7 @@ class McapRecording(Recording):
         for problem in self._open_notes:
             s.note(problem)
         self._iterating = True
+        self._redefined = set()  # noted once per pass
         inner = self._indexed(wanted) if self._chunks else self._streamed(wanted)
         beyond = 0  # MCAP times are uint64; records promise int64 ns
         try:
