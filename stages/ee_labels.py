@@ -90,14 +90,16 @@ def ee_table(
 
 def read_joints(
     path: Path, roles: Roles, robot: arm.Arm | None = None, prefix: str = ""
-) -> tuple[np.ndarray, np.ndarray, Counter[str]]:
-    """Return (times ns, (N, k) chain values, drop counts) of the joints role of a recording.
+) -> tuple[np.ndarray, np.ndarray, Counter[str], Counter[str]]:
+    """Return (times ns, (N, k) chain values, drop counts, {absent joint: states}) of a recording.
 
     Joints are matched by name (`prefix` + the URDF name), in any order, extras ignored; a state
     lacking a chain joint is dropped and counted as missing_joint.
     """
     a = robot if robot is not None else ur5.ur5()
     drops: Counter[str] = Counter()
+    absent: Counter[str] = Counter()  # which chain joints the dropped states lacked
+    lacking: dict[tuple[str, ...], tuple[str, ...]] = {}
     times: list[int] = []
     rows: list[np.ndarray] = []
     lookup: dict[tuple[str, ...], np.ndarray | None] = {}  # names -> indices (None: lacks one)
@@ -116,23 +118,24 @@ def read_joints(
             if names not in lookup:
                 try:
                     lookup[names] = a.joint_index(names, prefix)
-                except arm.MissingJointError:
-                    lookup[names] = None
+                except arm.MissingJointError as err:
+                    lookup[names], lacking[names] = None, err.missing
             index = lookup[names]
             if index is None:
                 drops[MISSING_JOINT] += 1
+                absent.update(lacking[names])
                 continue
             rows.append(np.asarray(record.position, dtype=np.float64)[index])
             use_header = roles.time_source == "header" and record.stamp
             times.append(int(record.stamp if use_header else raw.log_time))
     q = np.stack(rows) if rows else np.zeros((0, len(a.joint_names)))
-    return np.array(times, dtype=np.int64), q, drops
+    return np.array(times, dtype=np.int64), q, drops, absent
 
 
 def ee_labels(path: Path, p: EeParams, roles: Roles) -> tuple[pl.DataFrame, dict[str, Any]]:
     """Run the stage on one recording; return (table, metrics)."""
     a = load_arm(p)
-    times, q, read_drops = read_joints(path, roles, a, p.joint_prefix)
+    times, q, read_drops, absent = read_joints(path, roles, a, p.joint_prefix)
     df, drops = ee_table(times, q, p, a)
     dropped = dict(sorted((read_drops + Counter(drops)).items()))
     metrics = {
@@ -144,6 +147,7 @@ def ee_labels(path: Path, p: EeParams, roles: Roles) -> tuple[pl.DataFrame, dict
         "states_in": len(times) + sum(read_drops.values()),
         "states_kept": df.height,
         "dropped": dropped,
+        "missing_joints": dict(sorted(absent.items())),  # joint -> states dropped lacking it
     }
     return df, metrics
 

@@ -65,6 +65,14 @@ def test_state_lacking_a_joint_is_dropped_and_counted(tmp_path: Path) -> None:
     keep = [0, 2, 3, 5]
     np.testing.assert_allclose(df.select("x", "y", "z").to_numpy(), ur5.fk(q[keep]), atol=1e-12)
     assert m["dropped"] == {"missing_joint": 2} and (m["states_in"], m["states_kept"]) == (6, 4)
+    assert m["missing_joints"] == {"wrist_3_joint": 2}
+
+
+def test_wrong_prefix_drops_every_state_and_says_which_joints(tmp_path: Path) -> None:
+    _write(tmp_path / "rec.mcap", np.zeros((3, 6)))  # unprefixed names
+    df, m = _run(tmp_path, "ee_labels: {joint_prefix: ur_}")
+    assert df.height == 0 and m["dropped"] == {"missing_joint": 4}  # 3 + the duplicate
+    assert m["missing_joints"] == {"ur_" + j: 4 for j in ur5.JOINT_NAMES}
 
 
 def test_missing_topic(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
