@@ -18,6 +18,7 @@ import yaml
 
 from stages.core.errors import ParamsError
 from stages.core.params import Rule, load_section, rule_of
+from stages.core.tf import Extrinsics
 from stages.ee_labels import EeParams
 from stages.evaluate import EvalParams
 from stages.glove import GloveParams
@@ -50,6 +51,8 @@ SECTIONS: dict[str, type] = {
     "ingest": IngestParams,
     "head_pose": HeadPoseParams,
     "hand_track": HandTrackParams,
+    "hand_track.extrinsics": Extrinsics,
+    "head_pose.extrinsics": Extrinsics,
     "ee_labels": EeParams,
     "glove": GloveParams,
     "reach_dataset": ReachParams,
@@ -68,7 +71,14 @@ SECTIONS: dict[str, type] = {
     "sample.small": SmallPreset,
     "report": ReportParams,
 }
-UNBOUNDED = {"train.models.stable_var.init_gain"}  # any finite gain is a valid start
+UNBOUNDED = {  # any finite value can be right
+    "train.models.stable_var.init_gain",  # A_1's starting gain
+    *(f"{s}.extrinsics.{f}" for s in ("hand_track", "head_pose")
+      for f in ("translation", "rotation_xyzw")),  # a pose (the rotation is normalised on use)
+}
+ABSENT = {  # a valid value for optional sections the project's params.yaml leaves null
+    "extrinsics": {"translation": [0.1, 0.2, 0.3], "rotation_xyzw": [0.0, 0.0, 0.0, 1.0]},
+}
 ENUMS = {  # string fields with a fixed vocabulary -> one allowed value
     "roles.time_source": "log", "head_pose.neutral": "none",
     "hand_track.dictionary": "DICT_6X6_250",
@@ -79,7 +89,9 @@ ENUMS = {  # string fields with a fixed vocabulary -> one allowed value
 
 def load(path: Path, key: str) -> Any:
     """Load the dataclass of `key` from a params file the way its stage does."""
-    top = key.split(".")[0]
+    top, *rest = key.split(".")
+    if rest == ["extrinsics"]:
+        return load_section(SECTIONS[top], top, path).extrinsics
     if top == "train":
         tp = load_train_params(path)
         if key.startswith("train.models."):
@@ -95,6 +107,8 @@ def with_value(path: Path, dotted: str, value: Any) -> Path:
     *parents, last = dotted.split(".")
     node = data
     for k in parents:
+        if node[k] is None:
+            node[k] = copy.deepcopy(ABSENT[k])
         node = node[k]
     node[last] = value
     path.write_text(yaml.safe_dump(data, sort_keys=False))
@@ -138,7 +152,7 @@ def sweep() -> list[Any]:
             rule = rule_of(f)
             base = PROJECT
             for k in key.split("."):
-                base = base[k]
+                base = base[k] if base[k] is not None else ABSENT[k]
             current = base.get(f.name)
             if is_list and current is None:
                 current = [1.0] * (rule.length or 1)
@@ -182,6 +196,10 @@ def test_the_sweep_covers_every_numeric_field() -> None:
 
 def test_sections_cover_the_project_params_and_every_model_config() -> None:
     assert {k.split(".")[0] for k in SECTIONS} | {"dataset"} == set(PROJECT)
+    for key, cls in SECTIONS.items():  # every nested params dataclass is swept too
+        for name, tp in typing.get_type_hints(cls).items():
+            inner = [a for a in (typing.get_args(tp) or (tp,)) if dataclasses.is_dataclass(a)]
+            assert not inner or f"{key}.{name}" in SECTIONS, f"{key}.{name} is not in SECTIONS"
     covered = {cls for k, cls in SECTIONS.items() if k.startswith("train.models.")}
     configs = {s.config for s in registry.MODELS.values()} - {registry.NoConfig}
     assert configs == covered
@@ -215,6 +233,9 @@ def test_the_project_params_load_through_every_class() -> None:
         for k in key.split("."):
             raw = raw[k]
         got = load(ROOT / "params.yaml", key)
+        if raw is None:  # an optional section the project leaves out
+            assert got is None, key
+            continue
         assert isinstance(got, SECTIONS[key])
         assert same(got, raw), key
     assert load(ROOT / "params.yaml", "glove").output_rate_hz == 10.0
