@@ -171,7 +171,7 @@ def camera(
         try:
             got = intrinsics_from_info(info, size=size, focal_range=focal_range)
         except IntrinsicsError as err:
-            raise IntrinsicsError(f"CameraInfo on {info_topic}: {err}") from err
+            raise IntrinsicsError(f"no usable CameraInfo on {info_topic}: {err}") from err
         if got is not None:
             return got[0], got[1], "camera_info"
     if params_k is None:
