@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
-from stages.core.errors import ReachcastError
+from stages.core.errors import ReachcastError, printable
 
 # command -> module; each module defines configure(parser) and run(args) -> int.
 COMMANDS: dict[str, str] = {
@@ -43,16 +45,82 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(BaseException):
+    """SIGTERM arrived (a scheduler, `timeout` or a queue stopping us): unwind like Ctrl-C."""
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    raise Terminated
+
+
 def guarded(fn: Callable[[], int | None]) -> int:
-    """Run fn, turning a ReachcastError into one `error:` line and exit status 1."""
+    """Run fn, turning a ReachcastError or OSError into one `error:` line and exit status 1.
+
+    SIGINT and SIGTERM unwind through every `finally` (workers stopped, temps removed), so
+    outputs stay untouched or complete; a file-size limit gives EFBIG instead of killing us.
+    """
+    if hasattr(signal, "SIGXFSZ"):
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return int(fn() or 0)
     except ReachcastError as err:
-        print(f"error: {err}", file=sys.stderr)
+        print(f"error: {printable(str(err))}", file=sys.stderr)
+        return 1
+    except OSError as err:  # a write or read the OS refused (disk full, EFBIG, EROFS, EACCES)
+        where = err.filename if err.filename is not None else "I/O"
+        why = err.strerror or type(err).__name__
+        print(f"error: {printable(str(where))}: {printable(why)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        print("error: terminated", file=sys.stderr)
+        return 143
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def run_command(module: Any, args: argparse.Namespace) -> int:
+    """Check the command's output paths against its input, then run it as one result.
+
+    Every table and metrics file the command writes is renamed into place together when it
+    succeeds (stages.core.outputs); on failure none is.
+    """
+    from stages.core import outputs
+
+    recording = getattr(args, "recording", None)
+    output = getattr(args, "output", None)
+    if output is not None:
+        inputs = [Path(recording)] if recording is not None else []
+        params = getattr(args, "params", None)
+        if params:
+            inputs.append(Path(params))
+        folder = bool(getattr(module, "OUTPUT_IS_FOLDER", False))
+        outputs.check_output(output, inputs, folder=folder)
+        if not folder:
+            o = Path(output)
+            outputs.check_output(o.with_name(o.stem + ".metrics.json"), inputs)
+    from stages.io import base
+
+    base.forget_salvages()
+    try:
+        with outputs.one_result():
+            return int(module.run(args) or 0)
+    finally:
+        announce_salvages(base.salvages_seen())
+
+
+def announce_salvages(seen: dict[str, dict[str, Any]]) -> None:
+    """Print one `warning:` line per damaged recording read, naming what was lost."""
+    from stages.io.base import describe_record
+
+    for path, record in sorted(seen.items()):
+        lost = describe_record(record)
+        if lost:
+            print(f"warning: {printable(path)}: damaged recording, salvaged: {printable(lost)}",
+                  file=sys.stderr)
 
 
 def stage_main(module: Any, prog: str, argv: Sequence[str] | None = None) -> int:
@@ -61,14 +129,14 @@ def stage_main(module: Any, prog: str, argv: Sequence[str] | None = None) -> int
     parser.add_argument("--params", default="params.yaml", help="params file (default params.yaml)")
     module.configure(parser)
     args = parser.parse_args(argv)
-    return guarded(lambda: module.run(args))
+    return guarded(lambda: run_command(module, args))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    return guarded(lambda: args._module.run(args))
+    return guarded(lambda: run_command(args._module, args))
 
 
 if __name__ == "__main__":

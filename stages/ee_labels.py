@@ -18,6 +18,7 @@ import polars as pl
 from stages.core.errors import MissingRoleError, ParamsError
 from stages.core.params import load_section
 from stages.core.schema import write_json, write_table
+from stages.io.base import salvage_seen
 from stages.io.reader import open_recording
 from stages.io.records import JointState
 from stages.io.roles import Roles
@@ -148,6 +149,7 @@ def ee_labels(path: Path, p: EeParams, roles: Roles) -> tuple[pl.DataFrame, dict
         "states_kept": df.height,
         "dropped": dropped,
         "missing_joints": dict(sorted(absent.items())),  # joint -> states dropped lacking it
+        "salvage": salvage_seen(path),  # what reading a damaged file lost
     }
     return df, metrics
 

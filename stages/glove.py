@@ -27,6 +27,7 @@ from scipy.signal import resample_poly
 from stages.core.errors import MissingRoleError, ParamsError
 from stages.core.params import choice, load_section, positive
 from stages.core.schema import write_json, write_table
+from stages.io.base import salvage_seen
 from stages.io.reader import open_recording
 from stages.io.records import Text
 from stages.io.roles import Roles
@@ -234,6 +235,7 @@ def glove(path: Path, p: GloveParams, roles: Roles) -> tuple[pl.DataFrame, dict[
         "rows_out": df.height,
         "segments": int(df["segment"].max() + 1) if df.height else 0,  # type: ignore[operator]
         "output_rate_hz": p.output_rate_hz,
+        "salvage": salvage_seen(path),  # what reading a damaged file lost
     }
     return df, metrics
 

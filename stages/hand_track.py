@@ -16,6 +16,7 @@ from stages.core.errors import MissingRoleError, RecordingError
 from stages.core.parallel import resolve_workers
 from stages.core.params import at_least, choice, load_section, param, positive
 from stages.core.schema import write_json, write_table
+from stages.io.base import salvage_seen
 from stages.io.reader import open_recording
 from stages.io.roles import Roles
 from stages.vision import frames, marker, stream
@@ -213,6 +214,7 @@ def hand_track(path: Path, p: HandTrackParams, roles: Roles) -> tuple[pl.DataFra
     n_det = int(df["detected"].sum()) if df.height else 0
     metrics = {
         "recording": str(path),
+        "salvage": salvage_seen(path),  # what reading a damaged file lost
         "rows_in": counts["messages_in"],
         "rows_kept": df.height,
         "dropped": stream.dropped(counts),

@@ -17,6 +17,7 @@ from stages.core.errors import MissingRoleError, ParamsError, RecordingError
 from stages.core.parallel import resolve_workers
 from stages.core.params import at_least, choice, fraction, load_section, param, positive
 from stages.core.schema import write_json, write_table
+from stages.io.base import salvage_seen
 from stages.io.reader import open_recording
 from stages.io.records import Text
 from stages.io.roles import Roles
@@ -260,6 +261,7 @@ def head_pose(path: Path, p: HeadPoseParams, roles: Roles) -> tuple[pl.DataFrame
     found = int(df["face_found"].sum()) if df.height else 0
     metrics = {
         "recording": str(path),
+        "salvage": salvage_seen(path),  # what reading a damaged file lost
         "rows_in": counts["messages_in"],
         "rows_kept": df.height,
         "dropped": stream.dropped(counts),

@@ -21,7 +21,6 @@ from stages.core.outputs import replace_folder
 from stages.core.params import from_dict, load_yaml, param
 from stages.core.recordings import session_name
 from stages.core.schema import empty, load_schema, write_json, write_table
-from stages.io.base import describe_record
 from stages.io.decode import DECODABLE_ENCODINGS
 from stages.io.reader import open_recording
 from stages.io.records import CameraInfo, CompressedImage, Image, JointState, Text, TFMessage
@@ -373,11 +372,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _warn(manifest: dict) -> None:
-    """Print one `warning:` line per kind of loss: a damaged file, roles that could not be read."""
-    rec = printable(str(manifest["recording"]))
-    lost = describe_record(manifest["salvage"])
-    if lost:
-        print(f"warning: {rec}: damaged recording, salvaged: {printable(lost)}", file=sys.stderr)
+    """Print one `warning:` line per role that could not be read."""
+    rec = printable(str(manifest["recording"]))  # damage itself is announced by stages.cli
     for role, u in manifest.get("roles_undecodable", {}).items():
         print(f"warning: {rec}: role '{role}' ({printable(u['topic'])}) has message encoding "
               f"'{printable(str(u['encoding']))}', which reachcast cannot decode: role skipped",

@@ -15,7 +15,7 @@ import importlib
 from pathlib import Path
 from typing import Any
 
-from stages.cli import COMMANDS, guarded
+from stages.cli import COMMANDS, guarded, run_command
 from stages.code_deps import ROOT, closure
 from stages.core.errors import MissingRoleError, ReachcastError
 from stages.core.incremental import prune, run_each
@@ -71,7 +71,7 @@ def run_all(
         parser.add_argument("--params", default=params_path)
         mod.configure(parser)
         args = parser.parse_args([str(rec), "-o", str(out), "--params", params_path])
-        mod.run(args)
+        run_command(mod, args)  # the same output checks and all-or-nothing write as the CLI
 
     def guarded_work(rec: Path, out: Path) -> None:
         try:

@@ -22,7 +22,8 @@ def test_tables_and_manifest(tmp_path: Path) -> None:
     joints = pl.read_parquet(out / "joints.parquet")
     j = manifest["roles"]["joints"]
     assert j["messages"] == 102 and j["duplicates"] == 1 and j["out_of_order"] == 1
-    assert joints.height == 101
+    assert joints.height == 100  # the NaN joint state is dropped and counted, as in ee_labels
+    assert j["dropped"] == {"non_finite_position": 1}
     assert joints["time_ns"].is_sorted()
     assert j["rate_hz"] == pytest.approx(125.0, rel=0.02)
     assert joints["name"][0].to_list() == list(JOINTS)

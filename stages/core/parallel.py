@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
+import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -60,19 +62,47 @@ def parallel_map(
     limit = max(n, max_pending if max_pending is not None else 2 * n)
     pending: deque[Future[R]] = deque()
     preload = sorted({f.__module__ for f in (fn, initializer) if f is not None} - {"__main__"})
-    with ProcessPoolExecutor(
-        max_workers=n, mp_context=_context(preload), initializer=initializer, initargs=initargs
-    ) as pool:
-        try:
-            for item in items:
-                pending.append(pool.submit(fn, item))
-                if len(pending) >= limit:
-                    yield pending.popleft().result()
-            while pending:
+    preload.append(__name__)
+    pool = ProcessPoolExecutor(
+        max_workers=n, mp_context=_context(preload), initializer=_worker_init,
+        initargs=(initializer, initargs),
+    )  # fmt: skip
+    finished = False
+    try:
+        for item in items:
+            pending.append(pool.submit(fn, item))
+            if len(pending) >= limit:
                 yield pending.popleft().result()
-        finally:
-            for fut in pending:
-                fut.cancel()
+        while pending:
+            yield pending.popleft().result()
+        finished = True
+    finally:
+        if finished:
+            pool.shutdown(wait=True)
+        else:  # an error, Ctrl-C, SIGTERM or a consumer that stopped early: stop now, not later
+            stop_pool(pool)
+
+
+def stop_pool(pool: ProcessPoolExecutor, grace_s: float = 2.0) -> None:
+    """Cancel what is queued, terminate the workers (SIGTERM, then SIGKILL) and reap them."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        if proc.is_alive():
+            proc.terminate()
+    deadline = time.monotonic() + grace_s
+    for proc in procs:
+        proc.join(max(0.0, deadline - time.monotonic()))
+        if proc.is_alive():
+            proc.kill()
+            proc.join(1.0)
+
+
+def _worker_init(initializer: Callable[..., Any] | None, initargs: tuple[Any, ...]) -> None:
+    """Run in each worker: leave Ctrl-C to the main process (it stops the workers)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if initializer is not None:
+        initializer(*initargs)
 
 
 def chunked(items: Iterable[T], size: int) -> Iterator[list[T]]:

@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
+import io
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -13,6 +12,7 @@ from typing import Any
 import polars as pl
 import yaml
 
+from stages.core import outputs
 from stages.core.errors import SchemaError
 
 SCHEMA_DIR = Path(__file__).resolve().parents[2] / "schemas"
@@ -94,28 +94,33 @@ def check(df: pl.DataFrame, table: str) -> pl.DataFrame:
     return df.select(list(want))
 
 
-_UMASK = os.umask(0)
-os.umask(_UMASK)
-
-
 def _atomic(path: Path, write: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; outputs get the usual mode
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write through a run-unique temp file renamed into place (with the open result, if any)."""
+    group = outputs.current()
+    if group is not None:  # renamed together with the rest of the result
+        group.add(path, write)
+        return
+    with outputs.Staged() as one:
+        one.add(path, write)
+
+
+def _parquet(df: pl.DataFrame, path: Path) -> None:
+    """Write Parquet bytes through Python's file I/O, so an OS refusal (disk full, EFBIG) is an
+    OSError with its errno (polars reports those as an unspecific "transport error")."""
+    buf = io.BytesIO()
+    df.write_parquet(buf, compression="zstd", statistics=True)
+    view = buf.getbuffer()
+    with open(path, "wb") as f:
+        for i in range(0, len(view), 1 << 22):
+            f.write(view[i : i + (1 << 22)])
+    del view
 
 
 def write_table(df: pl.DataFrame, table: str, path: str | Path) -> Path:
     """Check `df` against its schema and write it as Parquet atomically (temp file + rename)."""
     out = check(df, table)
     p = Path(path)
-    _atomic(p, lambda tmp: out.write_parquet(tmp, compression="zstd", statistics=True))
+    _atomic(p, lambda tmp: _parquet(out, tmp))
     return p
 
 

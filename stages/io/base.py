@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Collection, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -220,6 +221,7 @@ class Recording:
 
     def __init__(self, path: Path) -> None:
         self.path = path
+        self._salvages: list[Salvage] = []  # one per pass over the messages
         self.salvage = Salvage()
         self.log_time_ordered = False  # True when messages() yields in log-time order
         self.decode_problems: list[str] = []  # the first MAX_PROBLEMS payloads that did not decode
@@ -270,6 +272,16 @@ class Recording:
                 continue
             yield raw, record, None
 
+    @property
+    def salvage(self) -> Salvage:
+        """Return what the latest pass over the messages lost."""
+        return self._salvage
+
+    @salvage.setter
+    def salvage(self, value: Salvage) -> None:
+        self._salvage = value
+        self._salvages.append(value)
+
     def close(self) -> None:
         """Release the files."""
 
@@ -282,4 +294,37 @@ class Recording:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
+        _remember(self.path, self._salvages)
         self.close()
+
+
+# recording path -> the worst salvage record seen by this process (stages.cli announces them)
+_SEEN: dict[str, dict[str, Any]] = {}
+
+
+def _severity(r: dict[str, Any]) -> tuple[int, ...]:
+    lost = r["skipped_chunks"] + sum(r.get("dropped", {}).values())
+    return (int(r["damaged"]), int(r["truncated"]), lost, r["bytes_unread"], r["problems_total"])
+
+
+def _remember(path: Path, salvages: list[Salvage]) -> None:
+    for s in salvages:
+        r = s.record()
+        key = os.path.abspath(path)
+        if key not in _SEEN or _severity(r) >= _severity(_SEEN[key]):  # ties: the latest
+            _SEEN[key] = r
+
+
+def salvage_seen(path: str | Path) -> dict[str, Any]:
+    """Return the salvage record of `path` (the worst pass read in this process; clean if none)."""
+    return _SEEN.get(os.path.abspath(path)) or Salvage().record()
+
+
+def salvages_seen() -> dict[str, dict[str, Any]]:
+    """Return {recording path: salvage record} of every recording read in this process."""
+    return dict(_SEEN)
+
+
+def forget_salvages() -> None:
+    """Start a new command's record of salvages."""
+    _SEEN.clear()
