@@ -17,7 +17,7 @@ ns), else its static one; a frame before the first /tf transform of its chain ha
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -172,12 +172,28 @@ def frames_of(transforms: Iterable[Transform]) -> list[str]:
     return sorted({f for tr in transforms for f in (tr.parent, tr.child)})
 
 
+class _Series:
+    """One frame pair's /tf transforms, stored compactly (a repeated value is kept once)."""
+
+    __slots__ = ("stamps", "values")
+
+    def __init__(self) -> None:
+        self.stamps: list[int] = []  # ns, in arrival order
+        self.values: list[tuple[Any, ...]] = []  # (forward, tx, ty, tz, qx, qy, qz, qw)
+
+    def add(self, t: int, value: tuple[Any, ...]) -> None:
+        if self.values and self.values[-1] == value and t >= self.stamps[-1]:
+            return  # the same pose again (a static camera on /tf): it already holds
+        self.stamps.append(t)
+        self.values.append(value)
+
+
 class TfBuffer:
     """Static transforms plus /tf transforms over time; look chains up at integer ns times."""
 
     def __init__(self, static: Iterable[Transform] = ()) -> None:
         self.static = _latest(static)
-        self._dynamic: dict[_Key, list[tuple[int, int, Transform]]] = {}  # (stamp, order, tf)
+        self._dynamic: dict[_Key, _Series] = {}
         self._n = 0
 
     def add(self, transforms: Iterable[Transform], stamps: Iterable[int] | None = None) -> None:
@@ -185,35 +201,69 @@ class TfBuffer:
         trs = list(transforms)
         ts = [tr.stamp for tr in trs] if stamps is None else list(stamps)
         for tr, t in zip(trs, ts, strict=True):
-            if tr.parent != tr.child:
-                self._dynamic.setdefault(_key(tr), []).append((int(t), self._n, tr))
-                self._n += 1
+            if tr.parent == tr.child:
+                continue
+            key = _key(tr)
+            value = (tr.parent == key[0], *tr.translation, *tr.rotation)
+            self._dynamic.setdefault(key, _Series()).add(int(t), value)
+            self._n += 1
 
     def __len__(self) -> int:
         return self._n
 
     def frames(self) -> list[str]:
         """Return the sorted frame names, static and dynamic."""
-        trs = [*self.static.values(), *(s[2] for v in self._dynamic.values() for s in v)]
-        return frames_of(trs)
+        return sorted({f for k in (*self.static, *self._dynamic) for f in k})
+
+    def _relevant(self, parent: str, child: str) -> list[_Key]:
+        """Return the /tf pairs that can change the chain parent -> child.
+
+        When the frames connected to `parent` form a tree (tf's usual shape), only the pairs on
+        its one path to `child` matter; with a loop, every pair of the component does.
+        """
+        adjacent: dict[str, set[str]] = {}
+        for a, b in (*self.static, *self._dynamic):
+            adjacent.setdefault(a, set()).add(b)
+            adjacent.setdefault(b, set()).add(a)
+        prev: dict[str, str | None] = {parent: None}
+        todo = deque([parent])
+        while todo:
+            f = todo.popleft()
+            for nxt in sorted(adjacent.get(f, ())):
+                if nxt not in prev:
+                    prev[nxt] = f
+                    todo.append(nxt)
+        if child not in prev:
+            return []
+        n_edges = sum(len(adjacent[f]) for f in prev) // 2
+        if n_edges > len(prev) - 1:  # a loop: every pair of the component
+            return sorted(k for k in self._dynamic if k[0] in prev)
+        path, f = [], child
+        while (up := prev[f]) is not None:
+            path.append(tuple(sorted((f, up))))
+            f = up
+        return sorted(k for k in path if k in self._dynamic)
 
     def track(self, parent: str, child: str, t_ns: np.ndarray) -> np.ndarray:
         """Return T_parent_child at each time (N, 4, 4); NaN where no chain holds yet."""
         t_ns = np.asarray(t_ns, dtype=np.int64)
-        keys = sorted(self._dynamic)
-        samples = [sorted(self._dynamic[k], key=lambda s: (s[0], s[1])) for k in keys]
-        stamps = [np.array([s[0] for s in v], dtype=np.int64) for v in samples]
-        # (N, E): index of each pair's transform in force at each time, -1 before its first
-        idx = np.zeros((t_ns.size, len(keys)), dtype=np.int64)
-        for j, s in enumerate(stamps):
-            idx[:, j] = np.searchsorted(s, t_ns, side="right") - 1
         out = np.full((t_ns.size, 4, 4), np.nan)
+        keys = self._relevant(parent, child)
+        series = [self._dynamic[k] for k in keys]
+        orders = [np.argsort(np.array(s.stamps, dtype=np.int64), kind="stable") for s in series]
+        # (N, E): which sample of each pair holds at each time (position in stamp order), -1: none
+        idx = np.zeros((t_ns.size, len(keys)), dtype=np.int64)
+        for j, (s, o) in enumerate(zip(series, orders, strict=True)):
+            idx[:, j] = np.searchsorted(np.array(s.stamps, dtype=np.int64)[o], t_ns, "right") - 1
         combos, inverse = np.unique(idx, axis=0, return_inverse=True)
         for c, row in enumerate(combos):
             edges = dict(self.static)
-            for k, v, i in zip(keys, samples, row, strict=True):
+            for k, s, o, i in zip(keys, series, orders, row, strict=True):
                 if i >= 0:
-                    edges[k] = v[i][2]
+                    n = int(o[i])
+                    fwd, *v = s.values[n]
+                    a, b = k if fwd else k[::-1]
+                    edges[k] = Transform(s.stamps[n], a, b, tuple(v[:3]), tuple(v[3:]))
             m = _chain(edges, parent, child)
             if m is not None:
                 out[inverse.reshape(-1) == c] = m
@@ -251,15 +301,12 @@ class CameraPose(NamedTuple):
         }
 
 
-def _transforms(rec: Any, topic: str, time_source: str) -> list[tuple[int, Transform]]:
-    """Return (stamp ns, transform) of every TFMessage on a topic (header stamp or log time)."""
-    out = []
+def _transforms(rec: Any, topic: str, time_source: str) -> Iterator[tuple[int, Transform]]:
+    """Yield (stamp ns, transform) of every TFMessage on a topic (header stamp or log time)."""
     for _raw, r, _err in rec.decoded([topic]):
         if isinstance(r, TFMessage):
             for tr in r.transforms:
-                t = tr.stamp if time_source == "header" and tr.stamp > 0 else r.log_time
-                out.append((int(t), tr))
-    return out
+                yield (tr.stamp if time_source == "header" and tr.stamp > 0 else r.log_time), tr
 
 
 def camera_pose(
@@ -277,18 +324,20 @@ def camera_pose(
 ) -> CameraPose:
     """Return the camera's pose from /tf_static, else /tf, else params; raise RecordingError."""
     chain = f"{base_frame} -> {camera_frame}"
-    static = _transforms(rec, static_topic, time_source) if static_topic in topics else []
+    static = _transforms(rec, static_topic, time_source) if static_topic in topics else ()
     buf = TfBuffer(tr for _t, tr in static)
     try:
         fixed = frame_pose(buf.static.values(), base_frame, camera_frame)
         if fixed is not None:
             return CameraPose("tf_static", fixed, None, base_frame, camera_frame)
         if tf_topic in topics:
-            dyn = _transforms(rec, tf_topic, time_source)
-            buf.add([tr for _t, tr in dyn], [t for t, _tr in dyn])
+            last = None
+            for t, tr in _transforms(rec, tf_topic, time_source):  # streamed: /tf can be long
+                buf.add([tr], [t])
+                last = t if last is None else max(last, t)
             # every pair's latest transform holds after the last stamp: a chain there, or never
-            last = np.array([max(t for t, _tr in dyn)]) if dyn else np.zeros(0, np.int64)
-            if last.size and np.isfinite(buf.track(base_frame, camera_frame, last)).all():
+            at = np.array([last if last is not None else 0], dtype=np.int64)
+            if last is not None and np.isfinite(buf.track(base_frame, camera_frame, at)).all():
                 return CameraPose("tf", None, buf, base_frame, camera_frame)
     except TransformError as err:
         raise RecordingError(path, f"the transform chain {chain} is {err.word}: {err}") from err

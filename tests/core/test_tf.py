@@ -136,3 +136,35 @@ def test_static_camera_on_tf_equals_the_static_case() -> None:
     fixed = tfm.CameraPose("tf_static", TRUTH, None, "base_link", "camera_optical")
     assert pose.describe(2 * S) == pose.describe() == fixed.describe() | {"source": "tf"}
     np.testing.assert_allclose(pose.at(np.array([S])), fixed.at(np.array([S])), atol=1e-12)
+
+
+def test_busy_tf_of_a_moving_arm_beside_a_camera_chain() -> None:
+    """A robot's links at 500 Hz on /tf beside the camera chain, re-published with them.
+
+    The camera's pose is the static truth at every frame; a late, earlier-stamped copy too.
+    """
+    buf = tfm.TfBuffer()
+    for i in range(2000):
+        t = 5 * S + i * 2_000_000
+        arm = [
+            _tr(f"link{j}", f"link{j + 1}", geometry.transform(geometry.rz(0.1 * i), np.ones(3)), t)
+            for j in range(6)
+        ]
+        buf.add([_tr("base_link", "link0", np.eye(4), t), *arm, *_chain()], [t] * 10)
+    buf.add(_chain(), [4 * S] * 3)  # late arrival, earlier stamp, same values: still holds then
+    times = np.arange(4 * S, 9 * S, 33_333_333)
+    got = buf.track("base_link", "camera_optical", times)
+    np.testing.assert_allclose(got, np.broadcast_to(TRUTH, got.shape), atol=1e-12)
+    tip = buf.track("base_link", "link6", np.array([5 * S + 10 * 2_000_000]))[0]
+    np.testing.assert_allclose(tip[:3, :3], geometry.rz(6.0), atol=1e-9)  # 6 links x 1 deg
+
+
+def test_an_inconsistent_loop_on_tf_is_an_error() -> None:
+    off = TRUTH.copy()
+    off[2, 3] += 0.01
+    buf = tfm.TfBuffer(_chain())
+    buf.add([_tr("base_link", "camera_optical", off, S)])
+    before = buf.track("base_link", "camera_optical", np.array([0]))[0]  # the loop not yet closed
+    np.testing.assert_allclose(before, TRUTH, atol=1e-12)
+    with pytest.raises(tfm.LoopError, match=r"by 10\.0 mm"):
+        buf.track("base_link", "camera_optical", np.array([2 * S]))
