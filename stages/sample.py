@@ -57,7 +57,7 @@ class SampleParams:
     exposure_s: float = at_least(0)  # shutter time: motion-blur length = image speed x exposure
     robot_moved_fraction: float = fraction()  # share of trials in which the robot moves
     corrective_fraction: float = fraction()  # share of (other) trials with a corrective one
-    small: SmallPreset
+    small: SmallPreset = param()  # noqa: RUF009 (a dataclasses.field, required: for mypy)
 
 
 def sessions(p: SampleParams) -> list[SessionSpec]:

@@ -46,6 +46,7 @@ class Rule:
     finite: bool = True  # reject NaN and +-inf
     regex: bool = False  # a string that must compile with re.compile
     length: int | None = None  # a tuple or list of exactly this many values
+    divides: str | None = None  # an int that must divide this other field of the same section
 
     def bounds(self) -> str:
         """Return the allowed range in words: '> 0', '>= 1', 'in [0, 1)'."""
@@ -74,10 +75,11 @@ def param(
     finite: bool = True,
     regex: bool = False,
     length: int | None = None,
+    divides: str | None = None,
 ) -> Any:
     """Declare a dataclass field with a Rule (no default: the key is required)."""
     rule = Rule(gt=gt, ge=ge, lt=lt, le=le, choices=choices, finite=finite, regex=regex,
-                length=length)
+                length=length, divides=divides)
     return dataclasses.field(default=default, default_factory=default_factory,
                              metadata={RULE: rule})
 
@@ -121,6 +123,24 @@ def _one_line(text: str) -> str:
     return " ".join(str(text).split())
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """A SafeLoader that refuses a key given twice in one mapping (YAML keeps the last silently)."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        seen: set[Any] = set()
+        for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue
+            key = self.construct_object(key_node, deep=deep)
+            if not isinstance(key, typing.Hashable):
+                continue  # the base class refuses it
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {_one_line(repr(key))}", key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
 def load_yaml(path: str | Path = DEFAULT_PARAMS) -> dict[str, Any]:
     """Read a params file into a dict."""
     p = Path(path)
@@ -133,7 +153,7 @@ def load_yaml(path: str | Path = DEFAULT_PARAMS) -> dict[str, Any]:
     except UnicodeDecodeError as err:
         raise ParamsError(f"{p}: not UTF-8 text (byte {err.start})") from err
     try:
-        data = yaml.safe_load(text) or {}
+        data = yaml.load(text, Loader=_UniqueKeyLoader) or {}  # a SafeLoader: no tags run code
     except yaml.MarkedYAMLError as err:
         mark = err.problem_mark or err.context_mark
         problem = _one_line(err.problem or err.context or "syntax error")
@@ -234,12 +254,16 @@ def _check_one(value: Any, rule: Rule, where: str) -> None:
             raise ParamsError(f"{where}: not a valid regular expression ({err})") from err
 
 
-def check_value(value: Any, rule: Rule, where: str) -> None:
+def check_value(value: Any, rule: Rule, where: str, section: Any = None) -> None:
     """Raise ParamsError naming `where` if value breaks the rule (None always passes)."""
     if rule.finite:
         _check_finite(value, where)
     if value is None:
         return
+    if rule.divides is not None and section is not None:
+        other = getattr(section, rule.divides)
+        if isinstance(value, int) and value > 0 and isinstance(other, int) and other % value:
+            raise ParamsError(f"{where}: must divide {rule.divides} ({other}), got {value}")
     if isinstance(value, list | tuple):
         if rule.length is not None and len(value) != rule.length:
             raise ParamsError(f"{where}: must have {rule.length} values, got {len(value)}")
@@ -258,7 +282,7 @@ def rule_of(f: dataclasses.Field[Any]) -> Rule:
 def check(obj: Any, where: str) -> None:
     """Check every field of params dataclass `obj` against its rule; raise on the first break."""
     for f in dataclasses.fields(obj):
-        check_value(getattr(obj, f.name), rule_of(f), f"{where}.{f.name}")
+        check_value(getattr(obj, f.name), rule_of(f), f"{where}.{f.name}", obj)
 
 
 def from_dict(cls: type[T], data: dict[str, Any], where: str) -> T:

@@ -17,7 +17,7 @@ class TransformerConfig:
 
     context: int = at_least(1)  # K, steps attended to (10 steps = 1 s at 10 fps)
     d_model: int = at_least(1)  # token width
-    heads: int = at_least(1)  # attention heads
+    heads: int = at_least(1, divides="d_model")  # attention heads (d_model % heads == 0)
     layers: int = at_least(1)  # encoder layers
     lr: float = positive()  # Adam learning rate
     epochs: int = at_least(1)

@@ -178,3 +178,31 @@ def test_load_section_names_the_file_and_section(tmp_path: Path) -> None:
     assert str(e.value) == f"{p}:demo.rate_hz: must be a finite number, got nan"
     with pytest.raises(ParamsError, match=r"missing section 'other'$"):
         load_section(Demo, "other", p)
+
+
+def test_a_key_given_twice_is_refused_with_its_position(tmp_path: Path) -> None:
+    p = write(tmp_path, "glove:\n  output_rate_hz: 10\n  hand: right\n  output_rate_hz: 30\n")
+    with pytest.raises(ParamsError) as e:
+        load_yaml(p)
+    assert str(e.value) == f"{p}: not valid YAML (line 4, column 3: duplicate key 'output_rate_hz')"
+    p = write(tmp_path, "a: &x {p: 1}\nb:\n  <<: *x\n  q: 2\n")  # merge keys still work
+    assert load_yaml(p) == {"a": {"p": 1}, "b": {"p": 1, "q": 2}}
+
+
+def test_the_project_params_has_no_duplicate_keys(root: Path) -> None:
+    assert "glove" in load_yaml(root / "params.yaml")
+
+
+@dataclass(frozen=True)
+class Heads:
+    """A field that must divide another."""
+
+    width: int = at_least(1, default=32)
+    heads: int = at_least(1, default=4, divides="width")
+
+
+def test_divides_names_both_fields() -> None:
+    assert from_dict(Heads, {"heads": 8}, "p.yaml:t").heads == 8
+    assert err({"heads": 3}, Heads) == "p.yaml:demo.heads: must divide width (32), got 3"
+    assert err({"width": 30}, Heads) == "p.yaml:demo.heads: must divide width (30), got 4"
+    assert err({"heads": 0}, Heads) == "p.yaml:demo.heads: must be >= 1, got 0"
