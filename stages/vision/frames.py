@@ -52,7 +52,6 @@ _RAW: dict[str, tuple[int, str, int | None, int | None]] = {
     "yuyv": (2, "yuv", cv2.COLOR_YUV2BGR_YUY2, cv2.COLOR_YUV2GRAY_YUY2),
     "yuy2": (2, "yuv", cv2.COLOR_YUV2BGR_YUY2, cv2.COLOR_YUV2GRAY_YUY2),
 }
-ENCODINGS = tuple(sorted(_RAW))  # the raw encodings decoded
 
 
 def compressed_size(data: bytes) -> tuple[int, int, str, int] | None:

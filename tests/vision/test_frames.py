@@ -295,3 +295,11 @@ def test_camera_takes_the_first_calibrated_info_and_names_the_topic() -> None:
     with pytest.raises(stream.IntrinsicsError, match=r"params hand_track\.intrinsics"):
         stream.camera([], lambda: (640, 480), (5.0, 5.0, 320.0, 240.0), info_topic="/c",
                       section="hand_track")  # fmt: skip
+
+
+def test_focal_range_param_must_be_an_interval() -> None:
+    from stages.core.errors import ParamsError
+
+    with pytest.raises(ParamsError, match=r"hand_track\.focal_range"):
+        stream.camera([_info()], lambda: None, None, info_topic="/c", section="hand_track",
+                      focal_range=(20.0, 0.1))  # fmt: skip
