@@ -84,7 +84,8 @@ def _flipped(b: dict, m: Msgs) -> None:
     for role in ("face_image", "hand_image"):  # the decoder checks the JPEG start marker
         r = b[f"ingest:{role}"]
         assert r["kept"] == 6 and list(r["dropped"].values()) == [2], r
-        assert "does not start with a JPEG marker" in next(iter(r["dropped"]))
+        # a fixed reason key (no per-message detail in keys); the details are sampled apart
+        assert r["dropped"] == {"undecodable:sensor_msgs/msg/CompressedImage": 2}, r
 
 
 @fault("clock_jumps_back", lambda m: inj.clock_jump_back(inj.clock_jump_back(inj.clock_jump_back(
@@ -111,7 +112,8 @@ def _dupes(b: dict, m: Msgs) -> None:
 
 @fault("nan_joint_values", lambda m: inj.nan_joints(m, {3, 10, 11}))
 def _nan(b: dict, m: Msgs) -> None:
-    assert b["ingest:joints"]["kept"] == 100
+    assert b["ingest:joints"]["kept"] == 97  # ingest drops them too, and says why
+    assert b["ingest:joints"]["dropped"] == {"non_finite_position": 3}
     assert b["ee-labels"] == {"in": 100, "kept": 97, "dropped": {"nonfinite_joint": 3}}
 
 
@@ -275,7 +277,8 @@ def test_glove_faults_through_the_motion_dataset(tmp_path: Path, params: Path) -
 
 
 def test_unknown_message_encoding(base: Msgs, tmp_path: Path, params: Path) -> None:
-    """Joints in an encoding reachcast cannot decode: the stages that need them stop, naming it."""
+    """Joints in an encoding reachcast cannot decode: ingest skips that role with a warning and
+    records it; the stages that need the role stop, naming it."""
     from mcap.writer import Writer
 
     rec = tmp_path / "s01-reach.mcap"
@@ -290,10 +293,14 @@ def test_unknown_message_encoding(base: Msgs, tmp_path: Path, params: Path) -> N
     got = run_pipeline(rec, tmp_path / "out", params)
     for o in got.values():
         assert_clean_exit(o)
-    for stage in ("ingest", "ee-labels"):
-        assert got[stage].rc == 1
-        assert "message encoding 'protobuf'" in got[stage].stderr[-1] and str(rec) in \
-            got[stage].stderr[-1]  # fmt: skip
+    assert got["ingest"].rc == 0
+    warning = [ln for ln in got["ingest"].stderr if ln.startswith("warning:")]
+    assert len(warning) == 1 and "'protobuf'" in warning[0] and "role 'joints'" in warning[0]
+    assert got["ingest"].metrics["roles_undecodable"]["joints"]["encoding"] == "protobuf"
+    assert "joints" not in got["ingest"].metrics["roles"]
+    assert got["ee-labels"].rc == 1
+    assert "message encoding 'protobuf'" in got["ee-labels"].stderr[-1] and str(rec) in \
+        got["ee-labels"].stderr[-1]  # fmt: skip
 
 
 def _bad_tf(m: inj.Message) -> inj.Message:
