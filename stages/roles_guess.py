@@ -14,7 +14,7 @@ from stages.io.roles import Roles
 IMAGE_TYPES = ("sensor_msgs/msg/CompressedImage", "sensor_msgs/msg/Image")
 INFO_TYPE = "sensor_msgs/msg/CameraInfo"
 JOINTS_TYPE = "sensor_msgs/msg/JointState"
-TEXT_TYPES = ("std_msgs/msg/String", "json")
+TEXT_TYPES = ("std_msgs/msg/String",)  # and any JSON-encoded channel
 TF_TYPES = ("tf2_msgs/msg/TFMessage", "tf/msg/tfMessage")
 # words in a camera's topic that say what it films (whole words of the topic, split at / _ -)
 FACE_HINTS = ("face", "head", "gaze", "eye", "user", "person", "participant", "webcam", "a")
@@ -35,6 +35,7 @@ class Topic(NamedTuple):
     name: str
     msgtype: str
     count: int | None  # type: ignore[assignment]  # (shadows tuple.count, as ChannelInfo)
+    encoding: str = ""  # "cdr", "ros1", "json", ...
 
 
 @dataclass
@@ -126,7 +127,9 @@ def _assign_cameras(cams: dict[str, Topic], g: Guess) -> dict[str, str]:
 
 def _one(topics: list[Topic], types: tuple[str, ...], words: tuple[str, ...]) -> Topic | None:
     """Return the topic of one of `types` whose name holds a word, else None."""
-    cands = [t for t in topics if t.msgtype in types]
+    cands = [
+        t for t in topics if t.msgtype in types or (types == TEXT_TYPES and t.encoding == "json")
+    ]
     for w in words:
         hit = [t for t in cands if w in t.name.lower()]
         if hit:
@@ -202,7 +205,7 @@ def _soft_effect(role: str) -> str:
 def topics_of(path: Path) -> list[Topic]:
     """Return the recording's topics (name, ROS 2 style type, message count)."""
     with open_recording(path) as rec:
-        return [Topic(c.topic, c.msgtype, c.count) for c in rec.channels()]
+        return [Topic(c.topic, c.msgtype, c.count, c.encoding) for c in rec.channels()]
 
 
 def camera_frames(path: Path, g: Guess) -> None:

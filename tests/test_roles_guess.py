@@ -76,6 +76,7 @@ def test_two_cameras_by_name_hint_whatever_their_order(tmp_path: Path) -> None:
         w.write("/z_head_cam/image/compressed", _jpeg("head_optical"))
         w.write("/z_head_cam/image_raw", _raw("head_optical"))  # a raw twin: compressed wins
         w.write("/robot/joint_states", JointState(T0, T0, ("a",), (0.0,), (), ()))
+        w.write_json("/rokoko/frames", b"{}", log_time=T0, schema_name="rokoko")  # JSON glove
     g, block = _guess(path)
     roles = _load(block)
     assert roles.face_image == "/z_head_cam/image/compressed" and roles.hand_image == (
@@ -88,7 +89,7 @@ def test_two_cameras_by_name_hint_whatever_their_order(tmp_path: Path) -> None:
     assert "# note: no /tf_static or /tf: give the hand camera's pose as hand_track.extrinsics" in (
         block
     )
-    assert "# stages switched off: glove\n" in block
+    assert roles.glove == "/rokoko/frames" and "# stages switched off: none\n" in block
 
 
 def test_two_cameras_without_hints_are_taken_in_sort_order() -> None:
