@@ -328,3 +328,13 @@ def test_nan_is_refused_for_a_float_inside_a_list(tmp_path: Path, recording: Pat
     with pytest.raises(ParamsError) as e:
         load(p, "hand_track")
     assert str(e.value) == f"{p}:hand_track.intrinsics: must have 4 values, got 3"
+
+
+def test_transformer_heads_must_divide_d_model(tmp_path: Path) -> None:
+    """torch asserts d_model % heads == 0 deep in training; the loader names the key first."""
+    p = with_value(tmp_path / "params.yaml", "train.models.transformer.heads", 3)
+    with pytest.raises(ParamsError) as e:
+        load(p, "train.models.transformer")
+    assert str(e.value) == f"{p}:train.models.transformer.heads: must divide d_model (32), got 3"
+    p = with_value(tmp_path / "params.yaml", "train.models.transformer.heads", 8)
+    assert load(p, "train.models.transformer").heads == 8
