@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from typing import Any
 
+from stages.io.base import describe_record
 from stages.plots.svg import esc, finite, num
 from stages.report_inputs import Inputs
 
@@ -138,9 +139,12 @@ def _ingest(manifests: dict[str, dict[str, Any]]) -> str:
             detail.append((session, role, info.get("topic"), *[info.get(k) for k in keys],
                            info.get("rate_hz"), _reasons(info.get("dropped") or {})))
         salvage = m.get("salvage") or {}
-        if salvage.get("truncated"):
-            lost = ", ".join(f"{k}={v}" for k, v in sorted(salvage.items()) if k != "truncated")
-            problems.append((session, "truncated recording, salvaged", lost))
+        lost = describe_record(salvage) if isinstance(salvage, dict) else None
+        if lost:
+            problems.append((session, "damaged recording, salvaged", lost))
+        for role, u in sorted((m.get("roles_undecodable") or {}).items()):
+            problems.append((session, "role skipped: unknown message encoding",
+                             f"{role}: {u.get('topic')} ({u.get('encoding')})"))
         if m.get("roles_missing"):
             problems.append((session, "roles missing", ", ".join(map(str, m["roles_missing"]))))
     head = ["messages", "rows", "gaps", "duplicates", "out of order"]

@@ -105,7 +105,11 @@ def write_fixture(root: Path, *, participant: str = EVIL, n_points: int = 24) ->
                   "glove": {"topic": "/glove/rokoko", "messages": 1000, "rows": 1000,
                             "dropped": {}, "out_of_order": 2, "duplicates": 1, "rate_hz": 100.0}},
         "roles_missing": ["hand_image"], "other_topics": {},
-        "salvage": {"truncated": True, "lost_from_ns": 5, "chunks_kept": 3}}))
+        "roles_undecodable": {"joints": {"topic": "/joint_states", "encoding": "protobuf"}},
+        "salvage": {"damaged": True, "truncated": False, "messages_read": 1459,
+                    "skipped_chunks": 2, "skipped_by_reason": {"crc_mismatch": 2},
+                    "lost_time_ranges": [[5, 9]], "bytes_unread": 4108, "bytes_total": 90000,
+                    "problems": [], "problems_total": 0}}))
     feats = root / "data" / "features" / "head_pose"
     feats.mkdir(parents=True)
     (feats / f"{session}.metrics.json").write_text(json.dumps(
@@ -164,7 +168,9 @@ def test_page_carries_thesis_and_our_numbers(page: str) -> None:
     assert '<td class="n">1.5</td>' in spectral  # ours
     assert "Not available" not in page.split('id="against"')[0].split('id="bench"')[0]
     assert "0123456789abcdef0123456789abcdef.dir" in page
-    assert "no_label: 1" in page and "corrupt JPEG: 1" in page and "truncated recording" in page
+    assert "no_label: 1" in page and "corrupt JPEG: 1" in page and "damaged recording, salvaged" in page
+    assert "1459 message(s) read; 2 chunk(s) skipped (crc_mismatch 2)" in page
+    assert "unknown message encoding" in page and "protobuf" in page
 
 
 def test_latency_comes_from_bench_not_from_the_metrics(tmp_path: Path) -> None:
