@@ -229,9 +229,9 @@ def _extrinsics(
             time_source=roles.time_source, base_frame=p.base_frame,
             camera_frame=p.camera_frame, extrinsics=p.extrinsics, section="head_pose",
         )  # fmt: skip
+        return pose.describe(None)
     except RecordingError as err:
         return {"source": None, "translation": None, "rotation_xyzw": None, "why": err.reason}
-    return pose.describe(None)
 
 
 def head_pose(path: Path, p: HeadPoseParams, roles: Roles) -> tuple[pl.DataFrame, dict[str, Any]]:

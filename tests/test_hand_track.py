@@ -410,3 +410,25 @@ def test_real_ros1_bag_marker_map_matches_the_lab(tmp_path: Path) -> None:
     for mid, rel in lab.items():
         dist = np.linalg.norm(got["params"][mid] - got["params"][111])
         assert abs(dist - np.linalg.norm(rel)) < 0.1, (mid, dist)  # measured: 2-29 mm off
+
+
+def test_zero_quaternion_in_the_middle_of_tf_is_one_error(tmp_path: Path) -> None:
+    path = tmp_path / "badtf.mcap"
+    k = render.camera_matrix()
+    img = render.marker_image(R_CAM_MARKER, _cam_points(1)[0], k=k, rng=np.random.default_rng(1))
+    jpeg = render.encode_jpeg(img, 92)
+    with RecordingWriter(path) as w:
+        w.write("/camera_b/camera_info", _info(k, T0))
+        for i in range(3):
+            t = T0 + i * FPS_NS
+            msg = _tf(t)
+            if i == 1:  # the hop to the optical frame loses its rotation for one message
+                bad = msg.transforms[1]._replace(rotation=(0.0, 0.0, 0.0, 0.0))
+                msg = msg._replace(transforms=(msg.transforms[0], bad))
+            w.write("/tf", msg)
+            w.write("/camera_b/image/compressed", CompressedImage(t, t, "c", "jpeg", jpeg))
+    with pytest.raises(RecordingError, match=(
+        r"badtf.mcap: the transform chain base_link -> camera_b_optical is not finite: transform "
+        r"camera_b_link -> camera_b_optical has a quaternion of zero norm"
+    )):  # fmt: skip
+        ht.hand_track(path, _params(), Roles())

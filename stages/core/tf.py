@@ -278,14 +278,25 @@ class CameraPose(NamedTuple):
     buffer: TfBuffer | None  # else looked up at each frame time
     base_frame: str
     camera_frame: str
+    path: str = ""  # the recording, named by an error found at lookup
 
     def at(self, t_ns: np.ndarray) -> np.ndarray:
-        """Return T_base_camera at each integer ns time (N, 4, 4); NaN where none holds."""
+        """Return T_base_camera at each integer ns time (N, 4, 4); NaN where none holds.
+
+        A bad /tf transform met on the way (zero quaternion, a loop that disagrees) raises
+        RecordingError: one error line, as for /tf_static.
+        """
         t_ns = np.asarray(t_ns, dtype=np.int64)
         if self.fixed is not None:
             return np.broadcast_to(self.fixed, (t_ns.size, 4, 4)).copy()
         assert self.buffer is not None
-        return self.buffer.track(self.base_frame, self.camera_frame, t_ns)
+        try:
+            return self.buffer.track(self.base_frame, self.camera_frame, t_ns)
+        except TransformError as err:
+            chain = f"{self.base_frame} -> {self.camera_frame}"
+            raise RecordingError(
+                self.path, f"the transform chain {chain} is {err.word}: {err}"
+            ) from err
 
     def describe(self, t_ns: int | None = None) -> dict[str, Any]:
         """Return {source, translation, rotation_xyzw} for metrics (/tf: at t_ns, else latest)."""
@@ -338,7 +349,7 @@ def camera_pose(
             # every pair's latest transform holds after the last stamp: a chain there, or never
             at = np.array([last if last is not None else 0], dtype=np.int64)
             if last is not None and np.isfinite(buf.track(base_frame, camera_frame, at)).all():
-                return CameraPose("tf", None, buf, base_frame, camera_frame)
+                return CameraPose("tf", None, buf, base_frame, camera_frame, str(path))
     except TransformError as err:
         raise RecordingError(path, f"the transform chain {chain} is {err.word}: {err}") from err
     if extrinsics is not None:
