@@ -8,15 +8,16 @@ The budget, whatever a file claims (a 132 KB file can claim four 1 GiB chunks):
   that would grow past it is stopped there (`size_lies`), so nothing is ever allocated beyond
   the declared (and already capped) size;
 - merge_ordered holds at most MAX_REORDER_BYTES of messages waiting for a later chunk.
-Together a reader holds one chunk (<= 256 MiB) plus its messages' copies plus the reorder
-buffer (<= 128 MiB): under 1 GB of RSS for any file.
+At worst a reader holds one chunk (<= 128 MiB), its messages' copies (<= 128 MiB), the
+reorder buffer (<= 64 MiB) and the message its caller still holds (<= 128 MiB): about 450 MiB
+on top of the CLI's ~320 MiB of imports, under 1 GB of RSS for any file. The price: a single
+message over 128 MiB (uncompressed) cannot be read; its chunk is refused as `too_large`.
 """
 
 from __future__ import annotations
 
 import bz2
 import heapq
-import io
 from collections.abc import Iterable, Iterator
 from typing import Protocol
 
@@ -25,10 +26,10 @@ import zstandard
 
 from stages.io.records import RawMessage
 
-MAX_CHUNK_BYTES = 256 << 20  # uncompressed bytes of one chunk
+MAX_CHUNK_BYTES = 128 << 20  # uncompressed bytes of one chunk
 MAX_RATIO = 1000  # uncompressed / compressed, checked for chunks over MIN_RATIO_CHECK_BYTES
 MIN_RATIO_CHECK_BYTES = 16 << 20  # small chunks cannot hurt memory, whatever their ratio
-MAX_REORDER_BYTES = 128 << 20  # message bytes held back to restore log-time order
+MAX_REORDER_BYTES = 64 << 20  # message bytes held back to restore log-time order
 PIECE_BYTES = 1 << 20  # decompressed per step
 
 
@@ -71,8 +72,8 @@ def _fill(pieces: Iterator[bytes], size: int, compression: str) -> bytearray:
     return out
 
 
-def _zstd(data: bytes) -> Iterator[bytes]:
-    reader = zstandard.ZstdDecompressor().stream_reader(io.BytesIO(data), read_across_frames=True)
+def _zstd(data: bytes | memoryview) -> Iterator[bytes]:
+    reader = zstandard.ZstdDecompressor().stream_reader(data, read_across_frames=True)
     while piece := reader.read(PIECE_BYTES):
         yield piece
 
@@ -81,10 +82,10 @@ class _Stepper(Protocol):
     eof: bool
     needs_input: bool
 
-    def decompress(self, data: bytes, max_length: int = -1) -> bytes: ...
+    def decompress(self, data: bytes | memoryview, max_length: int = -1) -> bytes: ...
 
 
-def _stepped(dec: _Stepper, data: bytes, compression: str) -> Iterator[bytes]:
+def _stepped(dec: _Stepper, data: bytes | memoryview, compression: str) -> Iterator[bytes]:
     piece = dec.decompress(data, max_length=PIECE_BYTES)
     while True:
         if piece:
@@ -96,7 +97,9 @@ def _stepped(dec: _Stepper, data: bytes, compression: str) -> Iterator[bytes]:
         piece = dec.decompress(b"", max_length=PIECE_BYTES)
 
 
-def decompress(compression: str, data: bytes, size: int) -> bytes | bytearray:
+def decompress(
+    compression: str, data: bytes | memoryview, size: int
+) -> bytes | bytearray | memoryview:
     """Return the `size` uncompressed bytes of a chunk, in bounded pieces; raise ChunkError."""
     check_claim(size, len(data), compression)
     if compression in ("", "none"):
@@ -131,11 +134,13 @@ def merge_ordered(chunks: Iterable[tuple[int | None, list[RawMessage]]]) -> Iter
     for bound, msgs in chunks:
         if not heap and (bound is None or not msgs or msgs[-1].log_time <= bound):
             yield from msgs
+            del msgs  # not held while the next chunk is decompressed
             continue
         for m in msgs:
             heapq.heappush(heap, (m.log_time, order, m))
             held += len(m.data)
             order += 1
+        del msgs
         while heap and (bound is None or heap[0][0] <= bound or held > MAX_REORDER_BYTES):
             m = heapq.heappop(heap)[2]
             held -= len(m.data)

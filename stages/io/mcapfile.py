@@ -72,6 +72,15 @@ class _Fields:
         self.p += n
         return bytes(out)
 
+    def view(self, len_fmt: str = "Q") -> memoryview:
+        """Return a length-prefixed field as a view of the body (no copy: chunk data)."""
+        n = self.num(len_fmt)
+        if self.p + n > len(self.b):
+            raise _Bad(f"a {n}-byte field runs past the record end")
+        out = memoryview(self.b)[self.p : self.p + n]
+        self.p += n
+        return out
+
     def text(self) -> str:
         try:
             return self.blob().decode("utf-8")
@@ -202,9 +211,14 @@ class McapRecording(Recording):
         return True
 
     def _chunk_messages(
-        self, body: bytes, wanted: frozenset[str] | None
+        self, f: BinaryIO, length: int, wanted: frozenset[str] | None
     ) -> tuple[int, int, list[RawMessage]]:
-        """Return (start ns, end ns, messages) of one chunk record body; raise _Bad if unusable."""
+        """Read the chunk body of `length` bytes at f's position; return (start, end ns, messages).
+
+        The body is read here, not by the caller, so that its compressed bytes are let go
+        once decompressed (held only while the uncompressed copy is built). Raise ChunkError.
+        """
+        body = f.read(length)
         if len(body) < _CHUNK.size:
             raise _Bad("chunk header cut short")
         t0, t1, size, crc = _CHUNK.unpack_from(body)
@@ -212,13 +226,18 @@ class McapRecording(Recording):
         compression = r.text()
         if compression not in COMPRESSIONS:
             raise _Bad(f"unsupported chunk compression '{compression}'", "unsupported_compression")
-        buf = decompress(compression, r.blob("Q"), size)  # bounded; raises ChunkError
+        data = r.view("Q")
+        buf = decompress(compression, data, size)  # bounded; raises ChunkError
+        if compression:
+            data.release()
+            del body, r  # the compressed bytes are not needed any more
         if crc and zlib.crc32(buf) != crc:
             raise _Bad("CRC mismatch", "crc_mismatch")
         out: list[RawMessage] = []
         undeclared = 0
         chans = self._channels
         pos, n = 0, len(buf)
+        view = memoryview(buf)  # one copy per message, not two
         unpack_hdr, unpack_msg = _HDR.unpack_from, _MSG.unpack_from
         while pos < n:
             if pos + 9 > n:
@@ -236,7 +255,7 @@ class McapRecording(Recording):
                 if ch is None:  # that message only: the chunk's framing and CRC are sound
                     undeclared += 1
                 elif wanted is None or ch[0] in wanted:
-                    data = bytes(buf[pos + 22 : end])
+                    data = bytes(view[pos + 22 : end])
                     out.append(RawMessage(ch[0], ch[1], ch[2], log, pub, seq, data))
             elif op in (SCHEMA, CHANNEL):
                 try:
@@ -310,7 +329,7 @@ class McapRecording(Recording):
                     self._skip(s, ref.offset, ref.length, err, span)
                     continue
                 try:
-                    _, _, msgs = self._chunk_messages(f.read(length), wanted)
+                    _, _, msgs = self._chunk_messages(f, length, wanted)
                 except ChunkError as err:
                     self._skip(s, ref.offset, ref.length, err, span)
                     continue
@@ -363,8 +382,21 @@ class McapRecording(Recording):
                     f.seek(pos + 9 + length)
                     pos += 9 + length
                     continue
-                body = f.read(length)
                 where, pos = pos, pos + 9 + length
+                if op == CHUNK:  # read by _chunk_messages, which lets its compressed bytes go
+                    try:
+                        _, _, msgs = self._chunk_messages(f, length, wanted)
+                    except ChunkError as err:
+                        f.seek(where + 9)
+                        head = f.read(16)
+                        t = struct.unpack("<QQ", head) if len(head) == 16 else None
+                        self._skip(s, where, 9 + length, err, t)
+                        msgs = []
+                    f.seek(pos)
+                    yield from msgs
+                    del msgs  # not held while the next chunk is decompressed
+                    continue
+                body = f.read(length)
                 try:
                     if op == MESSAGE:
                         if length < _MSG.size:
@@ -376,14 +408,6 @@ class McapRecording(Recording):
                                    f"message at byte {where} on undeclared channel {cid}: dropped")
                         elif wanted is None or ch[0] in wanted:
                             yield RawMessage(ch[0], ch[1], ch[2], log, pub, seq, body[22:])
-                    elif op == CHUNK:
-                        try:
-                            _, _, msgs = self._chunk_messages(body, wanted)
-                        except ChunkError as err:
-                            t = struct.unpack_from("<QQ", body) if length >= 16 else None
-                            self._skip(s, where, 9 + length, err, t)
-                            continue
-                        yield from msgs
                     elif op == SCHEMA:
                         self._schema(body)
                     elif op == CHANNEL:

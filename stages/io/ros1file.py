@@ -208,10 +208,13 @@ class Ros1Recording(Recording):
         name = _text(fields, "compression")
         if name not in _COMPRESSION:
             raise ChunkError("unsupported_compression", f"chunk compression '{name}'")
-        buf = decompress(_COMPRESSION[name], self._read(at, n), _int(fields, "size", 4))
+        raw = self._read(at, n)
+        buf = decompress(_COMPRESSION[name], raw, _int(fields, "size", 4))
+        del raw  # compressed bytes let go before the messages are copied out
         out: list[RawMessage] = []
         undeclared = 0
         p, end = 0, len(buf)
+        view = memoryview(buf)  # one copy per message, not two
         while p < end:
             if p + 4 > end:
                 raise ChunkError("malformed_record", "a record header runs past the chunk end")
@@ -235,7 +238,7 @@ class Ros1Recording(Recording):
                     undeclared += 1
                 elif wanted is None or ch[0] in wanted:
                     t = _time(rec, "time")
-                    out.append(RawMessage(ch[0], ch[1], "ros1", t, t, 0, bytes(buf[dat:p])))
+                    out.append(RawMessage(ch[0], ch[1], "ros1", t, t, 0, bytes(view[dat:p])))
         if undeclared:
             self.salvage.drop("undeclared_channel", undeclared,
                               f"chunk at byte {pos}: {undeclared} message(s) on an undeclared "

@@ -330,9 +330,46 @@ def test_four_honest_gib_chunks_stay_under_1gb(tmp_path: Path, gib_chunk: bytes)
     assert manifest["salvage"]["skipped_chunks"] == 4
 
 
+def _full_chunk(t: int) -> bytes:
+    """A chunk just under the 128 MiB cap that is really read: 1 MiB of noise repeated, zstd with
+    long-distance matching (ratio ~128x, under the cap), true size and CRC; ~1 MB on disk."""
+    payload = (128 << 20) - 64
+    block = random.Random(t).randbytes(1 << 20)
+    head = struct.pack("<BQ", 5, 22 + payload) + struct.pack("<HIQQ", 1, 0, t, t)
+    params = zstandard.ZstdCompressionParameters.from_level(1, enable_ldm=True, window_log=27)
+    comp = zstandard.ZstdCompressor(compression_params=params).compressobj(size=22 + 9 + payload)
+    out, crc = [comp.compress(head)], zlib.crc32(head)
+    for piece in [block] * (payload >> 20) + [block[: payload % (1 << 20)]]:
+        out.append(comp.compress(piece))
+        crc = zlib.crc32(piece, crc)
+    out.append(comp.flush())
+    data = b"".join(out)
+    body = struct.pack("<QQQI", t, t, len(head) + payload, crc) + _s("zstd")
+    return _rec(6, body + struct.pack("<Q", len(data)) + data)
+
+
+def test_chunks_that_are_read_are_held_one_at_a_time(tmp_path: Path) -> None:
+    """Six honest 128 MiB chunks (768 MiB uncompressed): all six read, peak RSS under 1 GB."""
+    defs = _schema(1, "sensor_msgs/msg/JointState") + _channel(1, 1, "/joint_states")
+    path = tmp_path / "big.mcap"
+    path.write_bytes(_mcap(defs + b"".join(_full_chunk(S + k * MS) for k in range(6))))
+    assert path.stat().st_size < 10 << 20
+    r = subprocess.run([PY, "-c", _WRAP, PY, "-m", "stages.cli", "inspect", "--json", str(path)],
+                       cwd=ROOT, text=True, capture_output=True, timeout=300)  # fmt: skip
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    lines = r.stdout.strip().splitlines()
+    peak_mib = int(lines[-1].split()[1]) / 1024
+    print(f"six 128 MiB chunks: peak RSS {peak_mib:.0f} MiB")
+    info = json.loads("\n".join(lines[:-1]))
+    assert info["topics"]["/joint_states"]["messages"] == 6
+    assert info["topics"]["/joint_states"]["bytes"] == 6 * ((128 << 20) - 64)
+    assert not info["salvage"]["damaged"]
+    assert peak_mib < 1000, f"peak RSS {peak_mib:.0f} MiB"
+
+
 def test_ratio_cap_refuses_a_small_absurd_chunk(tmp_path: Path) -> None:
-    """200 MiB claimed (under the size cap) from ~10 KB of zstd: refused for its ratio."""
-    size = 200 << 20
+    """100 MiB claimed (under the size cap) from ~3 KB of zstd: refused for its ratio."""
+    size = 100 << 20
     comp = zstandard.ZstdCompressor().compress(bytes(size))
     body = struct.pack("<QQQI", 5, 6, size, 0) + _s("zstd") + struct.pack("<Q", len(comp)) + comp
     path = tmp_path / "ratio.mcap"
