@@ -15,7 +15,7 @@ from stages.core.schema import write_json
 from stages.models.forecast import Forecaster
 from stages.models.registry import build_forecaster, config_dict, model_config
 
-BENCH_MODELS = ("var", "stable_var", "gru", "lstm")
+BENCH_MODELS = ("var", "stable_var", "gru", "lstm", "transformer")
 N_FEATURES = 24
 
 
@@ -55,7 +55,7 @@ def _last(state: Any) -> Any:
 
 
 def bench_forecasters(params: str | Path = "params.yaml", repeats: int = 2000) -> dict[str, Any]:
-    """Return step latency for linear, stable linear, GRU and LSTM at their params.yaml configs."""
+    """Return step latency of every trained forecaster family at its params.yaml config."""
     from stages.train import load_train_params
 
     tp = load_train_params(params)

@@ -4,10 +4,11 @@ Full variant (`python -m stages.determinism [TARGET ...]`, for a person): in thi
 params.yaml as it is. Persisted per-recording outputs (and their stamps) are deleted before each
 run, so the second run recomputes everything instead of skipping up-to-date recordings.
 
-Small variant (`python -m stages.determinism --small`, what `make test` runs): a copy of the working
-tree under a temporary folder, made a fresh git repository, with params.yaml overridden by SMALL
-(and `--override FILE`, a YAML mapping merged on top). Each run starts with no outputs, no dvc.lock
-and no DVC cache; afterwards every stage's dvc.lock entry and every output file are compared.
+Small variant (`python -m stages.determinism --small`, what `make test` runs): two copies of the
+working tree in two temporary folders, each made a fresh git repository, with params.yaml
+overridden by SMALL (and `--override FILE`, a YAML mapping merged on top). Each run starts with no
+outputs, no dvc.lock and no DVC cache; afterwards every stage's dvc.lock entry and every output
+file are compared.
 """
 
 from __future__ import annotations
@@ -27,17 +28,17 @@ from typing import Any
 import yaml
 
 PERSISTED = ("data/interim", "data/features")
-# A sample small enough for two complete runs in a few minutes on 2 cores: 2 participants, 12
-# trials, 2 poses x 2 repetitions; a few epochs per model, few bootstrap draws (timings stay on,
-# so the check also shows they reach no versioned output).
+# A sample small enough for two complete runs in a few minutes on 2 cores: 2 participants, 6
+# trials, 2 poses x 2 repetitions; a few epochs per model, one training process, few bootstrap
+# draws (timings stay on, so the check also shows they reach no versioned output).
 SMALL: dict[str, Any] = {
-    "sample": {"participants": 2, "trials": 12, "poses": 2, "repetitions": 2},
+    "sample": {"participants": 2, "trials": 6, "poses": 2, "repetitions": 2},
     "split": {"motion_poses": [1, 2]},
-    "train": {"models": {
-        **{m: {"epochs": 20} for m in ("gaze_mlp", "traj_mlp", "fusion_mlp", "fusion_mlp_oof")},
-        **{m: {"epochs": 5} for m in ("var", "stable_var", "gru", "lstm", "transformer")},
+    "train": {"reach": {"workers": 1}, "motion": {"workers": 1}, "models": {
+        **{m: {"epochs": 10} for m in ("gaze_mlp", "traj_mlp", "fusion_mlp", "fusion_mlp_oof")},
+        **{m: {"epochs": 3} for m in ("var", "stable_var", "gru", "lstm", "transformer")},
     }},
-    "evaluate": {"bootstrap": 100, "latency_repeats": 100},
+    "evaluate": {"bootstrap": 50, "latency_repeats": 50},
 }
 # Untracked inputs the pipeline needs besides the working tree (fetched by `make setup`).
 EXTRA_INPUTS = (".assets",)
@@ -134,39 +135,56 @@ def clear(work: Path) -> None:
         f.unlink()
 
 
-def run_small(work: Path, log: Path) -> tuple[dict[str, str], dict[str, list[tuple[str, str]]],
-                                              float]:
-    """Run the whole pipeline once from scratch in `work`; return digests, lock outs, seconds."""
+def _start(work: Path, log: Path) -> subprocess.Popen[bytes]:
+    """Clear `work` and start `dvc repro` of the whole pipeline there, output to `log`."""
     clear(work)
-    t0 = time.perf_counter()
-    with log.open("w") as f:
-        res = subprocess.run([sys.executable, "-m", "dvc", "repro"], cwd=work, env=_env(work),
-                             stdout=f, stderr=subprocess.STDOUT)
+    with log.open("wb") as f:
+        return subprocess.Popen([sys.executable, "-m", "dvc", "repro"], cwd=work, env=_env(work),
+                                stdout=f, stderr=subprocess.STDOUT)
+
+
+def _finish(proc: subprocess.Popen[bytes], work: Path, log: Path, t0: float
+            ) -> tuple[dict[str, str], dict[str, list[tuple[str, str]]], float]:
+    """Wait for a run; return its file digests, dvc.lock outs and seconds (raise if it failed)."""
+    proc.wait()
     seconds = time.perf_counter() - t0
-    if res.returncode != 0:
-        tail = "\n".join(log.read_text().splitlines()[-30:])
+    if proc.returncode != 0:
+        tail = "\n".join(log.read_text(errors="replace").splitlines()[-30:])
         raise RuntimeError(f"dvc repro failed in {work} (log {log}):\n{tail}")
     lock = work / "dvc.lock"
     return digests(outputs(lock), work), lock_outs(lock), seconds
 
 
-def small(src: Path, override: dict[str, Any], keep: Path | None = None) -> dict[str, Any]:
-    """Run the small variant on a copy of src; return the comparison as a dict."""
+def small(src: Path, override: dict[str, Any], keep: Path | None = None,
+          serial: bool = False) -> dict[str, Any]:
+    """Run the small variant: two copies of src, each run from scratch; return the comparison.
+
+    The copies live in two folders (so an output that names its folder shows up as a difference,
+    as in two colleagues' clones) and run at the same time unless `serial`.
+    """
     tmp = Path(tempfile.mkdtemp(prefix="reachcast-determinism-")) if keep is None else keep
+    runs = []
     try:
-        work = tmp / "work"
-        work.mkdir(parents=True)
-        make_copy(src, work, merge(SMALL, override))
-        files1, lock1, s1 = run_small(work, tmp / "run1.log")
-        files2, lock2, s2 = run_small(work, tmp / "run2.log")
+        works = [tmp / "a" / "work", tmp / "b" / "clone"]
+        for work in works:
+            work.mkdir(parents=True)
+            make_copy(src, work, merge(SMALL, override))
+        procs: list[tuple[subprocess.Popen[bytes], Path, Path, float]] = []
+        for work in works:
+            log = work.parent / "repro.log"
+            procs.append((_start(work, log), work, log, time.perf_counter()))
+            if serial:
+                runs.append(_finish(*procs.pop()))
+        runs += [_finish(*p) for p in procs]
     finally:
         if keep is None:
             shutil.rmtree(tmp, ignore_errors=True)
+    (files1, lock1, s1), (files2, lock2, s2) = runs
     return {"stages": len(lock1 | lock2), "stages_differ": compare(
                 {k: json.dumps(v) for k, v in lock1.items()},
                 {k: json.dumps(v) for k, v in lock2.items()}),
             "files": len(files1), "files_differ": compare(files1, files2),
-            "run_seconds": [round(s1, 1), round(s2, 1)]}  # fmt: skip
+            "run_seconds": [round(s1, 1), round(s2, 1)], "serial": serial}  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -178,6 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--override", type=Path, help="--small: YAML merged over params.yaml and SMALL")
     ap.add_argument("--keep", type=Path, help="--small: work in this new folder and keep it")
     ap.add_argument("--json", type=Path, help="--small: also write the result here")
+    ap.add_argument("--serial", action="store_true", help="--small: one run after the other")
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
     if not args.small:
         first = run_once(args.targets)
@@ -191,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"determinism: {len(first)} output files byte-identical across two full runs")
         return 0
     override = yaml.safe_load(args.override.read_text()) if args.override else {}
-    res = small(Path.cwd(), override or {}, args.keep)
+    res = small(Path.cwd(), override or {}, args.keep, args.serial)
     if args.json:
         args.json.write_text(json.dumps(res, indent=2) + "\n")
     print(f"determinism --small: {len(res['stages_differ'])} of {res['stages']} stages and "

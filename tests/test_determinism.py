@@ -96,7 +96,7 @@ def test_two_runs_give_the_same_bytes(raw: Path, tmp_path: Path,
 
 @pytest.mark.slow
 def test_whole_pipeline_twice_from_scratch_gives_the_same_bytes(tmp_path: Path) -> None:
-    """`make determinism-small`: all of dvc.yaml run twice from scratch on a small sample."""
+    """`make determinism-small`: all of dvc.yaml run from scratch in two folders, same bytes."""
     out = tmp_path / "result.json"
     res = subprocess.run([sys.executable, "-m", "stages.determinism", "--small", "--keep",
                           str(tmp_path / "runs"), "--json", str(out)], cwd=ROOT,
@@ -105,7 +105,27 @@ def test_whole_pipeline_twice_from_scratch_gives_the_same_bytes(tmp_path: Path) 
     got = json.loads(out.read_text())
     assert got["stages"] == 36 and got["stages_differ"] == [] and got["files_differ"] == []
     assert got["files"] > 150  # every output file of every stage, models and plots included
-    work = tmp_path / "runs" / "work"
+    work = tmp_path / "runs" / "a" / "work"
     assert (work / "reports" / "index.html").stat().st_size > 10_000
     perf = sorted(p.name for p in (work / "reports" / "perf").iterdir())
     assert "gru.train.json" in perf and "gru.latency.json" in perf  # timings went somewhere
+
+
+def test_the_comparison_names_each_differing_stage_and_file(tmp_path: Path) -> None:
+    from stages.determinism import compare, digests, lock_outs, outputs
+
+    runs = {}
+    for run, byte in (("a", b"1"), ("b", b"2")):
+        root = tmp_path / run
+        (root / "data" / "m").mkdir(parents=True)
+        (root / "data" / "m" / "w.bin").write_bytes(b"same")
+        (root / "data" / "m" / "h.json").write_bytes(byte)
+        (root / "dvc.lock").write_text(yaml.safe_dump({"schema": "2.0", "stages": {
+            "train": {"outs": [{"path": "data/m", "md5": f"{byte.decode()}.dir"}]},
+            "split": {"outs": [{"path": "data/s.json", "md5": "x"}]}}}))
+        runs[run] = (digests(outputs(root / "dvc.lock"), root), lock_outs(root / "dvc.lock"))
+    (fa, la), (fb, lb) = runs["a"], runs["b"]
+    assert sorted(fa) == ["data/m/h.json", "data/m/w.bin"]  # a missing output is no file
+    assert compare(fa, fb) == ["data/m/h.json"]
+    assert compare({k: str(v) for k, v in la.items()}, {k: str(v) for k, v in lb.items()}) == [
+        "train"]
