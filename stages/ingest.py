@@ -36,6 +36,7 @@ ROLE_TABLES: dict[str, tuple[str, type | tuple[type, ...]]] = {
     "glove": ("glove_frames", Text),
     "trials": ("trials", Text),
     "tf_static": ("tf_static", TFMessage),
+    "tf": ("tf_static", TFMessage),  # the same columns: one row per transform, stamped
 }
 
 
@@ -45,6 +46,7 @@ NAME_VELOCITY_MISMATCH = "joint_names_velocities_mismatch"
 NON_FINITE_POSITION = "non_finite_position"
 NON_FINITE_VELOCITY = "non_finite_velocity"
 
+OPTIONAL_ROLES = {"tf"}  # camera poses over time: only a fallback for /tf_static, never "missing"
 OUTPUT_IS_FOLDER = True  # `-o` names a folder, replaced as a whole (stages.cli.run_command)
 
 
@@ -305,7 +307,9 @@ def ingest(path: Path, roles: Roles, p: IngestParams) -> tuple[dict[str, pl.Data
         "session": session_name(path),
         "recording": str(path),
         "roles": role_info,
-        "roles_missing": sorted(set(roles.by_role()) - set(collected) - set(undecodable)),
+        "roles_missing": sorted(
+            set(roles.by_role()) - set(collected) - set(undecodable) - OPTIONAL_ROLES
+        ),
         "roles_undecodable": dict(sorted(undecodable.items())),
         "other_topics": {
             c.topic: {"msgtype": c.msgtype, "messages": c.count}

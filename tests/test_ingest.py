@@ -84,3 +84,27 @@ def test_unsafe_session_name_refused(tmp_path: Path) -> None:
     for bad in ("..mcap", ".hidden.mcap", "a b.mcap"):
         with pytest.raises(ReachcastError):
             session_name(tmp_path / bad)
+
+
+def test_tf_over_time_is_ingested_and_never_missing(tmp_path: Path) -> None:
+    """/tf (camera poses over time) gets its own table; a recording without it lacks nothing."""
+    from stages.io.records import TFMessage, Transform
+    from stages.io.writer import RecordingWriter
+
+    rec = tmp_path / "moving.mcap"
+    with RecordingWriter(rec) as w:
+        for i in range(5):
+            t = 10**9 + i * 10**8
+            tr = Transform(t, "base_link", "camera_b_optical", (0.1 * i, 0.0, 1.0),
+                           (0.0, 0.0, 0.0, 1.0))  # fmt: skip
+            w.write("/tf", TFMessage(t, t, (tr,)))
+    out = tmp_path / "out"
+    manifest = ingest_to(rec, out, Roles(), IngestParams())
+    tf = pl.read_parquet(out / "tf.parquet")
+    assert tf["tx"].to_list() == pytest.approx([0.0, 0.1, 0.2, 0.3, 0.4])
+    assert tf["time_ns"].to_list() == [10**9 + i * 10**8 for i in range(5)]
+    assert manifest["roles"]["tf"]["messages"] == 5
+    assert "tf" not in manifest["roles_missing"]
+    plain = tmp_path / "plain.mcap"
+    write_small_recording(plain)
+    assert "tf" not in ingest(plain, Roles(), IngestParams())[1]["roles_missing"]

@@ -19,7 +19,7 @@ class Roles:
     glove: str = "/glove/rokoko"
     trials: str = "/trial"
     tf_static: str = "/tf_static"
-    tf: str = "/tf"  # tf2_msgs/TFMessage over time (camera poses); not yet ingested
+    tf: str = "/tf"  # tf2_msgs/TFMessage over time (camera poses, when not on /tf_static)
     time_source: str = choice("header", "log")  # header: header stamp where present; log: log time
 
     def by_role(self) -> dict[str, str]:
@@ -33,6 +33,7 @@ class Roles:
             "glove": self.glove,
             "trials": self.trials,
             "tf_static": self.tf_static,
+            "tf": self.tf,
         }
 
 

@@ -250,3 +250,6 @@ def test_a_signal_to_the_main_process_stops_it_and_its_workers(sig: signal.Signa
     assert not {w for w in workers if Path(f"/proc/{w}").exists()
                 and "zombie" not in Path(f"/proc/{w}/status").read_text().lower()}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["params.yaml", rec.name]
+    again = cli("head-pose", rec, "-o", out, "--params", params)  # the next run completes
+    assert again.returncode == 0, again.stderr
+    assert json.loads(out.with_suffix(".metrics.json").read_text())["rows_in"] == 1500
