@@ -43,10 +43,48 @@ def draw_target(
     raise RuntimeError("no reachable tool0 target found in 1000 draws")  # layout bug, not input
 
 
+# IK starts tried after q_prev when its solution leaves the URDF limits or flips the elbow
+_STARTS = tuple(
+    ur5.Q_HOME + np.array(off)
+    for off in (
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+        (0.0, -0.3, 0.5, -0.2, 0.0, 0.0),
+        (0.0, 0.3, -0.5, 0.2, 0.0, 0.0),
+        (0.5, 0.0, 0.0, 0.0, 0.0, 0.0),
+        (-0.5, 0.0, 0.0, 0.0, 0.0, 0.0),
+        (0.0, -0.6, 0.9, -0.3, 0.0, 0.0),
+    )
+)
+
+
+def _near(q: np.ndarray, q_prev: np.ndarray) -> np.ndarray:
+    """Return q unwrapped by whole turns to lie near q_prev (rad)."""
+    return np.asarray(q_prev + (q - q_prev + np.pi) % (2 * np.pi) - np.pi)
+
+
+def _inside(q: np.ndarray) -> bool:
+    a = ur5.ur5()
+    return bool(np.all((q >= a.lower) & (q <= a.upper)))
+
+
 def solve(target: np.ndarray, q_prev: np.ndarray) -> np.ndarray:
-    """Return IK joint angles for tool0 at `target`, unwrapped to lie near q_prev (rad)."""
-    q = ur5.ik(np.asarray(target, dtype=np.float64), q0=q_prev)
-    return q_prev + (q - q_prev + np.pi) % (2 * np.pi) - np.pi
+    """Return IK joint angles for tool0 at `target` near q_prev, inside the URDF limits (rad).
+
+    The solution from q_prev is kept when it lies inside the limits with the elbow on q_prev's
+    side (the elbow joint is limited to [-pi, pi]: a move may not wrap it); else the first of
+    _STARTS that gives one.
+    """
+    goal = np.asarray(target, dtype=np.float64)
+    q = _near(ur5.ik(goal, q0=q_prev), q_prev)
+    if _inside(q) and np.sign(q[2]) == np.sign(q_prev[2]):
+        return q
+    for start in _STARTS:
+        c = _near(ur5.ik(goal, q0=start), q_prev)
+        if not _inside(c):  # the elbow unwrapped past pi: take it as IK gave it
+            c[2] = (c[2] + np.pi) % (2 * np.pi) - np.pi
+        if _inside(c) and np.sign(c[2]) == np.sign(q_prev[2]):
+            return c
+    raise ur5.UnreachableError(f"no IK solution inside the joint limits for {goal.tolist()}")
 
 
 class RobotTrack:
