@@ -26,20 +26,41 @@ COMMANDS: dict[str, str] = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """Build the parser with one subcommand per stage module that imports."""
+# command -> its one-line help, so `reachcast --help` imports no stage (tests check it matches
+# each module's docstring)
+HELP: dict[str, str] = {
+    "simulate": "Simulate the sample recordings: reaching sessions and glove-pose sessions, with "
+    "truth.",
+    "inspect": "Show a recording's topics, types, counts, rates, time range and any problems "
+    "found.",
+    "ingest": "Decode each topic role of a recording into a typed Parquet table, plus a manifest.",
+    "head-pose": "Head pose (roll, pitch, yaw) per camera-a frame: FaceMesh landmarks, PnP, "
+    "neutral offset.",
+    "hand-track": "Hand trajectory per camera-b frame: glove ArUco marker -> IPPE pose -> "
+    "base_link metres.",
+    "ee-labels": "End-effector position per joint state, in base_link (the reach end-point "
+    "labels' source).",
+    "glove": "Rokoko glove frames -> the 24 Shadow Hand joint angles at 10 fps, in degrees and "
+    "normalized.",
+    "roles": "Guess a recording's topic roles from message types and names; print a ready "
+    "`roles:` block.",
+    "report": "Write reports/index.html: one offline page with the data, the models and the "
+    "run's identity.",
+}
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """Build the parser; only the module of the command in `argv` is imported (fast start)."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    chosen = next((a for a in args if not a.startswith("-")), None)
     parser = argparse.ArgumentParser(prog="reachcast", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, modname in COMMANDS.items():
-        try:
-            mod = importlib.import_module(modname)
-        except ModuleNotFoundError as err:
-            if err.name == modname:
-                continue  # stage not built yet
-            raise
-        doc = (mod.__doc__ or "").strip().splitlines()[0] if mod.__doc__ else ""
-        p = sub.add_parser(name, help=doc, description=doc)
+        p = sub.add_parser(name, help=HELP.get(name, ""), description=HELP.get(name, ""))
         p.add_argument("--params", default="params.yaml", help="params file (default params.yaml)")
+        if name != chosen:
+            continue
+        mod = importlib.import_module(modname)
         mod.configure(p)
         p.set_defaults(_module=mod)
     return parser
@@ -134,7 +155,7 @@ def stage_main(module: Any, prog: str, argv: Sequence[str] | None = None) -> int
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script."""
-    parser = build_parser()
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     return guarded(lambda: run_command(args._module, args))
 
