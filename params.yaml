@@ -212,11 +212,16 @@ evaluate:                    # stages/evaluate.py (EvalParams)
 hand_track:                  # stages/hand_track.py (HandTrackParams)
   workers: 0                 # worker processes; 0: every core
   chunk_frames: 16           # frames per task sent to a worker
-  dictionary: DICT_4X4_50    # cv2.aruco predefined dictionary
+  dictionary: DICT_4X4_50    # cv2.aruco predefined dictionary: DICT_{4,5,6,7}X{n}_{50,100,250,1000}, DICT_ARUCO_ORIGINAL, DICT_APRILTAG_{16h5,25h9,36h10,36h11}, DICT_ARUCO_MIP_36h12
   marker_id: 7               # the glove's marker id
   marker_size_m: 0.05        # side of the marker's black square, metres
   edge_refine: true          # re-fit corners from the four edges after cornerSubPix (removes ~0.3 px inward bias)
   roi_search: true           # search near the previous frame's marker first, then the whole frame
+  board: null                # null: one marker (marker_id, marker_size_m). A board on the glove instead: {type: grid | charuco,
+                             #   squares_x, squares_y, square_length_m (grid: marker pitch; charuco: square side), marker_length_m,
+                             #   first_id (default 0; or ids: [...]), point_m: [x, y, z] (default null = the board's centre)}.
+                             #   Reported x, y, z is then point_m in the board frame (origin top-left outer corner, x right,
+                             #   y down, z into the board), solved from every seen marker corner (grid) or chessboard corner (charuco)
   camera_frame: camera_b_optical  # the hand camera's frame in /tf_static or /tf
   base_frame: base_link      # output frame
   extrinsics: null           # {translation: [x, y, z] m, rotation_xyzw: [x, y, z, w]}: camera_frame in base_frame, used without /tf_static or /tf

@@ -19,7 +19,8 @@ from stages.core.schema import write_json, write_table
 from stages.io.base import salvage_seen
 from stages.io.reader import open_recording
 from stages.io.roles import Roles
-from stages.vision import frames, marker, stream
+from stages.vision import board, frames, marker, stream
+from stages.vision.board import BoardParams
 
 
 @dataclass(frozen=True)
@@ -28,15 +29,12 @@ class HandTrackParams:
 
     workers: int = at_least(0, default=0)  # worker processes; 0: every core
     chunk_frames: int = at_least(1, default=16)  # frames per task sent to a worker
-    dictionary: str = choice(  # cv2.aruco predefined dictionary
-        *(f"DICT_{n}X{n}_{k}" for n in (4, 5, 6, 7) for k in (50, 100, 250, 1000)),
-        "DICT_ARUCO_ORIGINAL", "DICT_APRILTAG_16h5", "DICT_APRILTAG_25h9", "DICT_APRILTAG_36h10",
-        "DICT_APRILTAG_36h11", "DICT_ARUCO_MIP_36h12",
-    )
+    dictionary: str = choice(*marker.DICTIONARIES)  # cv2.aruco predefined dictionary
     marker_id: int = at_least(0, default=7)  # the glove's marker
     marker_size_m: float = positive(0.05)  # side of the marker's black square, metres
     edge_refine: bool = True  # re-fit corners from the four edges after cornerSubPix
     roi_search: bool = True  # search near the previous frame's marker first (then whole frame)
+    board: BoardParams | None = None  # a grid or ChArUco board instead of one marker
     camera_frame: str = "camera_b_optical"  # the hand camera's frame in /tf_static or /tf
     base_frame: str = "base_link"  # output frame (UR5 base)
     extrinsics: tf.Extrinsics | None = None  # camera_frame's pose in base_frame, if not in tf
@@ -56,6 +54,7 @@ def _init_worker(p: dict[str, Any], k: np.ndarray, d: np.ndarray) -> None:
 
     cv2.setNumThreads(1)  # one core per worker process
     _WORKER.update(p=p, k=k, d=d, det=marker.make_detector(p["dictionary"]))
+    _WORKER["board"] = board.make_finder(p["board"], p["dictionary"]) if p["board"] else None
 
 
 def _process_chunk(chunk: list[stream.Frame]) -> list[tuple[Any, ...]]:
@@ -72,10 +71,14 @@ def _process_chunk(chunk: list[stream.Frame]) -> list[tuple[Any, ...]]:
         if img is None:
             out.append(("drop", reason))
             continue
-        m = marker.find_marker(
-            _WORKER["det"], img, p["marker_id"], p["marker_size_m"], _WORKER["k"], _WORKER["d"],
-            edge_refine=p["edge_refine"], near=near,
-        )  # fmt: skip
+        if _WORKER["board"] is not None:  # tvec: the board's reported point
+            m = board.find_board(_WORKER["board"], img, _WORKER["k"], _WORKER["d"],
+                                 edge_refine=p["edge_refine"], near=near)  # fmt: skip
+        else:
+            m = marker.find_marker(
+                _WORKER["det"], img, p["marker_id"], p["marker_size_m"], _WORKER["k"],
+                _WORKER["d"], edge_refine=p["edge_refine"], near=near,
+            )  # fmt: skip
         if m is None:
             near = None
             out.append(("row", t, i, False, None, None, None, None, None))
@@ -192,6 +195,7 @@ def _extrinsics(
 
 def hand_track(path: Path, p: HandTrackParams, roles: Roles) -> tuple[pl.DataFrame, dict[str, Any]]:
     """Run the stage on one recording; return (table, metrics)."""
+    board.check_target(p.dictionary, p.marker_id, asdict(p.board) if p.board else None)
     counts: Counter[str] = Counter()
     with open_recording(path) as rec:
         topics = [c.topic for c in rec.channels()]
@@ -203,6 +207,8 @@ def hand_track(path: Path, p: HandTrackParams, roles: Roles) -> tuple[pl.DataFra
             rec.decoded([roles.hand_image]),
             _process_chunk,
             time_source=roles.time_source,
+            label=f"hand-track {path.name}",
+            total=next((c.count for c in rec.channels() if c.topic == roles.hand_image), None),
             counts=counts,
             chunk_frames=p.chunk_frames,
             workers=resolve_workers(p.workers or None),

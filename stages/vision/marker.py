@@ -21,6 +21,28 @@ class MarkerPose:
     reproj_err_px: float  # RMS corner reprojection error, pixels
 
 
+# every predefined cv2.aruco dictionary, one name each (cv2 also exposes upper-case aliases,
+# DICT_APRILTAG_36H11 for DICT_APRILTAG_36h11 and so on, with the same value)
+DICTIONARIES = (
+    *(f"DICT_{n}X{n}_{k}" for n in (4, 5, 6, 7) for k in (50, 100, 250, 1000)),
+    "DICT_ARUCO_ORIGINAL", "DICT_APRILTAG_16h5", "DICT_APRILTAG_25h9", "DICT_APRILTAG_36h10",
+    "DICT_APRILTAG_36h11", "DICT_ARUCO_MIP_36h12",
+)  # fmt: skip
+
+
+def dictionary_id(dictionary: str) -> int:
+    """Return the cv2.aruco constant of a predefined dictionary name (ValueError if unknown)."""
+    value = getattr(cv2.aruco, dictionary, None) if dictionary.startswith("DICT_") else None
+    if not isinstance(value, int):
+        raise ValueError(f"unknown ArUco dictionary {dictionary!r}")
+    return value
+
+
+def dictionary_size(dictionary: str) -> int:
+    """Return how many marker ids a predefined dictionary holds (ids 0..size-1)."""
+    return int(cv2.aruco.getPredefinedDictionary(dictionary_id(dictionary)).bytesList.shape[0])
+
+
 def make_detector(
     dictionary: str = "DICT_4X4_50",
     *,
@@ -28,10 +50,7 @@ def make_detector(
     params: cv2.aruco.DetectorParameters | None = None,
 ) -> cv2.aruco.ArucoDetector:
     """Return an ArucoDetector for a predefined dictionary name, sub-pixel corner refinement on."""
-    try:
-        dict_id = getattr(cv2.aruco, dictionary)
-    except AttributeError as err:
-        raise ValueError(f"unknown ArUco dictionary {dictionary!r}") from err
+    dict_id = dictionary_id(dictionary)
     p = params if params is not None else cv2.aruco.DetectorParameters()
     if subpix:
         p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
@@ -196,7 +215,11 @@ def find_marker(
         found = detect(detector, gray)
     if marker_id not in found:
         return None
-    corners = refine_by_edges(gray, found[marker_id]) if edge_refine else found[marker_id]
+    cells = detector.getDictionary().markerSize + 2  # bits + black border, a side
+    half = 0.8 if cells == 6 else 0.8 * 6 / cells  # the window stays within one cell
+    corners = (
+        refine_by_edges(gray, found[marker_id], half_bits=half) if edge_refine else found[marker_id]
+    )
     rvec, tvec, err = solve_marker(corners, size_m, k, dist)
     if not np.all(np.isfinite(tvec)):
         return None

@@ -40,6 +40,7 @@ from stages.report import ReportParams
 from stages.sample import SampleParams, SmallPreset
 from stages.split import SplitParams
 from stages.train import TrainParams, load_train_params
+from stages.vision.board import BoardParams
 
 ROOT = Path(__file__).resolve().parents[2]
 PROJECT = yaml.safe_load((ROOT / "params.yaml").read_text())
@@ -52,6 +53,7 @@ SECTIONS: dict[str, type] = {
     "head_pose": HeadPoseParams,
     "hand_track": HandTrackParams,
     "hand_track.extrinsics": Extrinsics,
+    "hand_track.board": BoardParams,
     "head_pose.extrinsics": Extrinsics,
     "ee_labels": EeParams,
     "glove": GloveParams,
@@ -78,10 +80,11 @@ UNBOUNDED = {  # any finite value can be right
 }
 ABSENT = {  # a valid value for optional sections the project's params.yaml leaves null
     "extrinsics": {"translation": [0.1, 0.2, 0.3], "rotation_xyzw": [0.0, 0.0, 0.0, 1.0]},
+    "board": {"squares_x": 3, "squares_y": 3, "square_length_m": 0.03, "marker_length_m": 0.02},
 }
 ENUMS = {  # string fields with a fixed vocabulary -> one allowed value
     "roles.time_source": "log", "head_pose.neutral": "none",
-    "hand_track.dictionary": "DICT_6X6_250",
+    "hand_track.dictionary": "DICT_6X6_250", "hand_track.board.type": "charuco",
     "glove.hand": "left", "reach_dataset.refine": "none", "motion_dataset.normalization": "zscore",
     "train.device": "cpu", "train.reach.gaze": "mean", "train.models.gaze_mlp.activation": "relu",
 }  # fmt: skip
@@ -90,8 +93,8 @@ ENUMS = {  # string fields with a fixed vocabulary -> one allowed value
 def load(path: Path, key: str) -> Any:
     """Load the dataclass of `key` from a params file the way its stage does."""
     top, *rest = key.split(".")
-    if rest == ["extrinsics"]:
-        return load_section(SECTIONS[top], top, path).extrinsics
+    if rest in (["extrinsics"], ["board"]):
+        return getattr(load_section(SECTIONS[top], top, path), rest[0])
     if top == "train":
         tp = load_train_params(path)
         if key.startswith("train.models."):
