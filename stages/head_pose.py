@@ -250,6 +250,8 @@ def head_pose(path: Path, p: HeadPoseParams, roles: Roles) -> tuple[pl.DataFrame
             rec.decoded([roles.face_image]),
             _process_chunk,
             time_source=roles.time_source,
+            label=f"head-pose {path.name}",
+            total=next((c.count for c in rec.channels() if c.topic == roles.face_image), None),
             counts=counts,
             chunk_frames=p.chunk_frames,
             workers=resolve_workers(p.workers or None),

@@ -17,6 +17,7 @@ import numpy as np
 
 from stages.core.errors import ParamsError, ReachcastError
 from stages.core.parallel import chunked, parallel_map
+from stages.core.progress import Progress
 from stages.io.records import CameraInfo, CompressedImage, Image, RawMessage, Record
 from stages.vision import frames
 
@@ -277,21 +278,26 @@ def collect_rows(
     initializer: Callable[..., Any],
     initargs: tuple[Any, ...],
     max_image_pixels: int | None = frames.MAX_PIXELS,
+    label: str = "frames",
+    total: int | None = None,
 ) -> list[tuple[Any, ...]]:
     """Run `worker` over an image stream; return its rows in time order, every drop counted.
 
     A worker result is ("drop", reason) or a row tuple after a leading tag; repeated stamps are
-    dropped as DUPLICATE_STAMP; frames over `max_image_pixels` never reach a worker.
+    dropped as DUPLICATE_STAMP; frames over `max_image_pixels` never reach a worker. Progress
+    (frames/s) goes to stderr under `label`.
     """
     items = image_frames(decoded, time_source=time_source, counts=counts,
                          max_pixels=max_image_pixels)
     rows: list[tuple[Any, ...]] = []
-    for res in process_frames(items, worker, chunk_frames=chunk_frames, workers=workers,
-                              initializer=initializer, initargs=initargs):
-        if res[0] == "drop":
-            counts["dropped:" + res[1]] += 1
-        else:
-            rows.append(res[1:])
+    with Progress(label, total=total, unit="frame") as bar:
+        for res in process_frames(items, worker, chunk_frames=chunk_frames, workers=workers,
+                                  initializer=initializer, initargs=initargs):
+            bar.update(1)
+            if res[0] == "drop":
+                counts["dropped:" + res[1]] += 1
+            else:
+                rows.append(res[1:])
     rows, dupes = time_ordered(rows)
     if dupes:
         counts["dropped:" + DUPLICATE_STAMP] += dupes
