@@ -105,6 +105,8 @@ class Ros1Recording(Recording):
         self._open_notes: list[str] = []
         self._indexed = False
         self._scanned: list[ChannelInfo] | None = None
+        self._redefined: set[int] = set()  # connection ids noted as redefined (this pass)
+        self._iterating = False
         try:
             self.size = path.stat().st_size
             self._f: BinaryIO = open(path, "rb")  # noqa: SIM115  (closed by close())
@@ -179,7 +181,7 @@ class Ros1Recording(Recording):
             if _op(fields) != CONNECTION:
                 raise ChunkError("malformed_record", f"record at byte {pos} is not a connection")
             cid, ch = _conn(fields, self._read(at, n))
-            self._conns.setdefault(cid, ch)  # a redefinition keeps the first
+            self._define(cid, ch)
             pos = at + n
         infos = []
         for _ in range(chunk_count):
@@ -197,6 +199,20 @@ class Ros1Recording(Recording):
             infos.append(_Info(_int(fields, "chunk_pos", 8), start, end, frozenset(pairs[::2])))
             pos = at + n
         self._infos = sorted(infos, key=attrgetter("start", "pos"))
+
+    def _define(self, cid: int, ch: tuple[str, str]) -> None:
+        """Keep a connection's first definition; a different one later is noted, not applied.
+
+        Re-attributing later messages to another topic or type would mix two streams silently.
+        """
+        old = self._conns.setdefault(cid, ch)
+        if old != ch and cid not in self._redefined:
+            self._redefined.add(cid)
+            note = f"connection {cid} redefined as {ch!r} (first: {old!r}): first kept"
+            if self._iterating:
+                self.salvage.note(note)
+            else:
+                self._open_notes.append(note)
 
     def _chunk(self, pos: int, fields: dict[bytes, bytes], at: int, n: int,
                wanted: frozenset[str] | None) -> list[RawMessage]:  # fmt: skip
@@ -230,7 +246,7 @@ class Ros1Recording(Recording):
             op = _op(rec)
             if op == CONNECTION:
                 cid, ch = _conn(rec, bytes(buf[dat:p]))
-                self._conns.setdefault(cid, ch)
+                self._define(cid, ch)
             elif op == MSGDATA:
                 cid = _int(rec, "conn", 4)
                 ch = self._conns.get(cid)
@@ -286,7 +302,7 @@ class Ros1Recording(Recording):
             elif op == CONNECTION:
                 try:
                     cid, ch = _conn(fields, self._read(at, n))
-                    self._conns.setdefault(cid, ch)
+                    self._define(cid, ch)
                 except ChunkError as err:
                     s.note(f"connection record at byte {pos} ignored: {err}",
                            lost_bytes=at + n - pos)
@@ -297,6 +313,7 @@ class Ros1Recording(Recording):
         self.salvage = s = Salvage(bytes_total=self.size)
         for problem in self._open_notes:
             s.note(problem)
+        self._iterating, self._redefined = True, set()
         wanted = None if topics is None else frozenset(topics)
         inner = merge_ordered(self._by_index(wanted)) if self._indexed else self._walk(wanted)
         try:

@@ -248,30 +248,59 @@ def test_ros1_damaged_chunk_is_skipped_and_counted(tmp_path: Path) -> None:
     assert "1 chunk(s) skipped: bad_compression" in info["problems"]
 
 
-def test_ros1_byte_flips_give_reasons(tmp_path: Path) -> None:
-    """32 single-byte flips of a real bz2 bag: read with salvage, or one error with a reason."""
-    src = (BAGS / "rosbag.js/example-bz2.bag").read_bytes()
-    rng = random.Random(11)
-    outcomes = {"read": 0, "salvaged": 0, "refused": 0}
+def _flip_outcomes(src: bytes, tmp: Path, seed: int) -> tuple[dict[str, int], int]:
+    """Flip one bit at 32 random places; return outcome counts and the messages kept in all."""
+    rng = random.Random(seed)
+    outcomes, kept = {"read": 0, "salvaged": 0, "refused": 0}, 0
     for k in range(32):
         data = bytearray(src)
-        at = rng.randrange(len(data))
-        data[at] ^= 1 << rng.randrange(8)
-        path = tmp_path / f"f{k}.bag"
+        data[rng.randrange(len(data))] ^= 1 << rng.randrange(8)
+        path = tmp / f"f{k}.bag"
         path.write_bytes(bytes(data))
         try:
             with open_recording(path) as rec:
                 rec.channels()
                 n = sum(1 for _ in rec.messages())
-                damaged = rec.salvage.damaged
-                assert n == rec.salvage.messages_read
-            outcomes["salvaged" if damaged else "read"] += 1
+                s = rec.salvage
+                assert n == s.messages_read
+                assert not s.skipped_chunks or s.reason, s  # a skipped chunk has its reason
+            outcomes["salvaged" if s.damaged else "read"] += 1
+            kept += n
         except ReachcastError as err:
             reason = str(err).split(": ", 1)[1] if ": " in str(err) else ""
             assert reason.strip() and not reason.rstrip().endswith(":"), str(err)
             outcomes["refused"] += 1
-    assert sum(outcomes.values()) == 32
-    assert outcomes["refused"] <= 4, outcomes  # only the bag header itself is fatal
+    return outcomes, kept
+
+
+def test_ros1_byte_flips_give_reasons(tmp_path: Path) -> None:
+    """32 one-bit flips each of a real one-chunk bz2 bag and of a 25-chunk bag: read, salvaged
+    with the damaged chunk skipped, or (only for the bag header) one error with a reason."""
+    real, _ = _flip_outcomes((BAGS / "rosbag.js/example-bz2.bag").read_bytes(), tmp_path, 11)
+    assert sum(real.values()) == 32 and real["refused"] <= 4, real
+    bag = tmp_path / "many.bag"
+    _ros1(bag, 400, "bz2")
+    assert len(_chunk_positions(bag)) >= 10
+    many, kept = _flip_outcomes(bag.read_bytes(), tmp_path, 12)
+    assert many["refused"] <= 4 and many["salvaged"] > 0, many
+    assert kept >= 0.8 * 400 * (32 - many["refused"]), kept  # one chunk lost, not the bag
+
+
+def test_ros1_bag_cut_short_is_walked(tmp_path: Path) -> None:
+    """A bag cut before its index (a recorder killed): its complete chunks, marked truncated."""
+    bag = tmp_path / "full.bag"
+    _ros1(bag, 400, "lz4")
+    chunks = _chunk_positions(bag)
+    cut = tmp_path / "cut.bag"
+    cut.write_bytes(bag.read_bytes()[: chunks[6] + 40])
+    info = inspect_json(cut)
+    s = info["salvage"]
+    n = info["topics"]["/chatter"]["messages"]
+    assert 0 < n < 400 and s["truncated"] and s["messages_read"] == n
+    assert "bag index damaged" in " ".join(s["problems"]) or "no index" in " ".join(s["problems"])
+    with open_recording(bag) as rec:
+        first = [m.log_time for m in rec.messages()][:n]
+    assert info["topics"]["/chatter"]["last_ns"] == first[-1]  # every message of 6 chunks
 
 
 # --- 3. memory bounded whatever a file claims -------------------------------------------------
