@@ -40,6 +40,8 @@ class History:
     best_epoch: int = -1
     epochs_run: int = 0
     seconds: float = 0.0  # wall clock: for progress lines and reports/perf only, never to_dict()
+    epochs_each: list[int] = field(default_factory=list)  # stacked members: epochs each one ran
+    best_each: list[int] = field(default_factory=list)  # stacked members: each one's best epoch
 
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-ready dict."""

@@ -129,7 +129,14 @@ class StackedMLP(nn.Module):
 
     def forward_z(self, x: torch.Tensor) -> torch.Tensor:
         """Map raw features (M, B, n_in) to standardized offsets from the anchor (M, B, n_out)."""
-        h = (anchored(x, self.anchor, self.center)[0] - self.x_mean) / self.x_std
+        return self.net_z(self.inputs_z(x))
+
+    def inputs_z(self, x: torch.Tensor) -> torch.Tensor:
+        """Return the network input (M, B, n_in): anchored, z-scored features (fixed in fits)."""
+        return (anchored(x, self.anchor, self.center)[0] - self.x_mean) / self.x_std
+
+    def net_z(self, h: torch.Tensor) -> torch.Tensor:
+        """Map z-scored inputs (M, B, n_in) to standardized outputs (M, B, n_out)."""
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             h = torch.baddbmm(b, h, w)

@@ -16,8 +16,9 @@ import torch
 from stages.core.errors import ReachcastError
 from stages.core.parallel import parallel_map
 from stages.models.baselines import MinJerkConfig, last_point, min_jerk
-from stages.models.loop import FitSpec, History, fit
+from stages.models.loop import FitSpec, History
 from stages.models.mlp import MLP, MLPConfig, StackedMLP
+from stages.models.stacked import fit_stacked
 
 GAZE = {"onset": ["gaze_roll", "gaze_pitch", "gaze_yaw"],
         "mean": ["gaze_mean_roll", "gaze_mean_pitch", "gaze_mean_yaw"]}
@@ -105,24 +106,28 @@ def _masked_mse(z: torch.Tensor, y: torch.Tensor, m: torch.Tensor) -> torch.Tens
 def fit_mlps(xs: list[np.ndarray], ys: list[np.ndarray], cfg: MLPConfig, *, seed: int,
              device: torch.device, label: str, monitor: tuple[list[np.ndarray], list[np.ndarray]]
              | None = None, progress_s: float = 30.0, anchor: int = -1, center: bool = False,
-             workers: int = 1) -> tuple[list[MLP], History]:
+             workers: int = 1, group: int = 0) -> tuple[list[MLP], History]:
     """Train one MLP per (xs[i], ys[i]) (MSE on standardized labels, Adam); return them.
 
-    Members train together as one StackedMLP, split into `workers` processes on CPU; member i
-    starts from its own seed, so with full batches its weights do not depend on the split.
+    Members train together as StackedMLPs of `group` members (0: one stack per worker), over
+    `workers` processes on CPU. Member i has its own seed, rows, batches, Adam steps and early
+    stop (stages.models.stacked), so its weights do not depend on the grouping or the split.
     `monitor` (inputs, labels) per member is scored every epoch for the loss curves only.
     With cfg.relative, the MLP fits label - x[anchor:anchor+3] (inputs relative to it if center).
     With cfg.val_fraction > 0 a seeded share of each member's rows is held out for early stopping.
     """
     seeds = [stable_seed(seed, "member", i) for i in range(len(xs))]
     n = max(1, min(workers if device.type == "cpu" else 1, len(xs)))
-    bounds = np.linspace(0, len(xs), n + 1).round().astype(int)
+    if group > 0:
+        bounds = np.array([*range(0, len(xs), group), len(xs)])
+    else:
+        bounds = np.linspace(0, len(xs), n + 1).round().astype(int)
     jobs = []
     for a, b in itertools.pairwise(bounds):
         mon = None if monitor is None else (monitor[0][a:b], monitor[1][a:b])
         jobs.append((xs[a:b], ys[a:b], cfg, seeds[a:b], str(device), f"{label}[{a}:{b}]", mon,
                      progress_s, anchor, center))
-    results = ([_fit_chunk(jobs[0])] if n == 1
+    results = ([_fit_chunk(j) for j in jobs] if n == 1
                else list(parallel_map(_fit_chunk, jobs, workers=n)))
     mlps = [m for r in results for m in r[0]]
     return mlps, _merge([r[1] for r in results])
@@ -132,7 +137,9 @@ def _merge(hists: list[History]) -> History:
     """Join chunk histories along the member axis (a chunk that stopped early repeats its last)."""
     out = History(best_epoch=max(h.best_epoch for h in hists),
                   epochs_run=max(h.epochs_run for h in hists),
-                  seconds=sum(h.seconds for h in hists))
+                  seconds=sum(h.seconds for h in hists),
+                  epochs_each=[e for h in hists for e in h.epochs_each],
+                  best_each=[b for h in hists for b in h.best_each])
     for part in ("train", "val", "monitor"):
         rows = [getattr(h, part) for h in hists]
         longest = max(len(r) for r in rows)
@@ -169,25 +176,29 @@ def _fit_chunk(job: tuple[Any, ...]) -> tuple[list[MLP], History]:
         model.set_standardization(x, y, m)
     model.to(device)
     x, y, m = x.to(device), y.to(device), m.to(device)
+    hz = model.inputs_z(x)  # (M, n, in): fixed during training, so z-scored once
     yz = (model.targets(x, y) - model.y_mean) / model.y_std
+    rows = torch.arange(len(xs), device=device)[:, None]  # (M, 1)
 
-    def loss_fn(mod: torch.nn.Module, idx: torch.Tensor) -> torch.Tensor:
-        idx = idx.to(device)
-        return _masked_mse(mod.forward_z(x[:, idx]), yz[:, idx], m[:, idx])  # type: ignore[operator]
+    def loss_fn(idx: torch.Tensor | None, valid: torch.Tensor | None) -> torch.Tensor:
+        if idx is None or valid is None:  # full batch: every member's own rows
+            return _masked_mse(model.net_z(hz), yz, m)
+        idx, valid = idx.to(device), valid.to(device)  # (M, b) rows of each member
+        return _masked_mse(model.net_z(hz[rows, idx]), yz[rows, idx], valid)
 
-    def scorer(sx: list[np.ndarray], sy: list[np.ndarray]) -> Callable[[torch.nn.Module],
-                                                                     torch.Tensor]:
+    def scorer(sx: list[np.ndarray], sy: list[np.ndarray]) -> Callable[[], torch.Tensor]:
         px, pm = _pad(sx)
         py, _ = _pad(sy)
         px, py, pm = px.to(device), py.to(device), pm.to(device)
         pyz = (model.targets(px, py) - model.y_mean) / model.y_std
-        return lambda mod: _masked_mse(mod.forward_z(px), pyz, pm)  # type: ignore[operator]
+        phz = model.inputs_z(px)
+        return lambda: _masked_mse(model.net_z(phz), pyz, pm)
 
     val_fn = scorer(va_x, va_y) if cfg.val_fraction > 0 else None
     mon_fn = scorer(*monitor) if monitor is not None else None
     spec = FitSpec(cfg.epochs, cfg.lr, cfg.batch_size, cfg.patience)
-    hist = fit(model, x.shape[1], loss_fn, spec, seed=seeds[0], val_fn=val_fn, monitor_fn=mon_fn,
-               label=label, progress_s=progress_s)
+    hist = fit_stacked(model, [len(a) for a in tr_x], loss_fn, spec, seeds=seeds, val_fn=val_fn,
+                       monitor_fn=mon_fn, label=label, progress_s=progress_s)
     model.cpu()
     return [model.member(i, cfg.activation) for i in range(len(xs))], hist
 

@@ -38,10 +38,12 @@ class ReachResult:
 
 
 def _hist(h: History, tags: list[str]) -> dict[str, Any]:
+    """Return each member's curves, cut at the epoch it stopped (as if it had trained alone)."""
     arr = {k: np.asarray(getattr(h, k)) for k in ("train", "val", "monitor")}
     out: dict[str, Any] = {}
     for i, tag in enumerate(tags):
-        out[tag] = {("test" if k == "monitor" else k): [float(f"{v:.6g}") for v in a[:, i]]
+        ran = h.epochs_each[i] if h.epochs_each else h.epochs_run
+        out[tag] = {("test" if k == "monitor" else k): [float(f"{v:.6g}") for v in a[:ran, i]]
                     if a.size else [] for k, a in arr.items()}
     return out
 
