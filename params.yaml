@@ -32,6 +32,7 @@ head_pose:                   # stages/head_pose.py (HeadPoseParams)
   intrinsics: null           # [fx, fy, cx, cy] px, used only when the recording has no CameraInfo
   focal_range: [0.1, 20.0]   # plausible fx, fy as multiples of max(width, height) px (157 to 3 deg of view); else error
   max_image_pixels: 16777216 # 4096 x 4096: a frame whose header says more is dropped (image_too_large), never decoded
+  runtime: auto              # models on auto (LiteRT if installed, else cv2.dnn) | cv2 | litert (error if not installed)
 
 reach_dataset:               # stages/reach_dataset.py (ReachParams); times s, speeds m/s, positions m
   n_points: 20               # N trajectory points per observed part (thesis 4.1.2: 20; 4.2.2: 190)

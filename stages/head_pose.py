@@ -41,6 +41,7 @@ class HeadPoseParams:
     intrinsics: tuple[float, ...] | None = param(None, gt=0, length=4)  # [fx, fy, cx, cy] px
     focal_range: tuple[float, float] = param((0.1, 20.0), gt=0, length=2)  # fx, fy / max(w, h)
     max_image_pixels: int = at_least(1, 4096 * 4096)  # larger frames: dropped, image_too_large
+    runtime: str = choice("auto", "cv2", "litert")  # model runtime; auto: LiteRT if installed
     camera_frame: str = "camera_a_optical"  # the face camera's frame in /tf_static or /tf
     base_frame: str = "base_link"  # frame the camera's pose is recorded in (metrics)
     extrinsics: tf.Extrinsics | None = None  # camera_frame's pose in base_frame, if not in tf
@@ -72,7 +73,7 @@ def _init_worker(p: dict[str, Any], k: np.ndarray, d: np.ndarray) -> None:
 
     cv2.setNumThreads(1)  # one core per worker process
     _WORKER["tracker"] = face.FaceTracker(
-        track_score=p["track_score"], detect_score=p["detect_score"]
+        track_score=p["track_score"], detect_score=p["detect_score"], runtime=p["runtime"]
     )
     _WORKER["k"], _WORKER["d"] = k, d
 
@@ -238,6 +239,7 @@ def head_pose(path: Path, p: HeadPoseParams, roles: Roles) -> tuple[pl.DataFrame
     """Run the stage on one recording; return (table, metrics)."""
     if p.neutral not in NEUTRAL_METHODS:
         raise ParamsError(f"head_pose.neutral must be one of {', '.join(NEUTRAL_METHODS)}")
+    runtime = face.resolve_runtime(p.runtime)  # an error line here, not in a worker
     counts: Counter[str] = Counter()
     with open_recording(path) as rec:
         topics = [c.topic for c in rec.channels()]
@@ -256,7 +258,7 @@ def head_pose(path: Path, p: HeadPoseParams, roles: Roles) -> tuple[pl.DataFrame
             chunk_frames=p.chunk_frames,
             workers=resolve_workers(p.workers or None),
             initializer=_init_worker,
-            initargs=(asdict(p), k, d),
+            initargs=({**asdict(p), "runtime": runtime}, k, d),
             max_image_pixels=p.max_image_pixels,
         )
     df, neutral = head_pose_table(rows, p, first_trial)
@@ -274,6 +276,7 @@ def head_pose(path: Path, p: HeadPoseParams, roles: Roles) -> tuple[pl.DataFrame
         "median_reproj_err_px": (
             round(float(np.nanmedian(df["reproj_err_px"].to_numpy())), 4) if found else None
         ),
+        "runtime": runtime,  # what ran the models: litert | cv2
         "intrinsics_source": source,
         "extrinsics_source": camera_pose["source"],  # tf_static | tf | params | null
         "camera_pose": camera_pose,  # T_base_camera; angles and head_* stay in the camera frame

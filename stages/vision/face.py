@@ -1,11 +1,13 @@
-"""Face landmarks (MediaPipe FaceMesh V2 via cv2.dnn), BlazeFace re-detection, head pose by PnP.
+"""Face landmarks (MediaPipe FaceMesh V2), BlazeFace re-detection, head pose by PnP.
 
+Both TFLite models run on LiteRT (`ai-edge-litert`) or on cv2.dnn (`runtime`: see RUNTIMES).
 Images are BGR uint8 arrays; landmark coordinates are image pixels (x right, y down). Head pose
 follows stages.core.geometry: R = Rz(roll) Ry(yaw) Rx(pitch) in the camera optical frame.
 """
 
 from __future__ import annotations
 
+import importlib.util
 from dataclasses import dataclass
 from functools import cache
 
@@ -13,6 +15,7 @@ import cv2
 import numpy as np
 
 from stages.core import assets, geometry
+from stages.core.errors import ParamsError
 from stages.vision import stream
 
 LANDMARK_SIZE = 256  # FaceMesh V2 input, pixels
@@ -68,10 +71,56 @@ def _anchors() -> np.ndarray:
     return np.stack([(xs.ravel() + 0.5) / n, (ys.ravel() + 0.5) / n], axis=1)
 
 
-def _net(blob: bytes) -> cv2.dnn.Net:
-    net = cv2.dnn.readNetFromTFLite(np.frombuffer(blob, dtype=np.uint8))
-    net.setPreferableBackend(cv2.dnn.DNN_BACKEND_OPENCV)
-    return net
+# auto: LiteRT when installed (about 1.6x cv2.dnn's landmark rate here, same landmarks within
+# 1e-3 px: stages/bench_vision.py), else cv2.dnn
+RUNTIMES = ("auto", "cv2", "litert")
+LITERT_PIN = "ai-edge-litert==2.3.0"
+
+
+def litert_installed() -> bool:
+    """Return whether LiteRT (the `ai_edge_litert` package) can be imported."""
+    return importlib.util.find_spec("ai_edge_litert") is not None
+
+
+def resolve_runtime(runtime: str, *, key: str = "head_pose.runtime") -> str:
+    """Return "cv2" or "litert" for a RUNTIMES name; raise ParamsError if it cannot run here."""
+    if runtime not in RUNTIMES:
+        raise ParamsError(f"{key} must be one of {', '.join(RUNTIMES)}, got {runtime!r}")
+    if runtime == "auto":
+        return "litert" if litert_installed() else "cv2"
+    if runtime == "litert" and not litert_installed():
+        raise ParamsError(
+            f"{key} is litert but ai-edge-litert is not installed "
+            f"(pip install -c requirements.lock {LITERT_PIN}, or set {key}: cv2)"
+        )
+    return runtime
+
+
+class Model:
+    """One TFLite model on one runtime: (1, H, W, 3) float32 in, {output name: array} out."""
+
+    def __init__(self, blob: bytes, runtime: str) -> None:
+        self.runtime = resolve_runtime(runtime)
+        if self.runtime == "litert":
+            from ai_edge_litert.interpreter import Interpreter
+
+            self._itp = Interpreter(model_content=blob, num_threads=1)  # one core per worker
+            self._itp.allocate_tensors()
+            self._in = self._itp.get_input_details()[0]["index"]
+            self._outs = [(d["name"], d["index"]) for d in self._itp.get_output_details()]
+        else:
+            self._net = cv2.dnn.readNetFromTFLite(np.frombuffer(blob, dtype=np.uint8))
+            self._net.setPreferableBackend(cv2.dnn.DNN_BACKEND_OPENCV)
+            self._names = list(self._net.getUnconnectedOutLayersNames())
+
+    def __call__(self, x: np.ndarray) -> dict[str, np.ndarray]:
+        """Run the model on x (1, H, W, 3) float32 NHWC; return its outputs by name."""
+        if self.runtime == "litert":
+            self._itp.set_tensor(self._in, x)
+            self._itp.invoke()
+            return {name: self._itp.get_tensor(i) for name, i in self._outs}
+        self._net.setInput(x.transpose(0, 3, 1, 2))  # cv2.dnn takes NCHW
+        return dict(zip(self._names, self._net.forward(self._names), strict=True))
 
 
 def _nms(boxes: np.ndarray, scores: np.ndarray, iou_thr: float) -> list[int]:
@@ -106,7 +155,8 @@ def _map_detection(det: Detection, m: np.ndarray) -> Detection:
 class FaceTracker:
     """Per-stream face landmark tracker: the previous landmarks give the next crop.
 
-    One instance per worker process (cv2.dnn nets are not shared); call reset() between streams.
+    One instance per worker process (models are not shared); call reset() between streams.
+    `runtime`: RUNTIMES name for both models (auto: LiteRT when installed, else cv2.dnn).
     """
 
     def __init__(
@@ -118,6 +168,7 @@ class FaceTracker:
         roi_scale: float = 1.5,
         refine_passes: int = 4,
         detect_angles: tuple[float, ...] = (0.0, 45.0, -45.0, 90.0, -90.0),
+        runtime: str = "auto",
     ) -> None:
         self.track_score = track_score
         self.detect_score = detect_score
@@ -125,10 +176,9 @@ class FaceTracker:
         self.roi_scale = roi_scale
         self.refine_passes = refine_passes
         self.detect_angles = detect_angles
-        self._mesh = _net(assets.task_member("face_landmarks_detector.tflite"))
-        self._mesh_out = list(self._mesh.getUnconnectedOutLayersNames())
-        self._det = _net(assets.path(assets.FACE_DETECTOR_FULL_RANGE).read_bytes())
-        self._det_out = list(self._det.getUnconnectedOutLayersNames())
+        self.runtime = resolve_runtime(runtime)
+        self._mesh = Model(assets.task_member("face_landmarks_detector.tflite"), self.runtime)
+        self._det = Model(assets.path(assets.FACE_DETECTOR_FULL_RANGE).read_bytes(), self.runtime)
         self._roi: Roi | None = None
 
     def reset(self) -> None:
@@ -161,8 +211,7 @@ class FaceTracker:
         pad[oy : oy + h, ox : ox + w] = image
         x = cv2.resize(pad, (DETECTOR_SIZE, DETECTOR_SIZE), interpolation=cv2.INTER_AREA)
         x = cv2.cvtColor(x, cv2.COLOR_BGR2RGB).astype(np.float32) / 127.5 - 1.0
-        self._det.setInput(x.transpose(2, 0, 1)[None])
-        outs = dict(zip(self._det_out, self._det.forward(self._det_out), strict=True))
+        outs = self._det(x[None])
         reg = next(v for k, v in outs.items() if "regressor" in k).reshape(-1, 16)
         cls = next(v for k, v in outs.items() if "classifier" in k).reshape(-1)
         scores = 1.0 / (1.0 + np.exp(-np.clip(cls, -100.0, 100.0)))
@@ -207,8 +256,7 @@ class FaceTracker:
             borderMode=cv2.BORDER_CONSTANT,
         )
         x = cv2.cvtColor(crop, cv2.COLOR_BGR2RGB).astype(np.float32) / 255.0
-        self._mesh.setInput(x.transpose(2, 0, 1)[None])
-        outs = dict(zip(self._mesh_out, self._mesh.forward(self._mesh_out), strict=True))
+        outs = self._mesh(x[None])
         lm = outs["Identity"].reshape(478, 3).astype(np.float64)  # crop pixels
         logit = float(outs["Identity_1"].ravel()[0])  # face presence (Identity_2: tongue)
         score = 1.0 / (1.0 + np.exp(-np.clip(logit, -100.0, 100.0)))
