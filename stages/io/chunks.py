@@ -32,6 +32,8 @@ MIN_RATIO_CHECK_BYTES = 16 << 20  # small chunks cannot hurt memory, whatever th
 MAX_REORDER_BYTES = 64 << 20  # message bytes held back to restore log-time order
 PIECE_BYTES = 1 << 20  # decompressed per step
 
+Buffer = bytes | bytearray | memoryview  # what a chunk's bytes may be held in
+
 
 class ChunkError(Exception):
     """A chunk cannot be used; `key` is one of base.CHUNK_REASONS, the message says why."""
@@ -79,8 +81,11 @@ def _zstd(data: bytes | memoryview) -> Iterator[bytes]:
 
 
 class _Stepper(Protocol):
-    eof: bool
-    needs_input: bool
+    @property
+    def eof(self) -> bool: ...
+
+    @property
+    def needs_input(self) -> bool: ...
 
     def decompress(self, data: bytes | memoryview, max_length: int = -1) -> bytes: ...
 

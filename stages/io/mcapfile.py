@@ -8,11 +8,11 @@ import zlib
 from collections.abc import Collection, Iterator
 from operator import attrgetter
 from pathlib import Path
-from typing import BinaryIO, NamedTuple
+from typing import Any, BinaryIO, NamedTuple
 
 from stages.core.errors import RecordingError
 from stages.io.base import ChannelInfo, Recording, Salvage, normalise_type
-from stages.io.chunks import MAX_CHUNK_BYTES, ChunkError, decompress, merge_ordered
+from stages.io.chunks import MAX_CHUNK_BYTES, Buffer, ChunkError, decompress, merge_ordered
 from stages.io.records import RawMessage
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -52,7 +52,7 @@ class _Fields:
 
     __slots__ = ("b", "p")
 
-    def __init__(self, body: bytes, pos: int = 0) -> None:
+    def __init__(self, body: Buffer, pos: int = 0) -> None:
         self.b = body
         self.p = pos
 
@@ -121,20 +121,20 @@ class McapRecording(Recording):
         else:
             self._open_notes.append(problem)
 
-    def _schema(self, body: bytes) -> None:
+    def _schema(self, body: Buffer) -> None:
         r = _Fields(body)
         sid = r.num("H")
         name = normalise_type(r.text())
         r.text()  # encoding
         self._define("schema", sid, name, self._schemas)
 
-    def _channel(self, body: bytes) -> None:
+    def _channel(self, body: Buffer) -> None:
         r = _Fields(body)
         cid, sid = r.num("H"), r.num("H")
         topic, encoding = r.text(), r.text()
         self._define("channel", cid, (topic, self._schemas.get(sid, ""), encoding), self._channels)
 
-    def _define(self, what: str, rid: int, value: object, table: dict) -> None:  # type: ignore[type-arg]
+    def _define(self, what: str, rid: int, value: Any, table: dict[int, Any]) -> None:
         """Keep the first definition of an id: a redefinition mid-file is noted, never applied.
 
         Re-attributing a channel's later messages to another topic or type would silently
@@ -255,8 +255,8 @@ class McapRecording(Recording):
                 if ch is None:  # that message only: the chunk's framing and CRC are sound
                     undeclared += 1
                 elif wanted is None or ch[0] in wanted:
-                    data = bytes(view[pos + 22 : end])
-                    out.append(RawMessage(ch[0], ch[1], ch[2], log, pub, seq, data))
+                    payload = bytes(view[pos + 22 : end])
+                    out.append(RawMessage(ch[0], ch[1], ch[2], log, pub, seq, payload))
             elif op in (SCHEMA, CHANNEL):
                 try:
                     (self._schema if op == SCHEMA else self._channel)(buf[pos:end])

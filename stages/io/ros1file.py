@@ -18,7 +18,7 @@ from typing import BinaryIO, NamedTuple
 
 from stages.core.errors import RecordingError
 from stages.io.base import ChannelInfo, Recording, Salvage, merge_channels, normalise_type
-from stages.io.chunks import MAX_CHUNK_BYTES, ChunkError, decompress, merge_ordered
+from stages.io.chunks import MAX_CHUNK_BYTES, Buffer, ChunkError, decompress, merge_ordered
 from stages.io.records import RawMessage
 
 MAGIC = b"#ROSBAG V2.0\n"
@@ -41,7 +41,7 @@ def _topic(name: str) -> str:
     return "/" * name.startswith("/") + "/".join(x for x in name.split("/") if x)
 
 
-def _fields(buf: bytes, pos: int, end: int) -> dict[bytes, bytes]:
+def _fields(buf: Buffer, pos: int, end: int) -> dict[bytes, bytes]:
     """Parse a header's `len name=value` fields in buf[pos:end]; raise ChunkError if broken."""
     out: dict[bytes, bytes] = {}
     while pos < end:
@@ -249,12 +249,12 @@ class Ros1Recording(Recording):
                 self._define(cid, ch)
             elif op == MSGDATA:
                 cid = _int(rec, "conn", 4)
-                ch = self._conns.get(cid)
-                if ch is None:
+                known = self._conns.get(cid)
+                if known is None:
                     undeclared += 1
-                elif wanted is None or ch[0] in wanted:
+                elif wanted is None or known[0] in wanted:
                     t = _time(rec, "time")
-                    out.append(RawMessage(ch[0], ch[1], "ros1", t, t, 0, bytes(view[dat:p])))
+                    out.append(RawMessage(*known, "ros1", t, t, 0, bytes(view[dat:p])))
         if undeclared:
             self.salvage.drop("undeclared_channel", undeclared,
                               f"chunk at byte {pos}: {undeclared} message(s) on an undeclared "
