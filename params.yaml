@@ -234,6 +234,7 @@ hand_track:                  # stages/hand_track.py (HandTrackParams)
   max_image_pixels: 16777216 # 4096 x 4096: a frame whose header says more is dropped (image_too_large), never decoded
 
 sample:                      # the simulated sample recordings (stage sample, DESIGN.md "sample")
+  preset: lab                # lab: the effects in `lab` below (a sample as hard as a lab); clean: none
   seed: 20240611
   participants: 5
   trials: 330                # reaching trials in all (the thesis), split evenly over participants
@@ -252,6 +253,34 @@ sample:                      # the simulated sample recordings (stage sample, DE
   robot_moved_fraction: 0.03 # trials in which the robot moves during the reach
   corrective_fraction: 0.15  # other trials with a corrective sub-movement
   small: {participants: 2, trials: 6, poses: 2, repetitions: 2}   # --small, for tests
+  lab:                       # the lab preset (stages/sim/lab.py, effects.py); truth/ records each effect
+    frame_drop_fraction: 0.02  # camera frames never written (USB cameras under load: 1-3 %)
+    frame_drop_burst: 1.5      # mean length of a run of dropped frames
+    stamp_jitter_ms: 2.0       # camera header stamps, 1 sigma (driver stamps on receipt, not exposure)
+    joint_jitter_ms: 0.4       # JointState period jitter at 125 Hz, 1 sigma (UR CB3 RTDE via the ROS driver)
+    glove_gaps_per_min: 2.0    # Rokoko stream dropouts (Wi-Fi/UDP) per minute
+    glove_gap_s: [0.1, 0.8]    # their length range, s
+    occluded_reach_fraction: 0.3  # reaches in which an arm passes between camera-b and the marker
+    occlusion_s: [0.15, 0.5]   # occlusion length range, s
+    turned_reach_fraction: 0.2 # reaches in which the hand rolls the marker away from camera-b
+    turn_deg: [65.0, 85.0]     # marker normal from vertical then (ArUco fails past ~60-70 deg of view)
+    far_gaze_deg: 20.0         # a target is "far" from this |gaze yaw| on
+    far_yaw_fraction: 0.5      # far-target reaches in which the head turns past 45 deg (large gaze
+                               #   shifts are mostly head: Freedman & Sparks 1997)
+    far_yaw_deg: [55.0, 70.0]  # world head yaw range in those reaches, deg
+    light_drift: 0.06          # slow illumination gain drift, 1 sigma (daylight, auto gain)
+    light_offset: 3.0          # slow black-level drift, grey levels, 1 sigma
+    light_steps_per_min: 0.5   # lights switched / blinds moved, per minute
+    light_step: 0.25           # relative size of such a step
+    flicker_depth: 0.3         # percent flicker / 100 (magnetic-ballast fluorescent: 20-40 %, IEEE 1789-2015)
+    mains_hz: 50.0             # light flickers at 100 Hz: aliased to 10 Hz at 30 fps
+    exposure_s: 0.016          # shutter (replaces exposure_s): indoor auto exposure ~1/60 s; ~7 px blur at peak speed
+    speed_sigma: 0.15          # log-normal spread of the participants' reach speed
+    reach_s: [0.6, 1.8]        # reach duration clip range, s (clean: 0.8-1.4)
+    curvature: [0.02, 0.12]    # path bulge / path length per participant (curved reaches: Atkeson & Hollerbach 1985)
+    corrective: [0.05, 0.35]   # share of further reaches with an added correction, per participant
+    marker_max_view_deg: 60.0  # truth: the marker is "visible" up to this view angle (also in clean)
+    face_max_yaw_deg: 45.0     # truth: the face is "visible" up to this |head yaw| (also in clean)
 
 report:                      # stages/report.py (ReportParams): reports/index.html
   title: reachcast report

@@ -8,7 +8,8 @@ description: >
   (glove, and trial = the log time of the "start" event). Positions are metres; base_link is the
   UR5 base frame; camera_b is camera_b_optical (x right, y down, z forward). Head angles follow
   stages/core/geometry.py (R = Rz(roll) Ry(yaw) Rx(pitch) in camera_a_optical, relative to the
-  frontal pose, NOT to the participant's neutral pose).
+  frontal pose, NOT to the participant's neutral pose). Dropped frames and glove gaps keep their
+  rows (dropped = true), so each accuracy check picks the frames it wants (e.g. marker_visible).
 columns:
   - {name: session, dtype: String, unit: "", description: "session name, e.g. p01-reach"}
   - {name: stream, dtype: String, unit: "", description: "face, hand, joints, glove or trial"}
@@ -32,6 +33,12 @@ columns:
   - {name: marker_in_view, dtype: Boolean, unit: "", description: "hand: all four marker corners inside the image and the printed face toward the camera", nullable: true}
   - {name: view_angle_deg, dtype: Float64, unit: deg, description: "hand: angle between the marker normal and the line to the camera", nullable: true}
   - {name: blur_px, dtype: Float64, unit: px, description: "face, hand: length of the motion-blur streak (image motion of the nose tip / marker centre during the exposure)", nullable: true}
+  - {name: dropped, dtype: Boolean, unit: "", description: "face, hand, joints, glove: the message was never written (a dropped camera frame, a glove gap; lab preset)", nullable: true}
+  - {name: stamp_error_ns, dtype: Int64, unit: ns, description: "face, hand: header stamp minus the true exposure time (stamp jitter; 0 in the clean preset)", nullable: true}
+  - {name: light_gain, dtype: Float64, unit: "", description: "face, hand: illumination gain of the frame, drift, steps and mains flicker over the exposure (1 = as rendered)", nullable: true}
+  - {name: marker_occluded, dtype: Float64, unit: "", description: "hand: share of the marker's black square hidden by an occluder (0..1)", nullable: true}
+  - {name: marker_visible, dtype: Boolean, unit: "", description: "hand: in view, written, not occluded at all, view_angle_deg <= sample.lab.marker_max_view_deg", nullable: true}
+  - {name: face_visible, dtype: Boolean, unit: "", description: "face: in view, written, |head_yaw_deg| <= sample.lab.face_max_yaw_deg", nullable: true}
   - {name: tool0_x_m, dtype: Float64, unit: m, description: "joints: tool0 in base_link, x (forward kinematics of the true joints)", nullable: true}
   - {name: tool0_y_m, dtype: Float64, unit: m, description: "joints: tool0 in base_link, y", nullable: true}
   - {name: tool0_z_m, dtype: Float64, unit: m, description: "joints: tool0 in base_link, z", nullable: true}

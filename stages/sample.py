@@ -15,6 +15,7 @@ from typing import Any
 from stages.core.errors import ParamsError
 from stages.core.params import (
     at_least,
+    choice,
     fraction,
     from_dict,
     load_section,
@@ -23,6 +24,7 @@ from stages.core.params import (
     positive,
 )
 from stages.io.roles import Roles
+from stages.sim.lab import LabParams
 from stages.sim.session import SessionSpec, SimConfig, simulate_session
 
 
@@ -58,6 +60,8 @@ class SampleParams:
     robot_moved_fraction: float = fraction()  # share of trials in which the robot moves
     corrective_fraction: float = fraction()  # share of (other) trials with a corrective one
     small: SmallPreset = param()  # noqa: RUF009 (a dataclasses.field, required: for mypy)
+    lab: LabParams = param()  # noqa: RUF009 (the lab preset's effects)
+    preset: str = choice("lab", "clean")  # lab: the effects of `lab`; clean: none of them
 
 
 def sessions(p: SampleParams) -> list[SessionSpec]:
@@ -80,7 +84,8 @@ def sessions(p: SampleParams) -> list[SessionSpec]:
 
 
 def config(p: SampleParams, roles: Roles) -> SimConfig:
-    """Return the simulator configuration of the params."""
+    """Return the simulator configuration of the params (the lab preset: with its effects)."""
+    lab = p.lab if p.preset == "lab" else None
     return SimConfig(
         seed=p.seed,
         start_unix_s=p.start_unix_s,
@@ -91,10 +96,13 @@ def config(p: SampleParams, roles: Roles) -> SimConfig:
         marker_id=p.marker_id,
         marker_size_m=p.marker_size_m,
         noise_sigma=p.noise_sigma,
-        exposure_s=p.exposure_s,
+        exposure_s=p.exposure_s if lab is None else lab.exposure_s,
         robot_moved_fraction=p.robot_moved_fraction,
         corrective_fraction=p.corrective_fraction,
         roles=roles,
+        lab=lab,
+        face_max_yaw_deg=p.lab.face_max_yaw_deg,
+        marker_max_view_deg=p.lab.marker_max_view_deg,
     )
 
 
@@ -123,6 +131,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, help="random seed")
     parser.add_argument("--workers", type=int, help="worker processes (0: one per core)")
     parser.add_argument("--small", action="store_true", help="a tiny preset for tests")
+    parser.add_argument("--preset", choices=("lab", "clean"), help="override sample.preset")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -139,7 +148,8 @@ def run(args: argparse.Namespace) -> int:
             poses=small.poses,
             repetitions=small.repetitions,
         )
-    overrides = {k: getattr(args, k) for k in ("participants", "trials", "seed", "workers")}
+    keys = ("participants", "trials", "seed", "workers", "preset")
+    overrides = {k: getattr(args, k) for k in keys}
     p = replace(p, **{k: v for k, v in overrides.items() if v is not None})
     t = time.perf_counter()
     summaries = simulate(p, roles, args.out_dir)

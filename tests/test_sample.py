@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from collections import defaultdict
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -38,6 +39,8 @@ def sample(tmp_path_factory: pytest.TempPathFactory) -> Path:
             "2",
             "--workers",
             "1",
+            "--preset",
+            "clean",
             "--params",
             str(PARAMS),
         ]
@@ -166,7 +169,7 @@ def test_marker_is_detected_in_rendered_hand_frames(sample: Path) -> None:
 
 
 def test_same_seed_same_bytes_any_workers(tmp_path: Path) -> None:
-    p = load_section(SampleParams, "sample", PARAMS)
+    p = replace(load_section(SampleParams, "sample", PARAMS), preset="clean")
     cfg = config(p, Roles())
     spec = SessionSpec("p01-reach", "reach", 1, trials=1)
     a = simulate_session(spec, cfg, tmp_path / "a")

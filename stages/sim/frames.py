@@ -17,7 +17,7 @@ import polars as pl
 from stages.core.geometry import FRONTAL, head_angles
 from stages.io.records import CameraInfo, CompressedImage, JointState, Record, Text
 from stages.kinematics import rokoko, ur5
-from stages.sim import face, human, layout, marker, render
+from stages.sim import effects, face, human, layout, marker, render
 from stages.sim.plan import SessionPlan
 from stages.sim.robot import JOINT_ORDER, JOINT_PERMUTATION
 
@@ -57,6 +57,36 @@ def _latency(rng: np.random.Generator, n: int, lo_us: int, hi_us: int) -> np.nda
     return rng.integers(lo_us * 1000, hi_us * 1000, size=n).astype(np.int64)
 
 
+class _Faults:
+    """A camera stream's lab faults: stamp jitter, dropped frames, light (none when clean)."""
+
+    def __init__(
+        self, plan: SessionPlan, t: np.ndarray, rng: np.random.Generator, offset_s: float = 0.0
+    ) -> None:
+        lab = plan.extras.get("lab")
+        n = t.size
+        self.jitter = np.zeros(n, dtype=np.int64)
+        self.dropped = np.zeros(n, dtype=bool)
+        self.gain = np.ones(n)
+        self.offset = np.zeros(n)
+        self.lit = lab is not None
+        if lab is not None:
+            self.jitter = effects.jitter_ns(rng, n, lab.stamp_jitter_ms)
+            self.dropped = effects.drop_mask(
+                rng, n, lab.frame_drop_fraction, lab.frame_drop_burst
+            )
+            light: effects.Lighting = plan.extras["lighting"]
+            self.gain, self.offset = light.gain(t + offset_s), light.offset(t + offset_s)
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Return the truth columns of the faults."""
+        return {"dropped": self.dropped, "stamp_error_ns": self.jitter, "light_gain": self.gain}
+
+    def relight(self, frame: np.ndarray, i: int) -> np.ndarray:
+        """Return frame i under the room light."""
+        return effects.relight(frame, self.gain[i], self.offset[i]) if self.lit else frame
+
+
 def _box(uv: np.ndarray, w: int, h: int) -> tuple[int, int, int, int]:
     lo, hi = np.floor(uv.min(0)), np.ceil(uv.max(0))
     return max(int(lo[0]), 0), max(int(lo[1]), 0), min(int(hi[0]) + 1, w), min(int(hi[1]) + 1, h)
@@ -71,6 +101,8 @@ def face_stream(
     rel, t = grid(plan.t_end, cfg.fps)
     stamps = t0 + rel
     logs = stamps + _latency(rng, rel.size, 4_000, 12_000)
+    faults = _Faults(plan, t, rng)
+    stamps, logs = stamps + faults.jitter, logs + np.maximum(faults.jitter, 0)
 
     def pose(tt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         rf = human.face_rotation(p, plan.head_turn(tt))
@@ -103,10 +135,14 @@ def face_stream(
             "head_pitch_deg": angles[:, 1],
             "head_yaw_deg": angles[:, 2],
             "face_in_view": frac >= 0.98,
+            "face_visible": (frac >= 0.98)
+            & ~faults.dropped
+            & (np.abs(angles[:, 2]) <= cfg.face_max_yaw_deg),
             "face_x_m": t_cam[:, 0],
             "face_y_m": t_cam[:, 1],
             "face_z_m": t_cam[:, 2],
             "blur_px": np.hypot(blur[:, 0], blur[:, 1]),
+            **faults.columns(),
         }
     )
 
@@ -114,9 +150,12 @@ def face_stream(
         bg = render.wall_background(rng)
         bank = render.NoiseBank(rng, cfg.noise_sigma)
         for i in range(t.size):
+            if faults.dropped[i]:
+                continue
             frame = bg.copy()
             face.draw_face(frame, r_head[i], t_cam[i], cam.k, torso_m=torso)
             render.blur_region(frame, boxes[i], render.line_kernel(*blur[i]))
+            frame = faults.relight(frame, i)
             frame = render.finish(
                 frame, rng=rng, noise=bank, noise_sigma=cfg.noise_sigma, box=boxes[i]
             )
@@ -137,6 +176,8 @@ def hand_stream(
     rel, t = grid(plan.t_end, cfg.fps, offset_ns=7_000_000)  # camera-b's clock phase
     stamps = t0 + rel
     logs = stamps + _latency(rng, rel.size, 4_000, 12_000)
+    faults = _Faults(plan, t, rng)
+    stamps, logs = stamps + faults.jitter, logs + np.maximum(faults.jitter, 0)
     pos = plan.hand_position(t)
     r_base = plan.hand_rotation(t)
     elbow = cam.to_camera(human.elbow_positions(pos, r_base, p.shoulder))
@@ -147,11 +188,16 @@ def hand_stream(
         cam.to_camera(plan.hand_position(t - cfg.exposure_s / 2))
     )
     in_view = np.zeros(t.size, dtype=bool)
+    bands = _occluders(plan, t, centre, t_cam[:, 2], cfg)
+    occluded = np.zeros(t.size)
     for i in range(t.size):
         c = marker.marker_corners_px(r_cam[i], t_cam[i], cam.k, cfg.marker_size_m)
         inside = (c[:, 0] >= 0) & (c[:, 0] < cam.width) & (c[:, 1] >= 0) & (c[:, 1] < cam.height)
         in_view[i] = bool(inside.all() and r_cam[i][:, 2] @ t_cam[i] < 0)
+        if i in bands:
+            occluded[i] = effects.covered(c, bands[i])
     cosang = -np.sum(r_cam[:, :, 2] * t_cam, axis=1) / np.linalg.norm(t_cam, axis=1)
+    view = np.degrees(np.arccos(np.clip(cosang, -1.0, 1.0)))
     truth = pl.DataFrame(
         {
             "stream": "hand",
@@ -165,8 +211,14 @@ def hand_stream(
             "marker_u_px": centre[:, 0],
             "marker_v_px": centre[:, 1],
             "marker_in_view": in_view,
-            "view_angle_deg": np.degrees(np.arccos(np.clip(cosang, -1.0, 1.0))),
+            "view_angle_deg": view,
             "blur_px": np.hypot(blur[:, 0], blur[:, 1]),
+            **faults.columns(),
+            "marker_occluded": occluded,
+            "marker_visible": in_view
+            & ~faults.dropped
+            & (occluded == 0)
+            & (view <= cfg.marker_max_view_deg),
         }
     )
 
@@ -174,6 +226,8 @@ def hand_stream(
         bg = render.table_background(rng)
         bank = render.NoiseBank(rng, cfg.noise_sigma)
         for i in range(t.size):
+            if faults.dropped[i]:
+                continue
             frame = bg.copy()
             box = marker.draw_hand(
                 frame,
@@ -184,8 +238,11 @@ def hand_stream(
                 size_m=cfg.marker_size_m,
                 elbow_cam_m=elbow[i],
             )
+            if i in bands:
+                effects.draw_band(frame, bands[i])
             if box is not None:
                 render.blur_region(frame, box, render.line_kernel(*blur[i]))
+            frame = faults.relight(frame, i)
             frame = render.finish(
                 frame, rng=rng, noise=bank, noise_sigma=cfg.noise_sigma, box=box or (0, 0, 0, 0)
             )
@@ -203,6 +260,10 @@ def joint_stream(
     """Return UR5 JointState messages (names in JOINT_ORDER) and the tool0 truth rows."""
     assert plan.robot is not None
     rel, t = grid(plan.t_end, cfg.joint_rate_hz)
+    lab = plan.extras.get("lab")
+    if lab is not None:  # the controller's clock: a jittery period, each state stamped exactly
+        rel = rel + effects.jitter_ns(rng, rel.size, lab.joint_jitter_ms)
+        rel, t = rel[rel >= 0], rel[rel >= 0] / NS
     stamps = t0 + rel
     logs = stamps + _latency(rng, rel.size, 200, 1_500)
     q, dq = plan.robot.joints(t)
@@ -216,6 +277,7 @@ def joint_stream(
             "tool0_x_m": tool[:, 0],
             "tool0_y_m": tool[:, 1],
             "tool0_z_m": tool[:, 2],
+            "dropped": np.zeros(t.size, dtype=bool),
         }
     )
 
@@ -238,11 +300,16 @@ def glove_stream(
     rel, t = grid(plan.t_end, cfg.glove_rate_hz, offset_ns=3_000_000)
     logs = t0 + rel + _latency(rng, rel.size, 1_000, 3_000)
     angles = plan.glove.at(t)  # (N, 24) degrees
+    lab = plan.extras.get("lab")
+    gaps = np.zeros(t.size, dtype=bool)
+    if lab is not None:
+        gaps = effects.gap_mask(rng, t, lab.glove_gaps_per_min, lab.glove_gap_s)
     truth = pl.DataFrame(
         {
             "stream": "glove",
             "time_ns": logs,
             "shadow_deg": pl.Series(angles).cast(pl.List(pl.Float64)),
+            "dropped": gaps,
         }
     )
 
@@ -257,7 +324,28 @@ def glove_stream(
                 fps=cfg.glove_rate_hz,
             )
             for i, text in enumerate(texts, start=a):
+                if gaps[i]:
+                    continue
                 lg = int(logs[i])
                 yield lg, cfg.roles.glove, Text(lg, lg, text)
 
     return messages(), truth
+
+
+def _occluders(
+    plan: SessionPlan, t: np.ndarray, centre: np.ndarray, depth: np.ndarray, cfg: SimConfig
+) -> dict[int, np.ndarray]:
+    """Return {frame index: occluder band corners (px)} for the plan's occlusion episodes."""
+    out: dict[int, np.ndarray] = {}
+    f = layout.hand_camera().k[0, 0]
+    for tr in plan.trials:
+        if "occlusion" not in tr:
+            continue
+        start, end, angle, width = tr["occlusion"]
+        lo, hi = np.searchsorted(t, [start, end])
+        for i in range(int(lo), int(hi)):
+            side = cfg.marker_size_m * f / max(float(depth[i]), 0.05)  # marker side, px
+            ph = (t[i] - start) / (end - start)
+            half = 0.5 * width * side
+            out[i] = effects.band(centre[i], angle, half, ph, half + side)
+    return out

@@ -32,6 +32,7 @@ class PlanParams:
     reach_max_s: float = 1.4
     lead_min_s: float = 0.10
     lead_max_s: float = 0.30
+    speed: float = 1.0  # the participant's reach durations are divided by this (lab preset)
 
 
 @dataclass
@@ -94,7 +95,9 @@ def plan_reach_session(
         head_onset = start + float(rng.uniform(0.15, 0.30))
         lead = float(rng.uniform(pp.lead_min_s, pp.lead_max_s))
         onset = head_onset + lead
-        dur = float(np.clip(rng.normal(p.reach_mean_s, 0.1), pp.reach_min_s, pp.reach_max_s))
+        dur = float(
+            np.clip(rng.normal(p.reach_mean_s, 0.1) / pp.speed, pp.reach_min_s, pp.reach_max_s)
+        )
         moved = bool(rng.random() < pp.robot_moved_fraction)
         corrective = moved or bool(rng.random() < pp.corrective_fraction)
         end = human.end_point(rng, target, p.shoulder)
@@ -160,6 +163,7 @@ def plan_reach_session(
                 "end_s": t_end,
                 "head_onset_s": head_onset,
                 "onset_s": onset,
+                "reach_s": dur,
                 "reach_end_s": reach_end,
                 "label": np.asarray(label, dtype=float),
                 "end_point": end,

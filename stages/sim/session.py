@@ -23,8 +23,9 @@ from stages.core.schema import load_schema, write_table
 from stages.io.records import Record, Text, TFMessage, Transform
 from stages.io.roles import Roles
 from stages.io.writer import RecordingWriter
-from stages.sim import human, layout
+from stages.sim import effects, human, lab, layout
 from stages.sim.frames import face_stream, glove_stream, hand_stream, joint_stream
+from stages.sim.lab import LabParams
 from stages.sim.plan import PlanParams, SessionPlan, plan_pose_session, plan_reach_session
 
 NS = 1_000_000_000
@@ -47,6 +48,9 @@ class SimConfig:
     robot_moved_fraction: float
     corrective_fraction: float
     roles: Roles
+    lab: LabParams | None = None  # the lab preset's effects; None: the clean preset
+    face_max_yaw_deg: float = 45.0  # truth: the face is "visible" up to this |yaw|
+    marker_max_view_deg: float = 60.0  # truth: the marker is "visible" up to this view angle
 
 
 @dataclass(frozen=True)
@@ -178,15 +182,42 @@ def _assign_trials(df: pl.DataFrame, trials: pl.DataFrame) -> pl.DataFrame:
 
 def simulate_session(spec: SessionSpec, cfg: SimConfig, out_dir: Path) -> dict[str, Any]:
     """Write out_dir/<name>.mcap and out_dir/truth/<name>.parquet; return a summary."""
-    rng_plan, rng_events, rng_a, rng_b, rng_j, rng_g = session_rngs(cfg.seed, spec.name, 6)
+    # the first six Generators are the clean preset's; the lab preset adds its own two
+    rngs = session_rngs(cfg.seed, spec.name, 6 if cfg.lab is None else 8)
+    rng_plan, rng_events, rng_a, rng_b, rng_j, rng_g = rngs[:6]
     who = participant_of(cfg.seed, spec.participant)
+    lp = cfg.lab
     if spec.kind == "reach":
         pp = PlanParams(cfg.robot_moved_fraction, cfg.corrective_fraction)
+        if lp is not None:
+            traits = lab.traits_of(cfg.seed, spec.participant, lp)
+            pp = PlanParams(
+                cfg.robot_moved_fraction,
+                cfg.corrective_fraction,
+                reach_min_s=lp.reach_s[0],
+                reach_max_s=lp.reach_s[1],
+                speed=traits.speed,
+            )
         plan = plan_reach_session(rng_plan, who, spec.trials, pp)
+        if lp is not None:
+            lab.perturb_reach_plan(plan, rngs[6], lp, traits)
     elif spec.kind == "poses":
         plan = plan_pose_session(rng_plan, who, spec.poses, spec.repetitions)
     else:
         raise ValueError(f"unknown session kind {spec.kind!r}")
+    if lp is not None:
+        plan.extras["lab"] = lp
+        plan.extras["lighting"] = effects.Lighting(
+            rngs[7],
+            plan.t_end + 1.0,
+            drift=lp.light_drift,
+            offset=lp.light_offset,
+            steps_per_min=lp.light_steps_per_min,
+            step=lp.light_step,
+            flicker_depth=lp.flicker_depth,
+            mains_hz=lp.mains_hz,
+            exposure_s=cfg.exposure_s,
+        )
     t0 = (
         cfg.start_unix_s + 86_400 * spec.participant + (0 if spec.kind == "reach" else 7_200)
     ) * NS

@@ -38,6 +38,7 @@ from stages.motion_dataset import MotionParams
 from stages.reach_dataset import ReachParams
 from stages.report import ReportParams
 from stages.sample import SampleParams, SmallPreset
+from stages.sim.lab import LabParams
 from stages.split import SplitParams
 from stages.train import TrainParams, load_train_params
 from stages.vision.board import BoardParams
@@ -71,6 +72,7 @@ SECTIONS: dict[str, type] = {
     "evaluate": EvalParams,
     "sample": SampleParams,
     "sample.small": SmallPreset,
+    "sample.lab": LabParams,
     "report": ReportParams,
 }
 UNBOUNDED = {  # any finite value can be right
@@ -87,6 +89,7 @@ ENUMS = {  # string fields with a fixed vocabulary -> one allowed value
     "hand_track.dictionary": "DICT_6X6_250", "hand_track.board.type": "charuco",
     "glove.hand": "left", "reach_dataset.refine": "none", "motion_dataset.normalization": "zscore",
     "train.device": "cpu", "train.reach.gaze": "mean", "train.models.gaze_mlp.activation": "relu",
+    "sample.preset": "clean",
 }  # fmt: skip
 
 
@@ -101,7 +104,7 @@ def load(path: Path, key: str) -> Any:
             return registry.model_config(key.split(".")[2], tp.models, str(path))
         return tp if key == "train" else getattr(tp, key.split(".")[1])
     got = load_section(SECTIONS[top], top, path)
-    return got.small if key == "sample.small" else got
+    return getattr(got, rest[0]) if top == "sample" and rest else got
 
 
 def with_value(path: Path, dotted: str, value: Any) -> Path:
