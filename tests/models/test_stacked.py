@@ -1,0 +1,155 @@
+"""Stacked training: a member's weights depend on its own seed, rows and stop, not on its stack."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from stages.models.loop import FitSpec, fit
+from stages.models.mlp import MLP, MLPConfig, StackedMLP
+from stages.models.reach import _masked_mse, _pad, fit_mlps, stable_seed
+from stages.models.stacked import StackedAdam, fit_stacked
+
+CPU = torch.device("cpu")
+# minibatches of uneven counts per member, a validation share and patience: the hard case
+UNEVEN = MLPConfig(hidden=(8, 6), lr=0.01, epochs=40, batch_size=8, patience=3,
+                   val_fraction=0.25)
+FULL = MLPConfig(hidden=(8, 6), lr=0.01, epochs=40)
+
+
+def _data(members: int = 5) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Return members with 17, 22, ... rows: y = 2 x[:, :3] (+ pure noise for member 0)."""
+    rng = np.random.default_rng(0)
+    xs = [rng.normal(size=(17 + 5 * i, 4)) for i in range(members)]
+    ys = [x[:, :3] * 2.0 for x in xs]
+    ys[0] = rng.normal(size=ys[0].shape) * 3.0  # nothing to learn: validation soon gets worse
+    return xs, ys
+
+
+def _weights(mlps: list[MLP]) -> list[torch.Tensor]:
+    return [torch.cat([v.flatten() for v in m.state_dict().values()]) for m in mlps]
+
+
+@pytest.mark.parametrize("cfg", [FULL, UNEVEN], ids=["full-batch", "minibatch-patience"])
+def test_grouping_gives_the_same_weights(cfg: MLPConfig) -> None:
+    xs, ys = _data()
+    runs = {g: fit_mlps(xs, ys, cfg, seed=2, device=CPU, label="t", progress_s=0, group=g)
+            for g in (1, 2, 0)}  # one member a stack, two, all five
+    ref = _weights(runs[0][0])
+    for g in (1, 2):
+        for i, (a, b) in enumerate(zip(_weights(runs[g][0]), ref, strict=True)):
+            torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-7, msg=f"group {g} member {i}")
+        assert runs[g][1].epochs_each == runs[0][1].epochs_each
+        np.testing.assert_allclose(runs[g][1].train, runs[0][1].train, rtol=1e-5, atol=1e-7)
+    assert not torch.allclose(ref[1], ref[2])  # members are distinct
+
+
+def test_one_members_early_stop_leaves_the_others_alone() -> None:
+    xs, ys = _data()
+    stacked, hist = fit_mlps(xs, ys, UNEVEN, seed=2, device=CPU, label="t", progress_s=0)
+    assert hist.epochs_each[0] == min(hist.epochs_each) < 20  # the noise member stops first ...
+    assert hist.epochs_each[0] == hist.best_each[0] + 1 + UNEVEN.patience
+    assert UNEVEN.epochs in hist.epochs_each  # ... one ran every epoch, the others in between
+    assert len(set(hist.epochs_each)) >= 4
+    for i in range(len(xs)):
+        alone, ran = _solo(xs[i], ys[i], UNEVEN, stable_seed(2, "member", i))
+        assert ran == hist.epochs_each[i]
+        torch.testing.assert_close(_weights([stacked[i]])[0], _weights([alone])[0],
+                                   rtol=1e-5, atol=1e-7, msg=f"member {i}")
+
+
+def _solo(x: np.ndarray, y: np.ndarray, cfg: MLPConfig, seed: int) -> tuple[MLP, int]:
+    """Train one member with the sequential loop.fit (its validation split as fit_mlps draws it)."""
+    n_val = round(cfg.val_fraction * len(x))
+    perm = np.random.default_rng(seed).permutation(len(x))
+    va, tr = np.sort(perm[:n_val]), np.sort(perm[n_val:])
+    tx, tm = _pad([x[tr]])
+    ty, _ = _pad([y[tr]])
+    vx, vm = _pad([x[va]])
+    vy, _ = _pad([y[va]])
+    model = StackedMLP(1, x.shape[1], cfg.hidden, 3, cfg.activation, seeds=[seed])
+    model.set_standardization(tx, ty, tm)
+    tz = (model.targets(tx, ty) - model.y_mean) / model.y_std
+    vz = (model.targets(vx, vy) - model.y_mean) / model.y_std
+    hist = fit(model, len(tr), lambda m, idx: _masked_mse(m.forward_z(tx[:, idx]), tz[:, idx],
+                                                   tm[:, idx]),
+        FitSpec(cfg.epochs, cfg.lr, cfg.batch_size, cfg.patience), seed=seed,
+        val_fn=lambda m: _masked_mse(m.forward_z(vx), vz, vm), progress_s=0)
+    return model.member(0, cfg.activation), hist.epochs_run
+
+
+def test_a_stack_of_one_is_the_sequential_loop_bit_for_bit() -> None:
+    xs, ys = _data(1)
+    seed = stable_seed(2, "member", 0)
+    got = fit_mlps(xs, ys, UNEVEN, seed=2, device=CPU, label="t", progress_s=0)[0][0]
+    assert torch.equal(_weights([got])[0], _weights([_solo(xs[0], ys[0], UNEVEN, seed)[0]])[0])
+
+
+def test_padding_rows_contribute_zero_gradient() -> None:
+    xs, ys = _data(2)  # 17 and 22 rows: member 0 has 5 padding rows
+    grads = []
+    for fill in (0.0, 1e3):
+        x, m = _pad(xs)
+        y, _ = _pad(ys)
+        x[~m], y[~m] = fill, -fill
+        model = StackedMLP(2, 4, (8, 6), seeds=[1, 2])
+        model.set_standardization(x, y, m)
+        _masked_mse(model.forward_z(x), y, m).sum().backward()
+        grads.append([p.grad.clone() for p in model.parameters()])
+    for a, b in zip(*grads, strict=True):
+        assert torch.equal(a, b)
+    alone = StackedMLP(1, 4, (8, 6), seeds=[1])  # member 0 without the stack and padding
+    x0, m0 = _pad(xs[:1])
+    y0, _ = _pad(ys[:1])
+    alone.set_standardization(x0, y0, m0)  # member 0's own statistics, as in the stack
+    _masked_mse(alone.forward_z(x0), y0, m0).sum().backward()
+    for g_stack, p in zip(grads[0], alone.parameters(), strict=True):
+        torch.testing.assert_close(g_stack[0], p.grad[0], rtol=1e-5, atol=1e-7)
+
+
+def test_seeds_per_member_and_same_bytes_twice() -> None:
+    a = StackedMLP(3, 4, (8,), seeds=[7, 8, 9])
+    b = StackedMLP(1, 4, (8,), seeds=[8])
+    for wa, wb in zip(a.weights, b.weights, strict=True):
+        assert torch.equal(wa[1], wb[0])  # member 1's start depends on its seed only
+    xs, ys = _data(3)
+    one = _weights(fit_mlps(xs, ys, UNEVEN, seed=4, device=CPU, label="t", progress_s=0)[0])
+    two = _weights(fit_mlps(xs, ys, UNEVEN, seed=4, device=CPU, label="t", progress_s=0)[0])
+    other = _weights(fit_mlps(xs, ys, UNEVEN, seed=5, device=CPU, label="t", progress_s=0)[0])
+    assert all(torch.equal(p, q) for p, q in zip(one, two, strict=True))
+    assert not any(torch.equal(p, q) for p, q in zip(one, other, strict=True))
+
+
+def test_an_inactive_member_is_not_stepped() -> None:
+    p = torch.nn.Parameter(torch.ones(2, 3))
+    opt = StackedAdam([p], 2, lr=0.1)
+    p.grad = torch.ones(2, 3)
+    opt.step([True, True])
+    before = p[1].detach().clone(), opt.exp_avg[0][1].clone(), opt.exp_avg_sq[0][1].clone()
+    p.grad = torch.full((2, 3), 5.0)
+    opt.step([True, False])
+    assert opt.steps == [2, 1]
+    assert torch.equal(p[1], before[0])
+    assert torch.equal(opt.exp_avg[0][1], before[1])
+    assert torch.equal(opt.exp_avg_sq[0][1], before[2])
+    assert not torch.equal(p[0], p[1])
+    # the lagging member's next step is its second: the same update member 0 got at step 2
+    ref = torch.nn.Parameter(torch.ones(3))
+    adam = torch.optim.Adam([ref], lr=0.1)
+    for g in (1.0, 5.0):
+        ref.grad = torch.full((3,), g)
+        adam.step()
+    p.grad = torch.full((2, 3), 5.0)
+    opt.step([False, True])
+    torch.testing.assert_close(p[1], ref, rtol=1e-6, atol=1e-7)
+    torch.testing.assert_close(p[0], ref, rtol=1e-6, atol=1e-7)
+
+
+def test_fit_stacked_refuses_params_without_the_member_axis() -> None:
+    model = torch.nn.Linear(3, 2)
+    with pytest.raises(ValueError, match="leading member axis"):
+        fit_stacked(model, [4, 4, 4], lambda i, v: torch.zeros(3), FULL_SPEC, seeds=[0, 1, 2])
+
+
+FULL_SPEC = FitSpec(epochs=1, lr=0.1)
