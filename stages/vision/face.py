@@ -8,6 +8,10 @@ follows stages.core.geometry: R = Rz(roll) Ry(yaw) Rx(pitch) in the camera optic
 from __future__ import annotations
 
 import importlib.util
+import os
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import cache
 
@@ -96,6 +100,20 @@ def resolve_runtime(runtime: str, *, key: str = "head_pose.runtime") -> str:
     return runtime
 
 
+@contextmanager
+def _stderr_to_devnull() -> Iterator[None]:
+    """Point file descriptor 2 at /dev/null for the block (output of C code included)."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
 class Model:
     """One TFLite model on one runtime: (1, H, W, 3) float32 in, {output name: array} out."""
 
@@ -104,8 +122,9 @@ class Model:
         if self.runtime == "litert":
             from ai_edge_litert.interpreter import Interpreter
 
-            self._itp = Interpreter(model_content=blob, num_threads=1)  # one core per worker
-            self._itp.allocate_tensors()
+            with _stderr_to_devnull():  # LiteRT logs "INFO: Created ... XNNPACK delegate" in C
+                self._itp = Interpreter(model_content=blob, num_threads=1)  # one core per worker
+                self._itp.allocate_tensors()
             self._in = self._itp.get_input_details()[0]["index"]
             self._outs = [(d["name"], d["index"]) for d in self._itp.get_output_details()]
         else:

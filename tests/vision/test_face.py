@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+import pytest
 from skimage import data
 
 from stages.vision import face
@@ -25,9 +26,11 @@ def test_nms_keeps_best_of_overlapping() -> None:
     assert keep == [1, 2]
 
 
-def test_detects_the_astronaut_and_finds_nothing_on_a_blank_image() -> None:
+@pytest.mark.parametrize("runtime", ["cv2", "litert"])
+def test_detects_the_astronaut_and_finds_nothing_on_a_blank_image(runtime: str) -> None:
     img = cv2.cvtColor(data.astronaut(), cv2.COLOR_RGB2BGR)
-    tracker = face.FaceTracker()
+    tracker = face.FaceTracker(runtime=runtime)
+    assert tracker.runtime == runtime
     dets = tracker.detect(img)
     assert len(dets) == 1 and dets[0].score > 0.8
     x0, y0, x1, y1 = dets[0].box
