@@ -16,13 +16,10 @@ stages:
       - stages/core/assets.py
       - .assets/face_landmarker.task
       - schemas/truth.yaml
-      - stages/__init__.py
       - stages/cli.py
-      - stages/core/__init__.py
       - stages/core/errors.py
       - stages/core/outputs.py
       - stages/core/params.py
-      - stages/io/__init__.py
       - stages/io/base.py
       - stages/io/decode.py
     params:
@@ -47,7 +44,6 @@ stages:
       - schemas/image_index.yaml
       - schemas/camera_info.yaml
       - schemas/tf_static.yaml
-      - stages/__init__.py
       - stages/cli.py
       - stages/code_deps.py
     params:
@@ -72,7 +68,6 @@ stages:
       - .assets/face_landmarker.task
       - .assets/face_detection_full_range.tflite
       - schemas/head_pose.yaml
-      - stages/__init__.py
       - stages/cli.py
       - stages/code_deps.py
     params:
@@ -95,7 +90,6 @@ stages:
       - stages/vision
       - stages/io
       - schemas/hand_track.yaml
-      - stages/__init__.py
       - stages/cli.py
       - stages/code_deps.py
     params:
@@ -118,7 +112,6 @@ stages:
       - stages/kinematics
       - stages/io
       - schemas/ee.yaml
-      - stages/__init__.py
       - stages/cli.py
       - stages/code_deps.py
     params:
@@ -141,7 +134,6 @@ stages:
       - stages/kinematics
       - stages/io
       - schemas/glove.yaml
-      - stages/__init__.py
       - stages/cli.py
       - stages/code_deps.py
     params:
@@ -167,14 +159,11 @@ stages:
       - stages/core/trials.py
       - stages/core/timeseries.py
       - schemas/reach.yaml
-      - stages/__init__.py
       - stages/cli.py
-      - stages/core/__init__.py
       - stages/core/errors.py
       - stages/core/outputs.py
       - stages/core/params.py
       - stages/core/schema.py
-      - stages/io/__init__.py
       - stages/io/base.py
       - stages/io/decode.py
       - stages/io/records.py
@@ -199,20 +188,16 @@ stages:
       - stages/core/trials.py
       - stages/kinematics/rokoko.py
       - schemas/hand_motion.yaml
-      - stages/__init__.py
       - stages/cli.py
-      - stages/core/__init__.py
       - stages/core/errors.py
       - stages/core/geometry.py
       - stages/core/outputs.py
       - stages/core/params.py
       - stages/core/schema.py
       - stages/core/timeseries.py
-      - stages/io/__init__.py
       - stages/io/base.py
       - stages/io/decode.py
       - stages/io/records.py
-      - stages/kinematics/__init__.py
     params:
       - motion_dataset
       - split
@@ -231,14 +216,11 @@ stages:
       - data/datasets/reach.parquet
       - data/datasets/hand_motion.parquet
       - stages/split.py
-      - stages/__init__.py
       - stages/cli.py
-      - stages/core/__init__.py
       - stages/core/errors.py
       - stages/core/outputs.py
       - stages/core/params.py
       - stages/core/schema.py
-      - stages/io/__init__.py
       - stages/io/base.py
       - stages/io/decode.py
       - stages/io/records.py
@@ -256,20 +238,16 @@ stages:
       - data/datasets/splits.json
       - stages/train.py
       - stages/models
-      - stages/__init__.py
       - stages/cli.py
-      - stages/core/__init__.py
       - stages/core/errors.py
       - stages/core/geometry.py
       - stages/core/outputs.py
       - stages/core/parallel.py
       - stages/core/params.py
       - stages/core/schema.py
-      - stages/io/__init__.py
       - stages/io/base.py
       - stages/io/decode.py
       - stages/io/records.py
-      - stages/kinematics/__init__.py
       - stages/kinematics/rokoko.py
     params:
       - train.seed
@@ -290,20 +268,16 @@ stages:
       - data/models/traj_mlp
       - stages/train.py
       - stages/models
-      - stages/__init__.py
       - stages/cli.py
-      - stages/core/__init__.py
       - stages/core/errors.py
       - stages/core/geometry.py
       - stages/core/outputs.py
       - stages/core/parallel.py
       - stages/core/params.py
       - stages/core/schema.py
-      - stages/io/__init__.py
       - stages/io/base.py
       - stages/io/decode.py
       - stages/io/records.py
-      - stages/kinematics/__init__.py
       - stages/kinematics/rokoko.py
     params:
       - train.seed
@@ -325,20 +299,16 @@ stages:
       - data/datasets/splits.json
       - stages/train.py
       - stages/models
-      - stages/__init__.py
       - stages/cli.py
-      - stages/core/__init__.py
       - stages/core/errors.py
       - stages/core/geometry.py
       - stages/core/outputs.py
       - stages/core/parallel.py
       - stages/core/params.py
       - stages/core/schema.py
-      - stages/io/__init__.py
       - stages/io/base.py
       - stages/io/decode.py
       - stages/io/records.py
-      - stages/kinematics/__init__.py
       - stages/kinematics/rokoko.py
     params:
       - train.seed
@@ -357,20 +327,16 @@ stages:
       - data/datasets/splits.json
       - stages/train.py
       - stages/models
-      - stages/__init__.py
       - stages/cli.py
-      - stages/core/__init__.py
       - stages/core/errors.py
       - stages/core/geometry.py
       - stages/core/outputs.py
       - stages/core/parallel.py
       - stages/core/params.py
       - stages/core/schema.py
-      - stages/io/__init__.py
       - stages/io/base.py
       - stages/io/decode.py
       - stages/io/records.py
-      - stages/kinematics/__init__.py
       - stages/kinematics/rokoko.py
     params:
       - train.seed
@@ -388,21 +354,17 @@ stages:
       - stages/evaluate.py
       - stages/models
       - stages/kinematics/shadow.py
-      - stages/__init__.py
       - stages/bench_models.py
       - stages/cli.py
-      - stages/core/__init__.py
       - stages/core/errors.py
       - stages/core/geometry.py
       - stages/core/outputs.py
       - stages/core/parallel.py
       - stages/core/params.py
       - stages/core/schema.py
-      - stages/io/__init__.py
       - stages/io/base.py
       - stages/io/decode.py
       - stages/io/records.py
-      - stages/kinematics/__init__.py
       - stages/kinematics/rokoko.py
       - stages/train.py
     params:
@@ -430,13 +392,10 @@ stages:
       - data/features
       - data/datasets
       - reports/bench.json
-      - stages/__init__.py
       - stages/cli.py
-      - stages/core/__init__.py
       - stages/core/errors.py
       - stages/core/outputs.py
       - stages/core/params.py
-      - stages/io/__init__.py
       - stages/io/base.py
       - stages/io/decode.py
       - stages/io/records.py

@@ -114,11 +114,16 @@ def _dep_paths(deps: list[Any]) -> list[str]:
 
 
 def uncovered(stages: dict[str, Any], root: Path = ROOT) -> dict[str, list[str]]:
-    """Return {stage: [reached files under no dep]} for every stage with such files."""
+    """Return {stage: [reached files under no dep]} for every stage with such files.
+
+    Only files with content count: an empty package `__init__.py` need not be listed.
+    """
     out: dict[str, list[str]] = {}
     for name, st in expand(stages).items():
         deps = _dep_paths(st.get("deps") or [])
-        files = closure(cmd_modules(str(st.get("cmd", ""))), root)
+        # an empty __init__.py holds no code (and DVC warns about an empty dep): it may stay out
+        files = [f for f in closure(cmd_modules(str(st.get("cmd", ""))), root)
+                 if (root / f).stat().st_size > 0]
         missing = [f.as_posix() for f in files
                    if not any(f.as_posix() == d or f.as_posix().startswith(f"{d}/") for d in deps)]
         if missing:

@@ -37,8 +37,8 @@ def test_the_check_fails_when_a_dep_is_removed() -> None:
                                     stages["train_motion"]["matrix"]["model"])])
     assert got["evaluate@gru"] == ["stages/train.py"]
     assert got["report"] == ["stages/cli.py"]
-    assert {"stages/models/loop.py", "stages/models/rnn.py", "stages/models/motion.py",
-            "stages/models/__init__.py"} <= set(got["train_motion@lstm"])
+    assert {"stages/models/loop.py", "stages/models/rnn.py", "stages/models/motion.py"} <= set(
+        got["train_motion@lstm"])
     assert all(f.startswith("stages/models/") for f in got["train_motion@lstm"])
 
 
@@ -69,6 +69,13 @@ def test_closure_follows_function_level_relative_and_from_imports(tmp_path: Path
     got = [p.as_posix() for p in closure(["stages.a"], tmp_path)]
     assert got == ["stages/__init__.py", "stages/a.py", "stages/b.py", "stages/c.py",
                    "stages/sub/__init__.py", "stages/sub/d.py", "stages/sub/e.py"]
+    stage = {"s": {"cmd": "python -m stages.a --x 1", "deps": ["stages/a.py", "stages/b.py"]}}
+    assert uncovered(stage, tmp_path) == {"s": ["stages/c.py", "stages/sub/d.py"]}  # e.py empty
+    (pkg / "sub" / "__init__.py").write_text("X = 1\n")  # a package's code counts once it has any
+    assert uncovered(stage, tmp_path)["s"] == ["stages/c.py", "stages/sub/__init__.py",
+                                               "stages/sub/d.py"]
+    stage["s"]["deps"].append("stages/sub/")
+    assert uncovered(stage, tmp_path) == {"s": ["stages/c.py"]}
 
 
 def test_code_version_covers_the_import_closure(tmp_path: Path) -> None:
