@@ -23,6 +23,7 @@ COMMANDS: dict[str, str] = {
     "glove": "stages.glove",
     "roles": "stages.roles_guess",
     "report": "stages.report",
+    "annotate": "stages.annotate",
 }
 
 
@@ -46,6 +47,8 @@ HELP: dict[str, str] = {
     "`roles:` block.",
     "report": "Write reports/index.html: one offline page with the data, the models and the "
     "run's identity.",
+    "annotate": "Write one session as an annotated MCAP for Foxglove: frames, overlays, "
+    "transforms, logs.",
 }
 
 
