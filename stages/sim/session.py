@@ -180,11 +180,13 @@ def _assign_trials(df: pl.DataFrame, trials: pl.DataFrame) -> pl.DataFrame:
     )
 
 
-def simulate_session(spec: SessionSpec, cfg: SimConfig, out_dir: Path) -> dict[str, Any]:
-    """Write out_dir/<name>.mcap and out_dir/truth/<name>.parquet; return a summary."""
+def plan_of(
+    spec: SessionSpec, cfg: SimConfig, rngs: list[np.random.Generator] | None = None
+) -> SessionPlan:
+    """Return the session's plan (with the lab preset's behaviour, light and faults, if any)."""
     # the first six Generators are the clean preset's; the lab preset adds its own two
-    rngs = session_rngs(cfg.seed, spec.name, 6 if cfg.lab is None else 8)
-    rng_plan, rng_events, rng_a, rng_b, rng_j, rng_g = rngs[:6]
+    rngs = rngs or session_rngs(cfg.seed, spec.name, 6 if cfg.lab is None else 8)
+    rng_plan = rngs[0]
     who = participant_of(cfg.seed, spec.participant)
     lp = cfg.lab
     if spec.kind == "reach":
@@ -218,6 +220,14 @@ def simulate_session(spec: SessionSpec, cfg: SimConfig, out_dir: Path) -> dict[s
             mains_hz=lp.mains_hz,
             exposure_s=cfg.exposure_s,
         )
+    return plan
+
+
+def simulate_session(spec: SessionSpec, cfg: SimConfig, out_dir: Path) -> dict[str, Any]:
+    """Write out_dir/<name>.mcap and out_dir/truth/<name>.parquet; return a summary."""
+    rngs = session_rngs(cfg.seed, spec.name, 6 if cfg.lab is None else 8)
+    _, rng_events, rng_a, rng_b, rng_j, rng_g = rngs[:6]
+    plan = plan_of(spec, cfg, rngs)
     t0 = (
         cfg.start_unix_s + 86_400 * spec.participant + (0 if spec.kind == "reach" else 7_200)
     ) * NS
