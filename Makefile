@@ -11,12 +11,12 @@ export DVC_NO_ANALYTICS := 1
 export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 ASSETS := .assets/.ok
 
-.PHONY: setup repro test lint bench determinism determinism-small clean-venv remote-local remote-ssh remote-s3 push pull plots-template
+.PHONY: setup ray repro test lint bench determinism determinism-small clean-venv remote-local remote-ssh remote-s3 push pull plots-template
 
 $(VENV)/.installed: pyproject.toml requirements.lock
 	python3 -m venv $(VENV)
 	$(PIP) install -q --upgrade pip
-	$(PIP) install -q -c requirements.lock -e '.[dev]'
+	$(PIP) install -q -c requirements.lock -e '.[dev,ray]'
 	touch $@
 
 $(ASSETS): $(VENV)/.installed stages/core/assets.py
@@ -24,6 +24,10 @@ $(ASSETS): $(VENV)/.installed stages/core/assets.py
 	touch $@
 
 setup: $(VENV)/.installed $(ASSETS)
+
+# Ray for cluster.executor: ray (make setup installs it too; this is for an existing venv).
+ray: $(VENV)/.installed
+	$(PIP) install -q -c requirements.lock -e '.[ray]'
 
 repro: setup
 	@start=$$(date +%s); $(DVC) repro && \

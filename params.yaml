@@ -295,3 +295,10 @@ report:                      # stages/report.py (ReportParams): reports/index.ht
   report_columns:            # our model -> the seed report's Table 3 column it reproduces
     var: Linear
     stable_var: Stable Linear
+
+cluster:                     # stages/core/executor.py (ClusterParams): where per-recording stages run; in no stamp, no dvc.yaml params (outputs do not depend on it)
+  executor: local            # local: this machine, recordings side by side | ray: one Ray task per recording (pip install -e '.[ray]')
+  ray_address: auto          # ray: the head's host:port; auto: the cluster `ray start --head` made on this machine
+  max_retries: 3             # ray: re-runs of a task whose worker process or node died
+  cores: 0                   # local: cores the recordings and their frame workers share; 0: every core
+  connect_timeout_s: 10.0    # ray: an unreachable head is an error after this many seconds

@@ -17,8 +17,9 @@ from typing import Any
 
 from stages.cli import COMMANDS, guarded, run_command
 from stages.code_deps import ROOT, closure
-from stages.core.errors import MissingRoleError, ReachcastError
-from stages.core.incremental import prune, run_each
+from stages.core import executor
+from stages.core.errors import ReachcastError
+from stages.core.incremental import prune
 from stages.core.params import load_yaml
 from stages.core.recordings import find_recordings, ignored_entries, session_name
 from stages.core.schema import write_json
@@ -52,12 +53,14 @@ def run_all(
     code: list[str] | None = None,
     suffix: str = ".parquet",
     shard: tuple[int, int] = (0, 1),
+    perf_dir: Path | None = None,
 ) -> dict[str, Any]:
     """Run one per-recording command over all recordings (or one shard of them); summarise.
 
     `code`: extra files or folders for the code digest, on top of the command's import closure.
+    Recordings run where params' `cluster` says (stages/core/executor.py); per-recording timings
+    go to perf_dir/<command>.json (None: nowhere), never into out_dir.
     """
-    mod = importlib.import_module(COMMANDS[command])
     params = load_yaml(params_path)
     raw_dir = params["dataset"]["raw_dir"]
     index, count = shard
@@ -65,36 +68,17 @@ def run_all(
     # `workers` changes how fast, not what: it stays out of the stamp (outputs do not depend on it)
     config = {s: _without_workers(params.get(s)) for s in sections}
     missing: dict[str, str] = {}
-
-    def work(rec: Path, out: Path) -> None:
-        parser = argparse.ArgumentParser()
-        parser.add_argument("--params", default=params_path)
-        mod.configure(parser)
-        args = parser.parse_args([str(rec), "-o", str(out), "--params", params_path])
-        run_command(mod, args)  # the same output checks and all-or-nothing write as the CLI
-
-    def guarded_work(rec: Path, out: Path) -> None:
-        try:
-            work(rec, out)
-        except MissingRoleError as err:
-            missing[rec.name] = str(err)
-            raise _Skip from err
-
     done: dict[str, list[str]] = {"ran": [], "skipped": []}
     version = code_version(command, code)
-    for rec in recs:
-        try:
-            d = run_each(
-                [rec],
-                lambda r: out_dir / f"{session_name(r)}{suffix}",
-                config,
-                version,
-                guarded_work,
-            )
-        except _Skip:
-            continue
-        done["ran"] += d["ran"]
-        done["skipped"] += d["skipped"]
+    units = [(rec, out_dir / f"{session_name(rec)}{suffix}") for rec in recs]
+    tag = "" if count == 1 else f".shard{index}of{count}"
+    perf = perf_dir / f"{command}{tag}.json" if perf_dir is not None else None
+    for o in executor.run(work_one, (command,), units, params_path, sections, config, version,
+                          label=command, perf=perf):  # fmt: skip
+        if o.status == "without_role":
+            missing[o.recording] = o.reason
+        else:
+            done["ran" if o.status == "ran" else "skipped"].append(o.recording)
     have = [session_name(r) for r in recs if r.name not in missing]
     # a shard only knows its own recordings, so only a whole run prunes outputs of removed ones
     removed = prune(out_dir, have, suffix=suffix) if count == 1 else []
@@ -115,6 +99,16 @@ def run_all(
     return summary
 
 
+def work_one(rec: Path, out: Path, params_path: str, command: str) -> None:
+    """Run one per-recording command on one recording (the CLI's checks, all-or-nothing write)."""
+    mod = importlib.import_module(COMMANDS[command])
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--params", default=params_path)
+    mod.configure(parser)
+    args = parser.parse_args([str(rec), "-o", str(out), "--params", params_path])
+    run_command(mod, args)
+
+
 def _without_workers(section: Any) -> Any:
     if isinstance(section, dict):
         return {k: v for k, v in section.items() if k != "workers"}
@@ -131,10 +125,6 @@ def _shard(text: str) -> tuple[int, int]:
     return i, n
 
 
-class _Skip(Exception):
-    """A recording without the stage's role."""
-
-
 def main(argv: list[str] | None = None) -> int:
     """Parse arguments and run."""
     ap = argparse.ArgumentParser(prog="python -m stages.per_recording")
@@ -146,12 +136,14 @@ def main(argv: list[str] | None = None) -> int:
                     help="extra code files/folders for the digest (the import closure is in it)")
     ap.add_argument("--suffix", default=".parquet", help="output suffix ('' for a folder)")
     ap.add_argument("--shard", default="0/1", help="I/N: recordings I, I+N, ... only")
+    ap.add_argument("--perf-dir", type=Path, default=Path("reports/perf"),
+                    help="per-recording timings (untracked; not a DVC output)")
     args = ap.parse_args(argv)
 
     def go() -> int:
         shard = _shard(args.shard)
         s = run_all(args.command, args.out, args.params, args.sections, args.code, args.suffix,
-                    shard)
+                    shard, args.perf_dir)
         print(
             f"{args.command}: {len(s['ran'])} ran, {len(s['up_to_date'])} up to date, "
             f"{len(s['without_role'])} without the role, {len(s['removed'])} removed"

@@ -17,6 +17,7 @@ import pytest
 import yaml
 
 from stages.core.errors import ParamsError
+from stages.core.executor import ClusterParams
 from stages.core.params import Rule, load_section, rule_of
 from stages.core.tf import Extrinsics
 from stages.ee_labels import EeParams
@@ -74,6 +75,7 @@ SECTIONS: dict[str, type] = {
     "sample.small": SmallPreset,
     "sample.lab": LabParams,
     "report": ReportParams,
+    "cluster": ClusterParams,
 }
 UNBOUNDED = {  # any finite value can be right
     "train.models.stable_var.init_gain",  # A_1's starting gain
@@ -89,7 +91,7 @@ ENUMS = {  # string fields with a fixed vocabulary -> one allowed value
     "hand_track.dictionary": "DICT_6X6_250", "hand_track.board.type": "charuco",
     "glove.hand": "left", "reach_dataset.refine": "none", "motion_dataset.normalization": "zscore",
     "train.device": "cpu", "train.reach.gaze": "mean", "train.models.gaze_mlp.activation": "relu",
-    "sample.preset": "clean",
+    "sample.preset": "clean", "cluster.executor": "ray",
 }  # fmt: skip
 
 

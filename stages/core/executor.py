@@ -1,0 +1,374 @@
+"""Run one unit of work per recording: here, recordings side by side, or as Ray tasks on a cluster.
+
+`run(work, extra, units, params_path, sections, config, version)` runs
+`work(recording, out, params_path, *extra)` for every (recording, out) whose stamp
+(stages/core/incremental.py) changed, and writes the stamp after the outputs, in the process
+that ran the work; so a later run, on any executor, finds the same recordings up to date.
+Which executor and how many cores come from the `cluster` section of the params file, which no
+stamp includes: outputs do not depend on where they were computed.
+
+- local: with more pending recordings than cores, one process per recording, each with one frame
+  worker; with fewer, the cores are shared out as frame workers (one recording: the stage's own
+  `workers`, as before).
+- ray: one Ray task per recording on the cluster at `ray_address`, with CPUs
+  total // recordings (at most the largest node's), its frame workers set to those CPUs; a task
+  whose node dies is retried up to `max_retries` times. Every node must see the raw folder, the
+  outputs and the project at the same paths (a shared filesystem).
+
+Per recording, the node, the seconds and the retries go to stderr (one line each) and to an
+untracked perf file (reports/perf/), never into the stage's outputs.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import importlib
+import logging
+import os
+import pickle
+import socket
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from stages.core.errors import MissingRoleError, ParamsError, ReachcastError
+from stages.core.incremental import stamp_of, up_to_date, write_stamp
+from stages.core.parallel import parallel_map, resolve_workers
+from stages.core.params import at_least, choice, from_dict, load_yaml, positive
+from stages.core.schema import write_json
+
+INSTALL_RAY = "pip install -e '.[ray]' (or `make ray`)"
+
+
+@dataclass(frozen=True)
+class ClusterParams:
+    """The `cluster` section: where per-recording work runs (never part of a stamp)."""
+
+    executor: str = choice("local", "ray")  # local: this machine | ray: tasks on a Ray cluster
+    ray_address: str = "auto"  # the head's host:port; auto: the cluster `ray start` made here
+    max_retries: int = at_least(0, default=3)  # re-runs of a task whose worker or node died
+    cores: int = at_least(0, default=0)  # local: cores recordings and their frames share; 0: all
+    connect_timeout_s: float = positive(10.0)  # ray: give up on an unreachable head after this
+
+
+@dataclass
+class Outcome:
+    """What became of one recording, and where and how long it ran (perf only)."""
+
+    recording: str  # file name
+    status: str  # ran | up_to_date | without_role | failed
+    reason: str = ""  # without_role: the missing role, as the stage said it
+    host: str = ""
+    node: str = ""  # Ray node id; local: the process id
+    seconds: float = 0.0  # wall clock of the task, stamp check included
+    attempts: int = 1
+    workers: int | None = None  # frame workers forced on the stage (None: its own `workers`)
+    error: BaseException | None = field(default=None, repr=False)
+
+    def perf(self) -> dict[str, Any]:
+        """Return the record for the perf file."""
+        return {"status": self.status, "host": self.host, "node": self.node,
+                "seconds": round(self.seconds, 3), "retries": self.attempts - 1,
+                "workers": self.workers}
+
+
+@dataclass(frozen=True)
+class Task:
+    """One recording's work, picklable (the function travels by its module:name)."""
+
+    work: str
+    extra: tuple[Any, ...]
+    recording: Path
+    out: Path
+    params: str
+    sections: tuple[str, ...]
+    config: Any
+    version: str
+    cwd: str  # the driver's: relative paths resolve the same on every node
+    stamp: dict[str, str] | None = None  # computed by the driver (local) or by the task (ray)
+    workers: int | None = None
+    remote: bool = False  # runs in another process: errors must survive pickling
+
+
+def load_cluster(params_path: str | Path) -> ClusterParams:
+    """Load the `cluster` section (absent: run here)."""
+    data = load_yaml(params_path)
+    if data.get("cluster") is None:
+        return ClusterParams()
+    return from_dict(ClusterParams, data["cluster"], f"{params_path}:cluster")
+
+
+def run(
+    work: Callable[..., None],
+    extra: tuple[Any, ...],
+    units: Sequence[tuple[Path, Path]],
+    params_path: str,
+    sections: Sequence[str],
+    config: Any,
+    version: str,
+    *,
+    label: str = "",
+    perf: Path | None = None,
+) -> list[Outcome]:
+    """Run `work` for every (recording, out) not up to date; return outcomes in `units` order."""
+    cp = load_cluster(params_path)
+    tasks = [Task(_ref(work), extra, rec, out, params_path, tuple(sections), config, version,
+                  os.getcwd()) for rec, out in units]  # fmt: skip
+    t0 = time.perf_counter()
+    say = _Progress(label or _ref(work), len(tasks))
+    outcomes = (_run_ray if cp.executor == "ray" else _run_local)(tasks, cp, say)
+    if perf is not None:
+        _write_perf(perf, label, cp, outcomes, time.perf_counter() - t0)
+    return outcomes
+
+
+def run_one(task: Task) -> Outcome:
+    """Check the stamp, run the work, then write the stamp (in whichever process runs it)."""
+    t0 = time.perf_counter()
+    here = os.getcwd()
+    os.chdir(task.cwd)
+    try:
+        name = task.recording.name
+        stamp = task.stamp or stamp_of(task.recording, task.config, task.version)
+        if up_to_date(task.out, stamp):
+            return Outcome(name, "up_to_date", seconds=time.perf_counter() - t0)
+        module, _, fn_name = task.work.partition(":")
+        fn = getattr(importlib.import_module(module), fn_name)
+        with _params_with_workers(task.params, task.sections, task.workers) as params:
+            try:
+                fn(task.recording, task.out, params, *task.extra)
+            except MissingRoleError as err:
+                return Outcome(name, "without_role", reason=str(err), workers=task.workers,
+                               seconds=time.perf_counter() - t0)
+            except ReachcastError as err:
+                if not task.remote and params == task.params:
+                    raise
+                return Outcome(name, "failed", error=_portable(err, params, task.params))
+        write_stamp(task.out, stamp)
+        return Outcome(name, "ran", workers=task.workers, seconds=time.perf_counter() - t0)
+    finally:
+        os.chdir(here)
+
+
+# --- local ---------------------------------------------------------------------------------------
+
+
+def _run_local(tasks: list[Task], cp: ClusterParams, say: _Progress) -> list[Outcome]:
+    # the driver hashes (as before): only pending recordings count against the cores
+    tasks = [dataclasses.replace(t, stamp=stamp_of(t.recording, t.config, t.version))
+             for t in tasks]
+    outcomes: dict[int, Outcome] = {}
+    pending: list[int] = []
+    for i, t in enumerate(tasks):
+        if up_to_date(t.out, t.stamp or {}):
+            outcomes[i] = say(Outcome(t.recording.name, "up_to_date", _HOST, str(os.getpid())))
+        else:
+            pending.append(i)
+    cores = resolve_workers(cp.cores or None)
+    procs = min(len(pending), cores)
+    # several at once: the cores are shared out, so each recording's frame workers are fewer
+    workers = max(1, cores // procs) if procs > 1 else None
+    todo = [dataclasses.replace(tasks[i], workers=workers, remote=procs > 1) for i in pending]
+    results = parallel_map(_local_one, todo, workers=max(procs, 1), max_pending=procs)
+    with contextlib.closing(results):
+        for i, o in zip(pending, results, strict=True):
+            _raise_failed(o)
+            outcomes[i] = say(o)
+    return [outcomes[i] for i in range(len(tasks))]
+
+
+def _local_one(task: Task) -> Outcome:
+    o = run_one(task)
+    o.host, o.node = _HOST, str(os.getpid())
+    return o
+
+
+# --- ray -----------------------------------------------------------------------------------------
+
+
+def _run_ray(tasks: list[Task], cp: ClusterParams, say: _Progress) -> list[Outcome]:
+    ray = _import_ray()
+    address = _reachable(ray, cp.ray_address, cp.connect_timeout_s)
+    ray.init(address=address, logging_level=logging.WARNING, configure_logging=True)
+    try:
+        return _submit(ray, tasks, cp, say)
+    finally:
+        ray.shutdown()
+
+
+def _submit(ray: Any, tasks: list[Task], cp: ClusterParams, say: _Progress) -> list[Outcome]:
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+    if not tasks:
+        return []
+    nodes = [n for n in ray.nodes() if n.get("Alive")]
+    per_node = [int(n.get("Resources", {}).get("CPU", 0)) for n in nodes]
+    if not per_node or max(per_node) < 1:
+        raise ReachcastError(f"ray cluster at {cp.ray_address}: no node with a CPU")
+    cpus = max(1, min(max(per_node), sum(per_node) // len(tasks)))
+    here = ray.get_runtime_context().get_node_id()
+    # the attempt counter lives beside the driver, so a node that dies does not take it along
+    counter = ray.remote(num_cpus=0)(_Attempts).options(
+        scheduling_strategy=NodeAffinitySchedulingStrategy(here, soft=False)).remote()
+    remote = ray.remote(_ray_one).options(num_cpus=cpus, max_retries=cp.max_retries,
+                                          retry_exceptions=False)
+    refs = {remote.remote(dataclasses.replace(t, workers=cpus, remote=True), counter): i
+            for i, t in enumerate(tasks)}
+    outcomes: dict[int, Outcome] = {}
+    try:
+        while len(outcomes) < len(tasks):
+            ready, _ = ray.wait([r for r, i in refs.items() if i not in outcomes], num_returns=1)
+            i = refs[ready[0]]
+            try:
+                o = ray.get(ready[0])
+            except ray.exceptions.RayTaskError:
+                raise  # a bug in the task: its traceback
+            except ray.exceptions.RayError as err:
+                tries = cp.max_retries + 1
+                raise ReachcastError(
+                    f"{tasks[i].recording}: the Ray task failed {tries} time(s) "
+                    f"({type(err).__name__}); see `ray status` and the node logs") from None
+            _raise_failed(o)
+            outcomes[i] = say(o)
+    finally:
+        for r, i in refs.items():
+            if i not in outcomes:
+                with contextlib.suppress(Exception):
+                    ray.cancel(r, force=True)
+    return [outcomes[i] for i in range(len(tasks))]
+
+
+def _ray_one(task: Task, counter: Any) -> Outcome:
+    import ray
+
+    attempts = int(ray.get(counter.hit.remote(str(task.recording))))
+    o = run_one(task)
+    o.host, o.node, o.attempts = _HOST, ray.get_runtime_context().get_node_id(), attempts
+    return o
+
+
+class _Attempts:
+    """Count the starts of each task (a Ray actor): retries = starts - 1."""
+
+    def __init__(self) -> None:
+        self.seen: dict[str, int] = {}
+
+    def hit(self, key: str) -> int:
+        self.seen[key] = self.seen.get(key, 0) + 1
+        return self.seen[key]
+
+
+def _import_ray() -> Any:
+    try:
+        import ray
+    except ImportError:
+        raise ReachcastError(f"cluster.executor is ray but Ray is not installed: "
+                             f"{INSTALL_RAY}") from None
+    return ray
+
+
+def _reachable(ray: Any, address: str, timeout_s: float) -> str:
+    """Return the head's host:port once a TCP connection to it succeeds within timeout_s.
+
+    ray.init itself waits for an unreachable head for minutes; this answers in seconds.
+    """
+    from ray._private import services
+
+    try:
+        canon = services.canonicalize_bootstrap_address_or_die(address)
+    except (ConnectionError, ValueError) as err:
+        raise ReachcastError(f"cluster.ray_address {address!r}: no Ray cluster found ({err}); "
+                             "start one with `ray start --head` or set the address") from None
+    host, _, port = canon.rpartition(":")
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout_s):
+            pass
+    except (OSError, ValueError) as err:
+        raise ReachcastError(f"cluster.ray_address {address!r}: cannot reach the Ray head at "
+                             f"{canon} within {timeout_s:g} s ({err})") from None
+    return canon
+
+
+# --- shared --------------------------------------------------------------------------------------
+
+_HOST = socket.gethostname()
+
+
+def _ref(fn: Callable[..., Any]) -> str:
+    """Return fn as module:name, the module's real name when it runs as `python -m`."""
+    module = fn.__module__
+    if module == "__main__":
+        spec = getattr(sys.modules["__main__"], "__spec__", None)
+        if spec is None:
+            raise ValueError(f"{fn.__qualname__}: defined in a script, cannot be sent elsewhere")
+        module = spec.name
+    return f"{module}:{fn.__qualname__}"
+
+
+@contextlib.contextmanager
+def _params_with_workers(params: str, sections: Sequence[str],
+                         workers: int | None) -> Iterator[str]:
+    """Yield a params file whose sections' `workers` is `workers` (None: the file as it is)."""
+    data = load_yaml(params) if workers is not None else {}
+    touched = [s for s in sections if isinstance(data.get(s), dict) and "workers" in data[s]]
+    if not touched:
+        yield params
+        return
+    for s in touched:
+        data[s]["workers"] = workers
+    with tempfile.TemporaryDirectory(prefix="reachcast-") as tmp:
+        path = Path(tmp) / Path(params).name
+        path.write_text(yaml.safe_dump(data, sort_keys=False))
+        yield str(path)
+
+
+def _portable(err: ReachcastError, used: str, given: str) -> BaseException:
+    """Return err as it can cross a process boundary, naming the params file the user gave."""
+    text = str(err)
+    if used != given:
+        text = text.replace(used, given)
+        return (ParamsError if isinstance(err, ParamsError) else ReachcastError)(text)
+    try:
+        pickle.loads(pickle.dumps(err))
+    except Exception:  # an error class whose __init__ takes other arguments than its message
+        return ReachcastError(text)
+    return err
+
+
+def _raise_failed(o: Outcome) -> None:
+    if o.status == "failed":
+        raise o.error or ReachcastError(f"{o.recording}: failed")
+
+
+class _Progress:
+    """Print one stderr line per finished recording: where, how long, how many retries."""
+
+    def __init__(self, label: str, total: int) -> None:
+        self.label, self.total, self.done = label, total, 0
+
+    def __call__(self, o: Outcome) -> Outcome:
+        self.done += 1
+        where = f" on {o.host} ({o.node[:12]})" if o.status != "up_to_date" else ""
+        retries = f", {o.attempts - 1} retries" if o.attempts > 1 else ""
+        took = f" in {o.seconds:.2f} s" if o.status != "up_to_date" else ""
+        print(f"{self.label}: [{self.done}/{self.total}] {o.recording} "
+              f"{o.status.replace('_', ' ')}{where}{took}{retries}", file=sys.stderr)
+        return o
+
+
+def _write_perf(path: Path, label: str, cp: ClusterParams, outcomes: list[Outcome],
+                wall_s: float) -> None:
+    record = {"stage": label, "executor": cp.executor, "wall_s": round(wall_s, 3),
+              "task_s": round(sum(o.seconds for o in outcomes), 3),
+              "recordings": {o.recording: o.perf() for o in outcomes}}
+    try:
+        write_json(record, path)
+    except (OSError, ReachcastError) as err:  # timings are extra: a failure only warns
+        print(f"warning: {path}: cannot write timings ({err})", file=sys.stderr)
