@@ -168,20 +168,26 @@ def _detect(
         cc, ci, mc, mi = f.charuco.detectBoard(gray)
         if mi is None or len(mi) == 0:
             return np.zeros((0, 3)), np.zeros((0, 2)), []
-        seen = sorted(int(i) for i in mi.ravel())
-        if ci is not None and len(ci) >= 4:
-            obj, img = f.board.matchImagePoints(cc, ci)
-            obj = np.asarray(obj, dtype=np.float64).reshape(-1, 3)
-            if _spread(obj):  # chessboard saddles: unbiased under blur, the accurate points
-                return obj, np.asarray(img, dtype=np.float64).reshape(-1, 2), seen
         found = {int(i): np.asarray(c, dtype=np.float64).reshape(4, 2)
                  for c, i in zip(mc, mi.ravel(), strict=True)}  # fmt: skip
-        return _marker_points(f, found)
+        if edge_refine:
+            found = _refined(f, gray, found)
+        obj, img, seen = _marker_points(f, found)
+        if ci is not None and len(ci):  # chessboard saddles: unbiased under blur
+            o, i = f.board.matchImagePoints(cc, ci)
+            obj = np.concatenate([np.asarray(o, dtype=np.float64).reshape(-1, 3), obj])
+            img = np.concatenate([np.asarray(i, dtype=np.float64).reshape(-1, 2), img])
+        return obj, img, seen
     found = marker.detect(f.aruco, gray)
-    if edge_refine:
-        half = 0.8 * 6 / f.cells
-        found = {i: marker.refine_by_edges(gray, c, half_bits=half) for i, c in found.items()}
-    return _marker_points(f, found)
+    return _marker_points(f, _refined(f, gray, found) if edge_refine else found)
+
+
+def _refined(
+    f: BoardFinder, gray: np.ndarray, found: dict[int, np.ndarray]
+) -> dict[int, np.ndarray]:
+    """Return the markers' corners re-fitted from their edges (window within one cell)."""
+    half = 0.8 * 6 / f.cells
+    return {i: marker.refine_by_edges(gray, c, half_bits=half) for i, c in found.items()}
 
 
 def find_board(
