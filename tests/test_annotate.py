@@ -215,3 +215,18 @@ def test_bad_recording_is_one_error_line(tmp_path: Path,
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error:")
     assert not (tmp_path / "o.mcap").exists()
+
+
+def test_layout_opens_the_written_channels(written: tuple[Path, Any]) -> None:
+    path = Path(annotate_layers.__file__).with_name("annotate_layout.json")
+    layout = json.loads(path.read_text())
+    panels = layout["configById"]
+    assert {k.split("!")[0] for k in panels} == {"Image", "3D", "Plot", "RosOut"}
+    topics = set(written[1])
+    for key in ("Image!face", "Image!hand"):
+        mode = panels[key]["imageMode"]
+        assert mode["imageTopic"] in topics and set(mode["annotations"]) <= topics
+    paths = [p["value"] for p in panels["Plot!glove"]["paths"]]
+    assert paths == [f"/glove/shadow_hand.{j}" for j in SHADOW_JOINTS]
+    assert panels["RosOut!log"]["topicToRender"] == "/log"
+    assert "/scene" in panels["3D!scene"]["topics"]
