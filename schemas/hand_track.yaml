@@ -5,7 +5,12 @@ description: >
   time; frames without the marker are rows with detected = false. Marker: cv2.aruco
   (hand_track.dictionary, id hand_track.marker_id, side hand_track.marker_size_m) with sub-pixel
   corners, pose by cv2.solvePnP SOLVEPNP_IPPE_SQUARE; x, y, z is the marker centre in the UR5
-  base_link frame through /tf_static (base_link -> camera_b_optical). A detection that would
+  base_link frame through /tf_static (base_link -> camera_b_optical). With hand_track.board (a
+  grid or ChArUco board instead of one marker) x, y, z and cam_* are the board's centre, or the
+  point hand_track.board.point_m in the board frame (origin at the top-left outer corner, x right,
+  y down, z into the board), from cv2.solvePnP SOLVEPNP_IPPE + LM over every marker corner and
+  ChArUco saddle seen; marker_id is then the lowest board id seen and reproj_err_px the RMS over
+  those points. A detection that would
   need a speed above hand_track.max_speed_m_s from the last accepted point is rejected: rejected
   = true and x, y, z null (cam_* keep the measurement).
 columns:
