@@ -25,6 +25,7 @@ BENCHES: dict[str, str] = {
     "glove_parse": "stages.bench_kinematics:bench_glove",
     "vision": "stages.bench_vision:bench_vision",
     "models_latency": "stages.bench_models:bench_latency",
+    "training": "stages.bench_training:bench_training",  # per-step solo vs stacked; every fit
     "dvc_noop": "stages.bench_ingest:bench_dvc_noop",
     "growth_incremental": "stages.bench_growth:bench_incremental",
     "growth_memory": "stages.bench_growth:bench_memory",

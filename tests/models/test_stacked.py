@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -153,3 +155,14 @@ def test_fit_stacked_refuses_params_without_the_member_axis() -> None:
 
 
 FULL_SPEC = FitSpec(epochs=1, lr=0.1)
+
+
+def test_bench_times_one_member_against_its_stack(tiny_datasets: Path) -> None:
+    from stages.bench_training import TRAIN_ORDER, step_times
+    from stages.models.registry import MODELS
+
+    assert sorted(TRAIN_ORDER) == sorted(MODELS)  # the benchmark trains every model
+    got = step_times(tiny_datasets, "fusion_mlp", epochs=2, stack=3, repeats=1)
+    assert got["stack_members"] == 3
+    assert got["solo_step_ms"] > 0 and got["stack_step_cpu_ms"] > 0
+    assert got["stack_step_per_member_ms"] == pytest.approx(got["stack_step_ms"] / 3, rel=1e-2)
