@@ -198,3 +198,39 @@ def test_bad_params_give_one_error_line(tmp_path: Path, capsys: pytest.CaptureFi
     assert main(["simulate", str(tmp_path), "--participants", "0", "--params", str(PARAMS)]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: sample: need participants >= 1")
+
+
+# sha256 of p03-reach.mcap (2 trials) from the simulator before the lab preset (commit 6be7f1f)
+CLEAN_P03_SHA256 = "d3ec0c80e2236ffee27691683495c62bcbfe35cf9753f13ea8e6e5d5026f9962"
+
+
+def test_clean_preset_gives_the_bytes_of_before_the_lab_preset(tmp_path: Path) -> None:
+    import hashlib
+
+    p = load_section(SampleParams, "sample", PARAMS)
+    assert p.preset == "lab" and config(p, Roles()).lab == p.lab  # lab is the default
+    assert config(p, Roles()).exposure_s == p.lab.exposure_s
+    clean = config(replace(p, preset="clean"), Roles())
+    assert clean.lab is None and clean.exposure_s == p.exposure_s
+    simulate_session(SessionSpec("p03-reach", "reach", 3, trials=2), clean, tmp_path)
+    digest = hashlib.sha256((tmp_path / "p03-reach.mcap").read_bytes()).hexdigest()
+    assert digest == CLEAN_P03_SHA256
+    truth = pl.read_parquet(tmp_path / "truth" / "p03-reach.parquet")
+    cams = truth.filter(pl.col("stream").is_in(["face", "hand"]))
+    assert not cams["dropped"].any() and (cams["stamp_error_ns"] == 0).all()
+    assert (cams["light_gain"] == 1.0).all()
+    hand = truth.filter(pl.col("stream") == "hand")
+    assert (hand["marker_occluded"] == 0).all() and hand["marker_visible"].all()
+
+
+def test_preset_from_the_command_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "params.yaml"
+    bad.write_text(PARAMS.read_text().replace("  preset: lab ", "  preset: dusty ", 1))
+    assert main(["simulate", str(tmp_path / "x"), "--small", "--params", str(bad)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "sample.preset: must be one of" in err[0]
+    argv = ["simulate", str(tmp_path / "y"), "--small", "--trials", "0", "--participants", "1"]
+    assert main([*argv, "--preset", "clean", "--params", str(bad)]) == 1  # the file is checked
+    assert main([*argv, "--preset", "clean", "--params", str(PARAMS)]) == 0
+    truth = pl.read_parquet(tmp_path / "y" / "truth" / "p01-poses.parquet")
+    assert not truth.filter(pl.col("stream") == "glove")["dropped"].any()  # clean: no gaps

@@ -225,3 +225,66 @@ def test_lab_preset_same_seed_same_bytes(tmp_path: Path) -> None:
     assert (tmp_path / "c" / "p02-reach.mcap").read_bytes() != (
         tmp_path / "a" / "p02-reach.mcap"
     ).read_bytes()
+
+
+def _track(sample: Path, session: str, cli: str) -> pl.DataFrame:
+    out = sample / f"{session}.{cli}.parquet"
+    if not out.exists():
+        argv = [cli, str(sample / f"{session}.mcap"), "-o", str(out), "--params", str(PARAMS)]
+        assert main(argv) == 0
+    return pl.read_parquet(out)
+
+
+def test_marker_bars_hold_on_visible_frames(sample: Path) -> None:
+    """hand-track against truth: the bars of tests/vision/test_marker_accuracy.py."""
+    for session in REACH:
+        truth = _truth(sample, session, "hand").filter(~pl.col("dropped"))
+        got = truth.join(_track(sample, session, "hand-track"), on="time_ns", how="left")
+        assert got["detected"].null_count() == 0  # one row per written frame
+        vis = got.filter(pl.col("marker_visible"))
+        sharp = vis.filter(pl.col("blur_px") <= 5.0)  # that test's blur range
+        rate = sharp["detected"].mean()
+        found = vis.filter(pl.col("detected") & ~pl.col("rejected"))
+        err = np.linalg.norm(
+            found.select("x", "y", "z").to_numpy()
+            - found.select("marker_x_m", "marker_y_m", "marker_z_m").to_numpy(),
+            axis=1,
+        ) * 1000
+        print(
+            f"\n{session}: marker found in {got['detected'].mean():.1%} of written frames, "
+            f"{vis['detected'].mean():.1%} of visible, {rate:.1%} of visible with blur <= 5 px; "
+            f"error median {np.median(err):.2f} mm, p95 {np.percentile(err, 95):.2f} mm"
+        )
+        assert rate >= 0.98
+        assert np.median(err) <= 5.0 and np.percentile(err, 95) <= 15.0
+        hidden = got.filter(pl.col("marker_occluded") >= 0.999)
+        assert not hidden["detected"].any()
+
+
+def test_face_bars_hold_on_visible_frames(sample: Path) -> None:
+    """head-pose against truth: the bars of tests/vision/test_face_accuracy.py."""
+    session = "p02-reach"  # its head turns past 45 deg in two trials
+    truth = _truth(sample, session, "face").filter(~pl.col("dropped"))
+    got = truth.join(_track(sample, session, "head-pose"), on="time_ns", how="left")
+    assert got["face_found"].null_count() == 0
+    vis = got.filter(pl.col("face_visible"))
+    found = vis.filter(pl.col("face_found"))
+    err = np.abs(
+        np.stack(
+            [
+                found["roll_raw"] - found["head_roll_deg"],
+                found["pitch_raw"] - found["head_pitch_deg"],
+                found["yaw_raw"] - found["head_yaw_deg"],
+            ],
+            axis=1,
+        )
+    )
+    far = got.filter(pl.col("head_yaw_deg").abs() > LAB.face_max_yaw_deg)
+    print(
+        f"\n{session}: face found in {got['face_found'].mean():.1%} of written frames, "
+        f"{vis['face_found'].mean():.1%} of visible, {far['face_found'].mean():.1%} past "
+        f"{LAB.face_max_yaw_deg:g} deg yaw; median |error| {np.round(np.median(err, 0), 2)} deg"
+    )
+    assert far.height >= 30  # the hard frames are there
+    assert vis["face_found"].mean() >= 0.99
+    assert np.all(np.median(err, axis=0) <= 2.0)
