@@ -1,0 +1,116 @@
+"""The local executor: recordings side by side or frames split, the same bytes either way."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "faults"))
+import inject as inj
+from pipeline import params_file
+
+from stages.core.errors import ParamsError
+from stages.core.executor import ClusterParams, load_cluster
+from stages.per_recording import main, run_all
+
+HEAD_POSE = ("head-pose", ["roles", "head_pose"])
+
+
+@pytest.fixture(scope="module")
+def raw(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Three small sessions with a face camera and one without (skipped: no role)."""
+    folder = tmp_path_factory.mktemp("raw")
+    for i in range(3):
+        inj.write(folder / f"p0{i}-reach.mcap", inj.session_messages(frames=6 + 2 * i))
+    inj.write(folder / "p09-poses.mcap", inj.session_messages(frames=0))
+    return folder
+
+
+def with_cluster(path: Path, raw: Path, **cluster: object) -> str:
+    """Write the project's params for `raw` with these `cluster` keys."""
+    params_file(path, raw_dir=raw, workers=0)
+    data = yaml.safe_load(path.read_text())
+    data["cluster"] = {**data.get("cluster", {}), **cluster}
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return str(path)
+
+
+def files(out: Path) -> dict[str, bytes]:
+    """Return {relative path: bytes} of every file under out, the summary included."""
+    return {str(f.relative_to(out)): f.read_bytes() for f in sorted(out.rglob("*")) if f.is_file()}
+
+
+def stage(tmp: Path, raw: Path, name: str, cores: int) -> tuple[dict[str, bytes], dict]:
+    """Run head pose with `cores` for the local executor; return its files and its perf record."""
+    params = with_cluster(tmp / f"{name}.yaml", raw, cores=cores)
+    out, perf = tmp / name, tmp / f"perf-{name}"
+    s = run_all(*HEAD_POSE[:1], out, params, HEAD_POSE[1], perf_dir=perf)
+    assert s["ran"] == ["p00-reach.mcap", "p01-reach.mcap", "p02-reach.mcap"]
+    assert list(s["without_role"]) == ["p09-poses.mcap"]
+    return files(out), json.loads((perf / "head-pose.json").read_text())
+
+
+def test_side_by_side_and_split_frames_give_the_bytes_of_one_at_a_time(
+        raw: Path, tmp_path: Path, capfd: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+    serial, p1 = stage(tmp_path, raw, "one", cores=1)
+    side, p2 = stage(tmp_path, raw, "side", cores=2)  # 4 recordings > 2 cores: a process each
+    split, p8 = stage(tmp_path, raw, "split", cores=8)  # 4 < 8 cores: 2 frame workers each
+    assert side == serial and split == serial
+    assert any(k.endswith(".stamp.json") for k in serial) and "_summary.json" in serial
+    # where it ran: one at a time here, with the stage's own workers
+    one = p1["recordings"]
+    assert {r["node"] for r in one.values()} == {str(os.getpid())}
+    assert {r["workers"] for r in one.values()} == {None}
+    # two processes, one frame worker each; then 8 // 4 = 2 frame workers each
+    ran = [r for r in p2["recordings"].values() if r["status"] == "ran"]
+    assert {r["workers"] for r in ran} == {1} and str(os.getpid()) not in {r["node"] for r in ran}
+    assert {r["workers"] for r in p8["recordings"].values() if r["status"] == "ran"} == {2}
+    assert p2["recordings"]["p09-poses.mcap"]["status"] == "without_role"
+    assert p2["executor"] == "local" and all(r["retries"] == 0 for r in ran)
+    assert all(r["seconds"] > 0 for r in ran)
+    err = capfd.readouterr().err.splitlines()
+    lines = [ln for ln in err if ln.startswith("head-pose: [")]
+    assert len(lines) == 12 and sum(" ran on " in ln for ln in lines) == 9  # one per recording
+
+
+def test_a_second_run_finds_every_recording_up_to_date(raw: Path, tmp_path: Path) -> None:
+    params = with_cluster(tmp_path / "p.yaml", raw, cores=2)
+    out = tmp_path / "out"
+    run_all(*HEAD_POSE[:1], out, params, HEAD_POSE[1])
+    before = files(out)
+    again = run_all(*HEAD_POSE[:1], out, params, HEAD_POSE[1])
+    assert again["ran"] == [] and len(again["up_to_date"]) == 3
+    after = files(out)
+    assert after.pop("_summary.json") != before.pop("_summary.json")  # "ran" is now empty
+    assert after == before
+
+
+def test_ray_not_installed_is_one_error_line(raw: Path, tmp_path: Path,
+                                             monkeypatch: pytest.MonkeyPatch,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
+    params = with_cluster(tmp_path / "p.yaml", raw, executor="ray")
+    out = tmp_path / "out"
+    rc = main(["head-pose", "--out", str(out), "--params", params, "--sections", "roles",
+               "head_pose", "--perf-dir", str(tmp_path / "perf")])
+    err = capsys.readouterr().err.splitlines()
+    assert rc == 1 and err == ["error: cluster.executor is ray but Ray is not installed: "
+                               "pip install -e '.[ray]' (or `make ray`)"]
+    assert not out.exists() and not (tmp_path / "perf").exists()
+
+
+def test_cluster_section_defaults_and_bad_values(tmp_path: Path) -> None:
+    p = tmp_path / "p.yaml"
+    p.write_text("dataset: {raw_dir: x}\n")
+    assert load_cluster(p) == ClusterParams(executor="local", ray_address="auto", max_retries=3)
+    p.write_text("cluster: {executor: slurm}\n")
+    with pytest.raises(ParamsError, match=r"cluster.executor: must be one of local, ray"):
+        load_cluster(p)
+    p.write_text("cluster: {max_retries: -1}\n")
+    with pytest.raises(ParamsError, match=r"cluster.max_retries: must be >= 0"):
+        load_cluster(p)
