@@ -117,7 +117,9 @@ def make_finder(b: Mapping[str, Any], dictionary: str) -> BoardFinder:
     board = make_board(b, dictionary)
     point = centre(b) if b.get("point_m") is None else np.asarray(b["point_m"], dtype=np.float64)
     det = marker.make_detector(dictionary)
-    charuco = cv2.aruco.CharucoDetector(board) if b["type"] == "charuco" else None
+    charuco = (
+        cv2.aruco.CharucoDetector(board) if isinstance(board, cv2.aruco.CharucoBoard) else None
+    )
     cells = det.getDictionary().markerSize + 2
     return BoardFinder(board, b["type"], det, charuco, point, cells)
 
@@ -126,7 +128,7 @@ def _marker_points(
     f: BoardFinder, found: dict[int, np.ndarray]
 ) -> tuple[np.ndarray, np.ndarray, list[int]]:
     """Return (object (N, 3), image (N, 2), ids) for the board's markers among `found`."""
-    ids = [int(i) for i in f.board.getIds().ravel()]
+    ids = [int(i) for i in np.asarray(f.board.getIds()).ravel()]
     obj = f.board.getObjPoints()
     seen = sorted(i for i in found if i in ids)
     if not seen:
@@ -174,7 +176,7 @@ def _detect(
             found = _refined(f, gray, found)
         obj, img, seen = _marker_points(f, found)
         if ci is not None and len(ci):  # chessboard saddles: unbiased under blur
-            o, i = f.board.matchImagePoints(cc, ci)
+            o, i = f.board.matchImagePoints(cc, ci)  # type: ignore[call-overload]
             obj = np.concatenate([np.asarray(o, dtype=np.float64).reshape(-1, 3), obj])
             img = np.concatenate([np.asarray(i, dtype=np.float64).reshape(-1, 2), img])
         return obj, img, seen
@@ -205,7 +207,8 @@ def find_board(
     `near`: the previous frame's points; the window around them is searched first.
     """
     gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-    obj, img, seen = np.zeros((0, 3)), np.zeros((0, 2)), []
+    obj, img = np.zeros((0, 3)), np.zeros((0, 2))
+    seen: list[int] = []
     if near is not None and len(near):
         x0, y0, x1, y1 = marker.search_box(np.asarray(near, dtype=np.float64), gray.shape)
         if x1 - x0 >= 16 and y1 - y0 >= 16:

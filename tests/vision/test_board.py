@@ -16,8 +16,9 @@ import pytest
 from stages.cli import main
 from stages.core import geometry
 from stages.core.errors import ParamsError
-from stages.core.params import from_dict
-from stages.hand_track import HandTrackParams
+from stages.core.params import from_dict, load_section
+from stages.hand_track import HandTrackParams, hand_track
+from stages.io.roles import Roles
 from stages.sim import render
 from stages.vision import board, marker
 
@@ -232,6 +233,12 @@ def test_hand_track_end_to_end_with_a_charuco_board(
     assert e.max() < 1.5
     m = json.loads((tmp_path / "c.metrics.json").read_text())
     assert m["median_reproj_err_px"] < 0.3
+    # chunks of 3 frames (the search near the previous points restarts per chunk): one worker or
+    # two, the same table
+    p = replace(load_section(HandTrackParams, "hand_track", params), chunk_frames=3)
+    one, _ = hand_track(rec, p, Roles())
+    two, _ = hand_track(rec, replace(p, workers=2), Roles())
+    assert one.equals(two) and one["detected"].all()
 
 
 def _camera(name: str) -> tuple[np.ndarray, np.ndarray]:
