@@ -10,6 +10,7 @@ zero, so each trial's end point, label and timing stay those of the plan.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -75,7 +76,7 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return np.asarray(v / (np.linalg.norm(v) + 1e-12))
 
 
-def _curve(plan: SessionPlan, tr: dict, traits: LabTraits, side: float) -> None:
+def _curve(plan: SessionPlan, tr: dict[str, Any], traits: LabTraits, side: float) -> None:
     """Bow the primary reach of `tr` sideways and up by traits.curvature of its length."""
     assert plan.hand is not None
     onset, dur = tr["onset_s"], tr["reach_s"]
@@ -94,7 +95,7 @@ def _curve(plan: SessionPlan, tr: dict, traits: LabTraits, side: float) -> None:
     plan.hand.add(onset + 0.5 * dur, 0.45 * dur, -bulge)
 
 
-def _correct(plan: SessionPlan, tr: dict, rng: np.random.Generator) -> None:
+def _correct(plan: SessionPlan, tr: dict[str, Any], rng: np.random.Generator) -> None:
     """Add an overshoot and its correction inside the primary reach (the end point stays)."""
     assert plan.hand is not None
     onset, dur = tr["onset_s"], tr["reach_s"]
@@ -104,7 +105,9 @@ def _correct(plan: SessionPlan, tr: dict, rng: np.random.Generator) -> None:
     tr["corrective"] = True
 
 
-def _turn_marker(plan: SessionPlan, tr: dict, rng: np.random.Generator, lab: LabParams) -> None:
+def _turn_marker(
+    plan: SessionPlan, tr: dict[str, Any], rng: np.random.Generator, lab: LabParams
+) -> None:
     """Roll the hand about the forearm for part of the reach, turning the marker away."""
     assert plan.tilt is not None and plan.hand is not None
     onset, end = tr["onset_s"], tr["reach_end_s"]
@@ -118,7 +121,9 @@ def _turn_marker(plan: SessionPlan, tr: dict, rng: np.random.Generator, lab: Lab
     tr["marker_turned"] = (t_mid - go, t_mid + hold + go)
 
 
-def _turn_head(plan: SessionPlan, tr: dict, rng: np.random.Generator, lab: LabParams) -> None:
+def _turn_head(
+    plan: SessionPlan, tr: dict[str, Any], rng: np.random.Generator, lab: LabParams
+) -> None:
     """Turn the head on to a world yaw in lab.far_yaw_deg while the reach lasts, then back."""
     assert plan.head is not None
     yaw = float(np.sign(tr["gaze_yaw_deg"]) * rng.uniform(*lab.far_yaw_deg))
