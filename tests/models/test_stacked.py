@@ -166,3 +166,21 @@ def test_bench_times_one_member_against_its_stack(tiny_datasets: Path) -> None:
     assert got["stack_members"] == 3
     assert got["solo_step_ms"] > 0 and got["stack_step_cpu_ms"] > 0
     assert got["stack_step_per_member_ms"] == pytest.approx(got["stack_step_ms"] / 3, rel=1e-2)
+
+
+def test_stacked_adam_is_torch_adam_per_member_with_weight_decay() -> None:
+    gen = torch.Generator().manual_seed(0)
+    start = torch.randn(3, 4, 2, generator=gen)
+    grads = [torch.randn(3, 4, 2, generator=gen) for _ in range(5)]
+    p = torch.nn.Parameter(start.clone())
+    opt = StackedAdam([p], 3, lr=0.05, weight_decay=0.1)
+    for g in grads:
+        p.grad = g.clone()
+        opt.step([True, True, True])
+    for i in range(3):
+        ref = torch.nn.Parameter(start[i].clone())
+        adam = torch.optim.Adam([ref], lr=0.05, weight_decay=0.1)
+        for g in grads:
+            ref.grad = g[i].clone()
+            adam.step()
+        assert torch.equal(p[i], ref), i  # elementwise arithmetic: bit for bit
