@@ -163,7 +163,9 @@ def test_malformed_images_are_reported_not_raised() -> None:
         assert len(out) == 4
         assert all(r is None for _, r, _ in out)
         assert Counter(why for _, _, why in out) == {  # fixed keys; the details in the samples
-            "undecodable:sensor_msgs/msg/Image": 2, "undecodable:sensor_msgs/msg/CompressedImage": 2}
+            "undecodable:sensor_msgs/msg/Image": 2,
+            "undecodable:sensor_msgs/msg/CompressedImage": 2,
+        }
         assert sum("needs 921600 bytes, has 30" in w for w in samples) == 2
         assert sum("no end-of-image marker" in w for w in samples) == 2
 
