@@ -3,7 +3,9 @@
 Each function returns (messages, truth): messages yields (log_time ns, topic, record) in log
 time order, lazily (frames are rendered as the writer pulls them); truth is a polars frame with
 the truth-table columns of that stream. Header stamps lie on an integer-ns grid at the stream's
-rate; log times add a small transport latency.
+rate; log times add a small transport latency. Under the lab preset (plan.extras["lab"]) camera
+stamps jitter, some frames and glove frames are never written (their truth rows stay, dropped),
+frames are relit, occluders cross the marker, and JointState comes at a jittery period.
 """
 
 from __future__ import annotations
