@@ -384,6 +384,7 @@ stages:
       - stages/report_models.py
       - stages/report_forecast.py
       - stages/report_seeds.py
+      - stages/report_session.py
       - stages/plots
       - reports/metrics
       - reports/plots
@@ -396,6 +397,8 @@ stages:
       - stages/core/errors.py
       - stages/core/outputs.py
       - stages/core/params.py
+      - stages/core/timeseries.py
+      - stages/core/trials.py
       - stages/io/base.py
       - stages/io/decode.py
       - stages/io/records.py
@@ -403,6 +406,7 @@ stages:
       - report
     outs:
       - reports/index.html
+      - reports/sessions
 
 plots:
   - reports/plots/traj_mlp/error_vs_fraction.json:

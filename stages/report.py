@@ -13,6 +13,7 @@ from pathlib import Path
 
 from stages import report_forecast as rf
 from stages import report_models as rm
+from stages import report_session as rsp
 from stages.core.params import at_least, from_dict, load_yaml, param
 from stages.plots.scatter3d import SCRIPT
 from stages.plots.svg import esc
@@ -90,7 +91,7 @@ def _csp_hash(text: str) -> str:
 def sections(inputs: Inputs, p: ReportParams) -> list[tuple[str, str, str]]:
     """Return the page's (anchor, heading, body) sections in reading order."""
     out = [
-        ("data", "Dataset", dataset_section(inputs)),
+        ("data", "Dataset", dataset_section(inputs) + rsp.links(rsp.session_names(inputs.root))),
         ("reach-table", "Reach end-point errors (thesis Table 5.1 layout)",
          rm.reach_table_section(inputs, p.thesis_columns, p.table_fraction)),
         ("fraction", "Error against the observed fraction", rm.fraction_section(inputs)),
@@ -174,6 +175,7 @@ def run(args: argparse.Namespace) -> int:
     root = args.root.resolve()
     inputs = gather(root, against=args.against)
     out = args.output or root / "reports" / "index.html"
+    inputs.problems += rsp.write_pages(root, out.parent / "sessions", write_text_atomic)
     write_text_atomic(render(inputs, p), out)
     for problem in inputs.problems:
         print(f"warning: {problem}", file=sys.stderr)

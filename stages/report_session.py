@@ -19,7 +19,8 @@ from typing import Any, NamedTuple
 import numpy as np
 import polars as pl
 
-from stages.plots.svg import PALETTE, Series, esc, line_chart, num
+from stages.plots.svg import PALETTE, esc, num
+from stages.plots.timeline import chart, runs, timeline
 from stages.report_inputs import DATASETS_DIR, FEATURES_DIR, INTERIM_DIR
 
 SESSIONS_DIR = Path("reports/sessions")  # pages, relative to the repository root
@@ -122,18 +123,6 @@ def _figure(key: str, svg: str, caption: str) -> str:
             f"<figcaption>{esc(caption)}</figcaption></figure>")  # fmt: skip
 
 
-def runs(t: Sequence[float], state: Sequence[str]) -> list[tuple[float, float, str]]:
-    """Collapse per-sample states into (start s, end s, state) runs; a run ends at the next one."""
-    out: list[tuple[float, float, str]] = []
-    for i, (ti, st) in enumerate(zip(t, state, strict=True)):
-        nxt = t[i + 1] if i + 1 < len(t) else ti
-        if out and out[-1][2] == st:
-            out[-1] = (out[-1][0], nxt, st)
-        else:
-            out.append((ti, nxt, st))
-    return out
-
-
 def gaps(times_ns: np.ndarray, factor: float = GAP_FACTOR) -> list[tuple[int, int]]:
     """Return (start ns, end ns) of every interval longer than factor x the median period."""
     t = np.sort(np.asarray(times_ns, dtype=np.int64))
@@ -146,56 +135,13 @@ def gaps(times_ns: np.ndarray, factor: float = GAP_FACTOR) -> list[tuple[int, in
     return [(int(t[i]), int(t[i + 1])) for i in idx]
 
 
-def timeline(rows: list[tuple[str, list[tuple[float, float, str, str]]]], span: tuple[float, float],
-             title: str, legend: Sequence[tuple[str, str]]) -> str:  # fmt: skip
-    """Draw labelled rows of coloured spans (start s, end s, colour, tooltip) over one time axis."""
-    width, ml, mr, row_h = 1080, 150, 16, 22
-    height = 40 + row_h * len(rows) + 40
-    lo, hi = span
-    hi = hi if hi > lo else lo + 1.0
-
-    def sx(v: float) -> float:
-        return ml + (v - lo) / (hi - lo) * (width - ml - mr)
-
-    out = [f'<svg class="chart timeline" xmlns="http://www.w3.org/2000/svg" role="img" '
-           f'viewBox="0 0 {width} {height}" width="{width}" height="{height}" '
-           f'aria-label="{esc(title)}"><title>{esc(title)}</title>'
-           f'<text x="{ml}" y="16" class="ttl">{esc(title)}</text>']  # fmt: skip
-    step = max(1.0, round((hi - lo) / 10))
-    v = lo
-    while v <= hi + 1e-9:
-        out.append(f'<line x1="{num(sx(v))}" y1="28" x2="{num(sx(v))}" '
-                   f'y2="{28 + row_h * len(rows)}" class="grid"/><text x="{num(sx(v))}" '
-                   f'y="{42 + row_h * len(rows)}" class="tk" text-anchor="middle">'
-                   f"{num(v - lo, 1)}</text>")  # fmt: skip
-        v += step
-    for k, (label, spans) in enumerate(rows):
-        y = 30 + row_h * k
-        out.append(f'<text x="{ml - 6}" y="{y + 14}" class="tk" text-anchor="end">'
-                   f"{esc(label)}</text>")  # fmt: skip
-        for a, b, colour, tip in spans:
-            w = max(sx(b) - sx(a), 1.5)
-            out.append(f'<rect x="{num(sx(a))}" y="{y}" width="{num(w)}" height="{row_h - 6}" '
-                       f'fill="{colour}"><title>{esc(tip)}</title></rect>')  # fmt: skip
-    x = ml
-    for colour, name in legend:
-        out.append(f'<rect x="{num(x)}" y="{height - 16}" width="12" height="10" '
-                   f'fill="{colour}"/><text x="{num(x + 16)}" y="{height - 7}" class="lg">'
-                   f"{esc(name)}</text>")  # fmt: skip
-        x += 30 + 7 * len(name)
-    out.append(f'<text x="{num(width - mr)}" y="{height - 7}" class="ax" text-anchor="end">'
-               "time (s from the session's first sample)</text></svg>")  # fmt: skip
-    return "".join(out)
-
-
-def _head(s: SessionData, t0: int) -> str:
+def _head(s: SessionData, t0: int, span: tuple[float, float]) -> str:
     df = s.tables.get("head_pose")
     if df is None:
         return ""
     x = _secs(df, t0)
-    svg = line_chart([Series(a, x, df[a].to_list()) for a in ("roll", "pitch", "yaw")],
-                     title="Head pose", x_label="time (s)", y_label="degrees",
-                     width=1080, height=260)  # fmt: skip
+    svg = chart([(a, x, df[a].to_list()) for a in ("roll", "pitch", "yaw")], span,
+                "Head pose", "degrees")  # fmt: skip
     return _figure("head", svg, "Roll, pitch and yaw from the neutral pose (frames with a face; "
                    "lost frames break the line).") if svg else ""  # fmt: skip
 
@@ -212,18 +158,15 @@ def speed(df: pl.DataFrame) -> tuple[np.ndarray, np.ndarray]:
     return t[1:], v
 
 
-def _hand(s: SessionData, t0: int) -> str:
+def _hand(s: SessionData, t0: int, span: tuple[float, float]) -> str:
     df = s.tables.get("hand_track")
     if df is None:
         return ""
     x = _secs(df, t0)
-    pos = line_chart([Series(a, x, df[a].to_list()) for a in ("x", "y", "z")],
-                     title="Hand position (marker, base_link)", x_label="time (s)",
-                     y_label="metres", width=1080, height=240)  # fmt: skip
+    pos = chart([(a, x, df[a].to_list()) for a in ("x", "y", "z")], span,
+                "Hand position (marker, base_link)", "metres")  # fmt: skip
     t, v = speed(df)
-    sp = line_chart([Series("speed", ((t - t0) / 1e9).tolist(), v.tolist())],
-                    title="Hand speed", x_label="time (s)", y_label="m/s", width=1080,
-                    height=200)  # fmt: skip
+    sp = chart([("speed", ((t - t0) / 1e9).tolist(), v.tolist())], span, "Hand speed", "m/s")
     out = _figure("hand-position", pos, "Accepted detections; lost and rejected frames break "
                   "the line.") if pos else ""  # fmt: skip
     return out + (_figure("hand-speed", sp, "Between consecutive accepted positions.")
@@ -352,7 +295,7 @@ def render_session(s: SessionData) -> str:
     ends = [(int(df["time_ns"].max()) - t0) / 1e9  # type: ignore[arg-type]
             for df in s.tables.values() if "time_ns" in df.columns and df.height]  # fmt: skip
     span = (0.0, max(ends) if ends else 1.0)
-    figs = _timeline(s, t0, span) + _head(s, t0) + _hand(s, t0)
+    figs = _timeline(s, t0, span) + _head(s, t0, span) + _hand(s, t0, span)
     drops = drop_rows(s)
     parts = [
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">",

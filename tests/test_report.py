@@ -217,7 +217,8 @@ def test_strings_from_recordings_are_escaped(page: str) -> None:
 def test_offline_and_csp(page: str) -> None:
     """No URL leaves the page, and the CSP pins the one inline script by hash."""
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:|//)""", page)
-    assert all(h.startswith("#") for h in re.findall(r'href="([^"]*)"', page))
+    assert all(h.startswith("#") or re.fullmatch(r"sessions/[\w.-]+\.html", h)  # session pages
+               for h in re.findall(r'href="([^"]*)"', page))
     assert "default-src 'none'" in page
     assert report._csp_hash(SCRIPT) in page and f"<script>{SCRIPT}</script>" in page
     assert "@media print" in page
