@@ -153,7 +153,11 @@ def load_yaml(path: str | Path = DEFAULT_PARAMS) -> dict[str, Any]:
     except UnicodeDecodeError as err:
         raise ParamsError(f"{p}: not UTF-8 text (byte {err.start})") from err
     try:
-        data = yaml.load(text, Loader=_UniqueKeyLoader) or {}  # a SafeLoader: no tags run code
+        loader = _UniqueKeyLoader(text)  # a SafeLoader: no tag runs code
+        try:
+            data = loader.get_single_data() or {}
+        finally:
+            loader.dispose()
     except yaml.MarkedYAMLError as err:
         mark = err.problem_mark or err.context_mark
         problem = _one_line(err.problem or err.context or "syntax error")
