@@ -267,3 +267,27 @@ def test_dvc_plots_template_renders_offline(browser: Browser, tmp_path: Path) ->
     errors, warnings, requests = browser.problems(url)
     # vega logs benign warnings (an empty hover selection's extent, the spec's version string)
     assert errors == [] and requests == [], (errors, warnings, requests)
+
+
+def test_session_page_loads_offline_with_every_plot_drawn(browser: Browser, tmp_path: Path) -> None:
+    """A session quality page: no console error, no request, each plot laid out and drawn."""
+    spec = importlib.util.spec_from_file_location("_session_fixture", Path(__file__).with_name(
+        "test_report_session.py"))
+    assert spec and spec.loader
+    fixture = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fixture)
+    fixture.write_sessions(tmp_path)
+    fixture.build(tmp_path)
+    url = (tmp_path / "reports" / "sessions" / "p01-reach.html").as_uri()
+    s = browser.open(url)
+    figs = browser.evaluate(s, """(() => Array.from(document.querySelectorAll('figure.fig')).map(
+      f => { const svg = f.querySelector('svg'); const box = svg.getBoundingClientRect();
+        let drawn = 0; for (const el of svg.querySelectorAll('polyline, rect:not(.frame)')) {
+          const b = el.getBoundingClientRect(); if (b.width > 0 && b.height > 0) drawn++; }
+        return {id: f.dataset.figure, w: box.width, h: box.height, drawn}; }))()""")
+    assert [f["id"] for f in figs] == ["timeline", "head", "hand-position", "hand-speed"]
+    for f in figs:
+        assert f["w"] > 500 and f["h"] > 100 and f["drawn"] >= 1, f
+    assert browser.evaluate(s, "document.title") == "session p01-reach"
+    errors, warnings, requests = browser.problems(url)
+    assert errors == [] and warnings == [] and requests == [], (errors, warnings, requests)
