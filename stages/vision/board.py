@@ -110,6 +110,7 @@ class BoardFinder:
     charuco: cv2.aruco.CharucoDetector | None
     point: np.ndarray  # (3,) reported point, board frame, metres
     cells: int  # marker side in cells (bits + border), for the edge refinement window
+    square_over_marker: float = 1.0  # square_length_m / marker_length_m (ChArUco saddle window)
 
 
 def make_finder(b: Mapping[str, Any], dictionary: str) -> BoardFinder:
@@ -121,7 +122,8 @@ def make_finder(b: Mapping[str, Any], dictionary: str) -> BoardFinder:
         cv2.aruco.CharucoDetector(board) if isinstance(board, cv2.aruco.CharucoBoard) else None
     )
     cells = det.getDictionary().markerSize + 2
-    return BoardFinder(board, b["type"], det, charuco, point, cells)
+    ratio = float(b["square_length_m"]) / float(b["marker_length_m"])
+    return BoardFinder(board, b["type"], det, charuco, point, cells, ratio)
 
 
 def _marker_points(
@@ -176,12 +178,32 @@ def _detect(
             found = _refined(f, gray, found)
         obj, img, seen = _marker_points(f, found)
         if ci is not None and len(ci):  # chessboard saddles: unbiased under blur
+            if edge_refine:
+                cc = _resaddle(f, gray, cc, mc)
             o, i = f.board.matchImagePoints(cc, ci)  # type: ignore[call-overload]
             obj = np.concatenate([np.asarray(o, dtype=np.float64).reshape(-1, 3), obj])
             img = np.concatenate([np.asarray(i, dtype=np.float64).reshape(-1, 2), img])
         return obj, img, seen
     found = marker.detect(f.aruco, gray)
     return _marker_points(f, _refined(f, gray, found) if edge_refine else found)
+
+
+def _resaddle(
+    f: BoardFinder, gray: np.ndarray, saddles: np.ndarray, marker_corners: Any
+) -> np.ndarray:
+    """Return the saddles re-fitted by cornerSubPix in a window of a tenth of a square.
+
+    CharucoDetector's own window can reach the neighbouring squares' far edges on a small,
+    defocused board (0.9 px errors at 20 px squares); a tenth of a square (2 px or more) keeps
+    to the saddle: on rendered 4x4 boards the worst saddle error drops from 0.92 to 0.24 px.
+    """
+    quads = np.asarray(marker_corners, dtype=np.float64).reshape(-1, 4, 2)
+    side = float(np.linalg.norm(quads - np.roll(quads, 1, axis=1), axis=2).mean())
+    sq = side * f.square_over_marker
+    w = int(np.clip(round(0.1 * sq), 2, 8))
+    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 40, 0.001)
+    pts = np.ascontiguousarray(saddles, dtype=np.float32).reshape(-1, 1, 2)
+    return cv2.cornerSubPix(gray, pts, (w, w), (-1, -1), crit)
 
 
 def _refined(
