@@ -61,7 +61,7 @@ def _section(data: dict[str, Any], cls: type, name: str, path: str) -> Any:
 def _optional(fn: Any, *args: Any) -> tuple[pl.DataFrame, dict[str, Any]] | None:
     """Run a stage function; None when the recording lacks the stage's role."""
     try:
-        return fn(*args)  # type: ignore[no-any-return]
+        return fn(*args)
     except MissingRoleError:
         return None
 

@@ -141,7 +141,7 @@ def face_layer(path: Path, p: head_pose.HeadPoseParams, roles: Roles,
     ).iter_rows():
         o = overlay.get(int(t)) if found else None
         if o is None:
-            ann.append(Msg(int(t), 2, topic, fx.annotations()))
+            ann.append(Msg(int(t), 2, topic, fx.image_annotations()))
             continue
         pts = [fx.polygon(int(t), o["lm"][list(FACE_OVAL)], GREEN)]
         rvec, _ = cv2.Rodrigues(o["r"])
@@ -152,7 +152,7 @@ def face_layer(path: Path, p: head_pose.HeadPoseParams, roles: Roles,
                                   kind=fx.PointsAnnotation.LINE_LIST, thickness=3.0))  # fmt: skip
         text = (f"roll {roll:.1f} pitch {pitch:.1f} yaw {yaw:.1f}" if roll is not None
                 else "face")  # fmt: skip
-        ann.append(Msg(int(t), 2, topic, fx.annotations(
+        ann.append(Msg(int(t), 2, topic, fx.image_annotations(
             pts, [fx.label(int(t), o["lm"][10], text, WHITE)])))  # fmt: skip
     return CameraLayer("head_pose", table, metrics, overlay, sorted(drops), ann, pose,
                        p.camera_frame, roles.face_image, "/face_camera/image",
@@ -197,11 +197,11 @@ def hand_layer(path: Path, p: hand_track.HandTrackParams, roles: Roles,
     for t, found, rejected in table.select("time_ns", "detected", "rejected").iter_rows():
         o = overlay.get(int(t)) if found else None
         if o is None:
-            ann.append(Msg(int(t), 2, topic, fx.annotations()))
+            ann.append(Msg(int(t), 2, topic, fx.image_annotations()))
             continue
         c = ORANGE if rejected else GREEN
         text = f"id {o['id']}" + (" rejected" if rejected else "")
-        ann.append(Msg(int(t), 2, topic, fx.annotations(
+        ann.append(Msg(int(t), 2, topic, fx.image_annotations(
             [fx.polygon(int(t), o["corners"], c)], [fx.label(int(t), o["corners"][0], text, c)])))
     return CameraLayer("hand_track", table, metrics, overlay, sorted(drops), ann, pose,
                        p.camera_frame, roles.hand_image, "/hand_camera/image",

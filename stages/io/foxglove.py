@@ -61,7 +61,7 @@ def transform(t_ns: int, parent: str, child: str, m: np.ndarray) -> FrameTransfo
 
 
 def polygon(
-    t_ns: int, pts: np.ndarray, rgba: Color, *, kind: int = PointsAnnotation.LINE_LOOP,
+    t_ns: int, pts: np.ndarray, rgba: Color, *, kind: Any = PointsAnnotation.LINE_LOOP,
     thickness: float = 2.0,
 ) -> PointsAnnotation:  # fmt: skip
     """Return a PointsAnnotation through image points (N, 2) px."""
@@ -79,7 +79,7 @@ def label(t_ns: int, xy: Sequence[float], text: str, rgba: Color) -> TextAnnotat
     )  # fmt: skip
 
 
-def annotations(
+def image_annotations(
     points: Sequence[PointsAnnotation] = (), texts: Sequence[TextAnnotation] = ()
 ) -> ImageAnnotations:
     """Return one ImageAnnotations message (empty clears the overlay of that frame)."""
@@ -116,7 +116,7 @@ def entity(
     return e
 
 
-def log(t_ns: int, level: int, name: str, message: str) -> Log:
+def log(t_ns: int, level: Any, name: str, message: str) -> Log:
     """Return a foxglove Log line."""
     return Log(timestamp=stamp(t_ns), level=level, name=name, message=message)
 
