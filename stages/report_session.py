@@ -147,14 +147,18 @@ def _head(s: SessionData, t0: int, span: tuple[float, float]) -> str:
 
 
 def speed(df: pl.DataFrame) -> tuple[np.ndarray, np.ndarray]:
-    """Return (time ns, speed m/s) between consecutive accepted hand positions."""
-    ok = df.filter(pl.col("x").is_not_null())
+    """Return (time ns, speed m/s) between accepted hand positions of neighbouring frames.
+
+    Across a lost or rejected frame the speed is NaN, so the line breaks there.
+    """
+    ok = df.with_row_index("_row").filter(pl.col("x").is_not_null())
     t = ok["time_ns"].to_numpy()
     if len(t) < 2:
         return np.zeros(0, np.int64), np.zeros(0)
     xyz = ok.select("x", "y", "z").to_numpy().astype(np.float64)
     dt = np.diff(t) / 1e9
     v = np.linalg.norm(np.diff(xyz, axis=0), axis=1) / np.where(dt > 0, dt, np.nan)
+    v[np.diff(ok["_row"].to_numpy()) > 1] = np.nan
     return t[1:], v
 
 

@@ -8,6 +8,7 @@ import re
 import sys
 from pathlib import Path
 
+import numpy as np
 import polars as pl
 import pytest
 
@@ -131,3 +132,11 @@ def test_stale_pages_are_removed(site: Path, tmp_path: Path) -> None:
     problems = rs.write_pages(site, folder, lambda text, path: path.write_text(text))
     assert problems == [] and sorted(p.name for p in folder.iterdir()) == [
         "p01-reach.html", "p02-poses.html"]  # fmt: skip
+
+
+def test_speed_breaks_across_lost_frames() -> None:
+    df = pl.DataFrame({"time_ns": [0, 10**8, 2 * 10**8, 3 * 10**8, 4 * 10**8],
+                       "x": [0.0, 0.1, None, 0.3, 0.4], "y": [0.0] * 5, "z": [0.0] * 5})
+    t, v = rs.speed(df)
+    assert t.tolist() == [10**8, 3 * 10**8, 4 * 10**8]
+    assert v[0] == pytest.approx(1.0) and np.isnan(v[1]) and v[2] == pytest.approx(1.0)
