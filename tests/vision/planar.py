@@ -6,6 +6,7 @@ supersampled frame through K [r1 r2 t] S, composited on a background, defocused 
 
 from __future__ import annotations
 
+from functools import cache
 from pathlib import Path
 
 import cv2
@@ -42,6 +43,11 @@ def board_texture(
     return tex, s
 
 
+@cache
+def _background(h: int, w: int) -> np.ndarray:
+    return render.plain_background(h, w, seed=1)
+
+
 def draw(
     tex: np.ndarray,
     s: np.ndarray,
@@ -58,15 +64,25 @@ def draw(
 ) -> np.ndarray:
     """Return a BGR frame of the texture at pose (r, t), camera frame; `hide`: plane quads, m."""
     w, h = size
-    a = np.array([[ss, 0, (ss - 1) / 2], [0, ss, (ss - 1) / 2], [0, 0, 1]])
-    hom = a @ k @ np.column_stack([r[:, 0], r[:, 1], t]) @ s
-    big = (w * ss, h * ss)
-    img = cv2.warpPerspective(tex, hom, big, flags=cv2.INTER_LINEAR, borderValue=0)
-    alpha = cv2.warpPerspective(np.full(tex.shape, 255, np.uint8), hom, big, flags=cv2.INTER_LINEAR)
-    img = cv2.resize(img, size, interpolation=cv2.INTER_AREA).astype(np.float32)
-    alpha = cv2.resize(alpha, size, interpolation=cv2.INTER_AREA)[..., None] / 255.0
-    bg = render.plain_background(h, w, seed=1).astype(np.float32)
-    frame = (bg * (1 - alpha) + img[..., None] * alpha).clip(0, 255).astype(np.uint8)
+    plane = k @ np.column_stack([r[:, 0], r[:, 1], t]) @ s  # texture index -> image px
+    th, tw = tex.shape[:2]
+    ends = np.array([[-0.5, -0.5, 1], [tw - 0.5, -0.5, 1], [tw - 0.5, th - 0.5, 1],
+                     [-0.5, th - 0.5, 1]]) @ plane.T  # fmt: skip
+    uv = ends[:, :2] / ends[:, 2:]
+    x0, y0 = (max(int(np.floor(v)) - 2, 0) for v in uv.min(axis=0))
+    x1, y1 = min(int(np.ceil(uv[:, 0].max())) + 3, w), min(int(np.ceil(uv[:, 1].max())) + 3, h)
+    frame = _background(h, w).copy()
+    if x1 > x0 and y1 > y0:  # warp only the box the print covers, supersampled ss x ss
+        a = np.array([[ss, 0, (ss - 1) / 2 - ss * x0], [0, ss, (ss - 1) / 2 - ss * y0], [0, 0, 1]])
+        big = ((x1 - x0) * ss, (y1 - y0) * ss)
+        img = cv2.warpPerspective(tex, a @ plane, big, flags=cv2.INTER_LINEAR, borderValue=0)
+        alpha = cv2.warpPerspective(np.full(tex.shape, 255, np.uint8), a @ plane, big,
+                                    flags=cv2.INTER_LINEAR)  # fmt: skip
+        box = (x1 - x0, y1 - y0)
+        img = cv2.resize(img, box, interpolation=cv2.INTER_AREA).astype(np.float32)
+        alpha = cv2.resize(alpha, box, interpolation=cv2.INTER_AREA)[..., None] / 255.0
+        roi = frame[y0:y1, x0:x1].astype(np.float32)
+        frame[y0:y1, x0:x1] = (roi * (1 - alpha) + img[..., None] * alpha).clip(0, 255)
     for quad in hide or []:  # a dark glove fold over part of the print
         pts = np.column_stack([quad, np.zeros(len(quad))]) @ r.T + t
         uv = pts[:, :2] / pts[:, 2:] * np.diag(k)[:2] + k[:2, 2]
