@@ -216,7 +216,7 @@ hand_track:                  # stages/hand_track.py (HandTrackParams)
   dictionary: DICT_4X4_50    # cv2.aruco predefined dictionary: DICT_{4,5,6,7}X{n}_{50,100,250,1000}, DICT_ARUCO_ORIGINAL, DICT_APRILTAG_{16h5,25h9,36h10,36h11}, DICT_ARUCO_MIP_36h12
   marker_id: 7               # the glove's marker id
   marker_size_m: 0.05        # side of the marker's black square, metres
-  edge_refine: true          # re-fit corners from the four edges after cornerSubPix (removes ~0.3 px inward bias)
+  edge_refine: true          # re-fit corners from the four edges after cornerSubPix (removes ~0.3 px inward bias); boards: every marker, and ChArUco saddles in a tenth-of-a-square window
   roi_search: true           # search near the previous frame's marker first, then the whole frame
   board: null                # null: one marker (marker_id, marker_size_m). A board on the glove instead: {type: grid | charuco,
                              #   squares_x, squares_y, square_length_m (grid: marker pitch; charuco: square side), marker_length_m,
