@@ -1,6 +1,11 @@
 """Foxglove messages (foxglove-schemas-protobuf) and a deterministic MCAP writer for them.
 
 Times are integer ns since the Unix epoch; positions metres; rotations as (x, y, z, w) quaternions.
+Why this package and not foxglove-sdk 0.30.3 (measured on one reach session's 1,198 frames, each
+with an ImageAnnotations and 2 FrameTransforms, quiet 2-core machine): 33.3 MB in 0.53 s (0.13 MB,
+0.31 s without frames) against the SDK's 33.3 MB in 0.21-0.28 s (0.13 MB, 0.09-0.12 s); a fraction
+of a second beside the vision work of `reachcast annotate`, in pure Python through the pinned mcap
+writer (a fixed library string), with the decoder the tests read files back with.
 """
 
 from __future__ import annotations
