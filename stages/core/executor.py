@@ -177,7 +177,7 @@ def _run_local(tasks: list[Task], cp: ClusterParams, say: _Progress) -> list[Out
     workers = max(1, cores // procs) if procs > 1 else None
     todo = [dataclasses.replace(tasks[i], workers=workers, remote=procs > 1) for i in pending]
     results = parallel_map(_local_one, todo, workers=max(procs, 1), max_pending=procs)
-    with contextlib.closing(results):
+    with contextlib.closing(results):  # type: ignore[type-var]  # a generator: it has close()
         for i, o in zip(pending, results, strict=True):
             _raise_failed(o)
             outcomes[i] = say(o)
@@ -217,6 +217,7 @@ def _submit(ray: Any, tasks: list[Task], cp: ClusterParams, say: _Progress) -> l
     # the attempt counter lives beside the driver, so a node that dies does not take it along
     counter = ray.remote(num_cpus=0)(_Attempts).options(
         scheduling_strategy=NodeAffinitySchedulingStrategy(here, soft=False)).remote()
+    ray.get(counter.get.remote(""))  # alive before any task: a start is counted at once
     remote = ray.remote(_ray_one).options(num_cpus=cpus, max_retries=cp.max_retries,
                                           retry_exceptions=False)
     refs = {remote.remote(dataclasses.replace(t, workers=cpus, remote=True), counter): i
@@ -236,6 +237,7 @@ def _submit(ray: Any, tasks: list[Task], cp: ClusterParams, say: _Progress) -> l
                     f"{tasks[i].recording}: the Ray task failed {tries} time(s) "
                     f"({type(err).__name__}); see `ray status` and the node logs") from None
             _raise_failed(o)
+            o.attempts = max(1, int(ray.get(counter.get.remote(str(tasks[i].recording)))))
             outcomes[i] = say(o)
     finally:
         for r, i in refs.items():
@@ -248,9 +250,10 @@ def _submit(ray: Any, tasks: list[Task], cp: ClusterParams, say: _Progress) -> l
 def _ray_one(task: Task, counter: Any) -> Outcome:
     import ray
 
-    attempts = int(ray.get(counter.hit.remote(str(task.recording))))
+    # not waited for: a task blocked in ray.get lends its CPUs to another task meanwhile
+    counter.hit.remote(str(task.recording))
     o = run_one(task)
-    o.host, o.node, o.attempts = _HOST, ray.get_runtime_context().get_node_id(), attempts
+    o.host, o.node = _HOST, ray.get_runtime_context().get_node_id()
     return o
 
 
@@ -260,9 +263,11 @@ class _Attempts:
     def __init__(self) -> None:
         self.seen: dict[str, int] = {}
 
-    def hit(self, key: str) -> int:
+    def hit(self, key: str) -> None:
         self.seen[key] = self.seen.get(key, 0) + 1
-        return self.seen[key]
+
+    def get(self, key: str) -> int:
+        return self.seen.get(key, 0)
 
 
 def _import_ray() -> Any:
