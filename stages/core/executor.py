@@ -26,7 +26,6 @@ import dataclasses
 import importlib
 import logging
 import os
-import pickle
 import socket
 import sys
 import tempfile
@@ -340,9 +339,9 @@ def _portable(err: ReachcastError, used: str, given: str) -> BaseException:
     if used != given:
         text = text.replace(used, given)
         return (ParamsError if isinstance(err, ParamsError) else ReachcastError)(text)
-    try:
-        pickle.loads(pickle.dumps(err))
-    except Exception:  # an error class whose __init__ takes other arguments than its message
+    try:  # what unpickling does: the class called with the error's args
+        type(err)(*err.args)
+    except TypeError:  # an error class whose __init__ takes other arguments than its message
         return ReachcastError(text)
     return err
 

@@ -114,3 +114,17 @@ def test_cluster_section_defaults_and_bad_values(tmp_path: Path) -> None:
     p.write_text("cluster: {max_retries: -1}\n")
     with pytest.raises(ParamsError, match=r"cluster.max_retries: must be >= 0"):
         load_cluster(p)
+
+
+def test_an_error_in_a_side_by_side_recording_is_one_line_naming_the_params_given(
+        raw: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+    p = Path(with_cluster(tmp_path / "p.yaml", raw, cores=2))  # the workers see a copy of it
+    data = yaml.safe_load(p.read_text())
+    data["head_pose"]["chunk_frames"] = 0
+    p.write_text(yaml.safe_dump(data, sort_keys=False))
+    out = tmp_path / "out"
+    rc = main(["head-pose", "--out", str(out), "--params", str(p), "--sections", "roles",
+               "head_pose", "--perf-dir", str(tmp_path / "perf")])
+    err = capsys.readouterr().err.splitlines()
+    assert rc == 1 and err == [f"error: {p}:head_pose.chunk_frames: must be >= 1, got 0"]
+    assert not list(out.glob("*.stamp.json"))
