@@ -141,8 +141,48 @@ def bench_hand_track(work: Path, n: int = 600, repeats: int = 3) -> dict[str, An
     }
 
 
-def bench_head_pose(work: Path, n: int = 90, repeats: int = 2) -> dict[str, Any]:
-    """head_pose frames/s on one core beside a bare loop of imdecode + landmark inference."""
+def bench_face_runtimes(jpegs: list[bytes], repeats: int = 3) -> dict[str, Any]:
+    """The landmark model on cv2.dnn and on LiteRT, same tracked crops: landmarks/s, agreement."""
+    cv2.setNumThreads(1)
+    decoded = (cv2.imdecode(np.frombuffer(d, np.uint8), cv2.IMREAD_COLOR) for d in jpegs)
+    imgs = [im for im in decoded if im is not None]
+    trackers = {rt: face.FaceTracker(runtime=rt) for rt in ("cv2", "litert")}
+    rois = []  # the crops tracking gives (cv2.dnn), so both runtimes see the same pixels
+    for img in imgs:
+        trackers["cv2"].step(img)
+        if trackers["cv2"]._roi is not None:
+            rois.append((img, trackers["cv2"]._roi))
+
+    def loop(rt: str) -> Any:
+        return lambda: [trackers[rt].landmarks_in(img, roi) for img, roi in rois]
+
+    wall = _best([loop("cv2"), loop("litert")], repeats)
+    cpu = _best([loop("cv2"), loop("litert")], repeats, time.process_time)
+    px, score = 0.0, 0.0
+    for img, roi in rois:
+        (a, sa), (b, sb) = (trackers[rt].landmarks_in(img, roi) for rt in ("cv2", "litert"))
+        px = max(px, float(np.abs(a[:, :2] - b[:, :2]).max()))
+        score = max(score, abs(sa - sb))
+    n = len(rois)
+    return {
+        "crops": n,
+        "cv2_landmarks_per_s": round(n / wall[0], 1),
+        "litert_landmarks_per_s": round(n / wall[1], 1),
+        "cv2_landmarks_per_cpu_second": round(n / cpu[0], 1),
+        "litert_landmarks_per_cpu_second": round(n / cpu[1], 1),
+        "litert_over_cv2_cpu": round(cpu[0] / cpu[1], 3),
+        "max_landmark_disagreement_px": round(px, 6),  # bar: 0.5 px
+        "max_face_score_disagreement": round(score, 6),
+        "agree_within_0_5_px": px <= 0.5,
+        "chosen": face.resolve_runtime("auto"),
+    }
+
+
+def bench_head_pose(work: Path, n: int = 512, repeats: int = 2) -> dict[str, Any]:
+    """head_pose frames/s (1 and 2 workers, each runtime) beside imdecode + landmark inference.
+
+    n is a multiple of chunk_frames (64) so that 2 workers get equal shares of the chunks.
+    """
     jpegs = face_frames(n)
     rec = write_recording(work / "bench_face.mcap", hand=[], face_jpegs=jpegs)
     cv2.setNumThreads(1)
@@ -159,27 +199,30 @@ def bench_head_pose(work: Path, n: int = 90, repeats: int = 2) -> dict[str, Any]
             if img is not None:
                 tracker.landmarks_in(img, roi)
 
-    roles = Roles()
-    t_bare, t1, t2 = _best(
-        [bare,
-         lambda: hp.head_pose(rec, hp.HeadPoseParams(workers=1), roles),
-         lambda: hp.head_pose(rec, hp.HeadPoseParams(workers=2), roles)],
-        repeats,
-    )  # fmt: skip
-    c_bare, c1 = _best(
-        [bare, lambda: hp.head_pose(rec, hp.HeadPoseParams(workers=1), roles)],
-        repeats,
-        time.process_time,
+    def stage(workers: int, runtime: str = "auto") -> Any:
+        p = hp.HeadPoseParams(workers=workers, runtime=runtime)
+        return lambda: hp.head_pose(rec, p, Roles())
+
+    t_bare, t1, t2, t1_cv, t2_cv = _best(
+        [bare, stage(1), stage(2), stage(1, "cv2"), stage(2, "cv2")], repeats
     )
+    c_bare, c1, c1_cv = _best([bare, stage(1), stage(1, "cv2")], repeats, time.process_time)
     return {
+        "runtime": tracker.runtime,
         "cpu_throughput_vs_bare_1_worker": round(c_bare / c1, 3),
         "stage_fps_per_cpu_second": round(n / c1, 1),
         "frames": n,
         "bare_decode_landmarks_fps": round(n / t_bare, 1),
         "stage_fps_per_core": round(n / t1, 1),
-        "stage_2_workers_fps": round(n / t2, 1),
+        "stage_2_workers_fps": round(n / t2, 1),  # target: 250 on 2 cores
+        "stage_2_workers_target_met": n / t2 >= 250.0,
         "throughput_vs_bare_1_worker": round(t_bare / t1, 3),
         "speedup_2_over_1_workers": round(t1 / t2, 3),
+        "cv2_stage_fps_per_cpu_second": round(n / c1_cv, 1),
+        "cv2_stage_fps_per_core": round(n / t1_cv, 1),
+        "cv2_stage_2_workers_fps": round(n / t2_cv, 1),
+        "speedup_over_cv2_2_workers": round(t2_cv / t2, 3),
+        "runtimes": bench_face_runtimes(jpegs[:: max(1, n // 128)]),
     }
 
 

@@ -115,7 +115,7 @@ def _stderr_to_devnull() -> Iterator[None]:
 
 
 class Model:
-    """One TFLite model on one runtime: (1, H, W, 3) float32 in, {output name: array} out."""
+    """One TFLite model on one runtime: an RGB uint8 image in, {output name: array} out."""
 
     def __init__(self, blob: bytes, runtime: str) -> None:
         self.runtime = resolve_runtime(runtime)
@@ -132,13 +132,20 @@ class Model:
             self._net.setPreferableBackend(cv2.dnn.DNN_BACKEND_OPENCV)
             self._names = list(self._net.getUnconnectedOutLayersNames())
 
-    def __call__(self, x: np.ndarray) -> dict[str, np.ndarray]:
-        """Run the model on x (1, H, W, 3) float32 NHWC; return its outputs by name."""
+    def __call__(self, rgb: np.ndarray, scale: float, offset: float = 0.0) -> dict[str, np.ndarray]:
+        """Run on rgb (H, W, 3) uint8 fed as float32 rgb / scale - offset; outputs by name."""
         if self.runtime == "litert":
-            self._itp.set_tensor(self._in, x)
+            x = self._itp.tensor(self._in)()[0]  # LiteRT's own input buffer: no extra copy
+            np.divide(rgb, np.float32(scale), out=x, dtype=np.float32)
+            if offset:
+                np.subtract(x, np.float32(offset), out=x)
+            del x  # LiteRT refuses to run while a view of its buffers is alive
             self._itp.invoke()
             return {name: self._itp.get_tensor(i) for name, i in self._outs}
-        self._net.setInput(x.transpose(0, 3, 1, 2))  # cv2.dnn takes NCHW
+        blob = rgb.astype(np.float32) / scale  # the same float32 values as above
+        if offset:
+            blob = blob - offset
+        self._net.setInput(blob.transpose(2, 0, 1)[None])  # cv2.dnn takes NCHW
         return dict(zip(self._names, self._net.forward(self._names), strict=True))
 
 
@@ -229,8 +236,7 @@ class FaceTracker:
         oy, ox = (side - h) // 2, (side - w) // 2
         pad[oy : oy + h, ox : ox + w] = image
         x = cv2.resize(pad, (DETECTOR_SIZE, DETECTOR_SIZE), interpolation=cv2.INTER_AREA)
-        x = cv2.cvtColor(x, cv2.COLOR_BGR2RGB).astype(np.float32) / 127.5 - 1.0
-        outs = self._det(x[None])
+        outs = self._det(cv2.cvtColor(x, cv2.COLOR_BGR2RGB), 127.5, 1.0)  # to [-1, 1]
         reg = next(v for k, v in outs.items() if "regressor" in k).reshape(-1, 16)
         cls = next(v for k, v in outs.items() if "classifier" in k).reshape(-1)
         scores = 1.0 / (1.0 + np.exp(-np.clip(cls, -100.0, 100.0)))
@@ -274,8 +280,7 @@ class FaceTracker:
             flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
             borderMode=cv2.BORDER_CONSTANT,
         )
-        x = cv2.cvtColor(crop, cv2.COLOR_BGR2RGB).astype(np.float32) / 255.0
-        outs = self._mesh(x[None])
+        outs = self._mesh(cv2.cvtColor(crop, cv2.COLOR_BGR2RGB), 255.0)  # to [0, 1]
         lm = outs["Identity"].reshape(478, 3).astype(np.float64)  # crop pixels
         logit = float(outs["Identity_1"].ravel()[0])  # face presence (Identity_2: tongue)
         score = 1.0 / (1.0 + np.exp(-np.clip(logit, -100.0, 100.0)))
