@@ -40,6 +40,9 @@ SMALL: dict[str, Any] = {
     }},
     "evaluate": {"bootstrap": 50, "latency_repeats": 50},
 }
+# Merged only where params.yaml has the key: the clean sample keeps every reach of so few trials
+# (the lab preset drops about half of them, and a fold with no reach cannot be trained).
+SMALL_WHERE_PRESENT: dict[str, Any] = {"sample": {"preset": "clean"}}
 # Untracked inputs the pipeline needs besides the working tree (fetched by `make setup`).
 EXTRA_INPUTS = (".assets",)
 
@@ -91,6 +94,16 @@ def merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def merge_existing(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """Return base with those keys of over merged in that base already has."""
+    out = dict(base)
+    for k, v in over.items():
+        if k in out:
+            out[k] = merge_existing(out[k], v) if isinstance(v, dict) and isinstance(
+                out[k], dict) else v
+    return out
+
+
 def _env(work: Path) -> dict[str, str]:
     """Environment for DVC in `work`: this interpreter's `python`, caches inside `work`."""
     env = dict(os.environ, DVC_NO_ANALYTICS="1", DVC_SITE_CACHE_DIR=str(work / ".dvc/site-cache"))
@@ -116,23 +129,33 @@ def make_copy(src: Path, work: Path, override: dict[str, Any]) -> None:
         if (src / rel).is_dir():
             shutil.copytree(src / rel, work / rel, symlinks=False)
     params = yaml.safe_load((work / "params.yaml").read_text())
-    (work / "params.yaml").write_text(yaml.safe_dump(merge(params, override), sort_keys=False))
+    params = merge(merge_existing(params, SMALL_WHERE_PRESENT), override)
+    (work / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     _git(work, "init", "-q")
     _git(work, "add", "-A")
     _git(work, "commit", "-qm", "determinism copy")
 
 
+def declared_outputs(dvc_yaml: Path) -> list[str]:
+    """Return every `outs` and `metrics` path of dvc.yaml, matrix stages expanded."""
+    from stages.code_deps import expand
+
+    stages = expand(yaml.safe_load(dvc_yaml.read_text())["stages"])
+    paths = {str(next(iter(o)) if isinstance(o, dict) else o)
+             for st in stages.values() for key in ("outs", "metrics", "plots")
+             for o in st.get(key) or []}
+    return sorted(p for p in paths if "${" not in p)
+
+
 def clear(work: Path) -> None:
     """Delete every pipeline output, dvc.lock and the DVC cache, so the next run starts afresh."""
-    for rel in ("data", "reports/plots", "reports/index.html", "reports/perf", "dvc.lock",
-                ".dvc/cache", ".dvc/tmp", ".dvc/site-cache"):
+    for rel in [*declared_outputs(work / "dvc.yaml"), "reports/perf", "dvc.lock", ".dvc/cache",
+                ".dvc/tmp", ".dvc/site-cache"]:
         p = work / rel
         if p.is_dir():
             shutil.rmtree(p)
         elif p.exists():
             p.unlink()
-    for f in (work / "reports/metrics").glob("*.json"):  # each one is a stage's metrics output
-        f.unlink()
 
 
 def _start(work: Path, log: Path) -> subprocess.Popen[bytes]:

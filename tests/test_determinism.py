@@ -4,8 +4,10 @@ folders) and the dataset stages built on them (reach, hand motion, splits)."""
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -95,20 +97,24 @@ def test_two_runs_give_the_same_bytes(raw: Path, tmp_path: Path,
 
 
 @pytest.mark.slow
-def test_whole_pipeline_twice_from_scratch_gives_the_same_bytes(tmp_path: Path) -> None:
+def test_whole_pipeline_twice_from_scratch_gives_the_same_bytes() -> None:
     """`make determinism-small`: all of dvc.yaml run from scratch in two folders, same bytes."""
-    out = tmp_path / "result.json"
-    res = subprocess.run([sys.executable, "-m", "stages.determinism", "--small", "--keep",
-                          str(tmp_path / "runs"), "--json", str(out)], cwd=ROOT,
-                         capture_output=True, text=True)  # fmt: skip
-    assert res.returncode == 0, res.stdout + res.stderr[-3000:]
-    got = json.loads(out.read_text())
-    assert got["stages"] == 36 and got["stages_differ"] == [] and got["files_differ"] == []
-    assert got["files"] > 150  # every output file of every stage, models and plots included
-    work = tmp_path / "runs" / "a" / "work"
-    assert (work / "reports" / "index.html").stat().st_size > 10_000
-    perf = sorted(p.name for p in (work / "reports" / "perf").iterdir())
-    assert "gru.train.json" in perf and "gru.latency.json" in perf  # timings went somewhere
+    runs = Path(tempfile.mkdtemp(prefix="test-determinism-"))  # not tmp_path: pytest prunes old
+    try:  # basetemps at each session's start, and this runs for minutes
+        out = runs / "result.json"
+        res = subprocess.run([sys.executable, "-m", "stages.determinism", "--small", "--keep",
+                              str(runs / "runs"), "--json", str(out)], cwd=ROOT,
+                             capture_output=True, text=True)  # fmt: skip
+        assert res.returncode == 0, res.stdout + res.stderr[-3000:]
+        got = json.loads(out.read_text())
+        assert got["stages"] == 36 and got["stages_differ"] == [] and got["files_differ"] == []
+        assert got["files"] > 150  # every output file of every stage, models and plots included
+        work = runs / "runs" / "a" / "work"
+        assert (work / "reports" / "index.html").stat().st_size > 10_000
+        perf = sorted(p.name for p in (work / "reports" / "perf").iterdir())
+        assert "gru.train.json" in perf and "gru.latency.json" in perf  # timings went there
+    finally:
+        shutil.rmtree(runs, ignore_errors=True)
 
 
 def test_the_comparison_names_each_differing_stage_and_file(tmp_path: Path) -> None:
