@@ -122,9 +122,13 @@ def run(
                   os.getcwd()) for rec, out in units]  # fmt: skip
     t0 = time.perf_counter()
     say = _Progress(label or _ref(work), len(tasks))
-    outcomes = (_run_ray if cp.executor == "ray" else _run_local)(tasks, cp, say)
+    stats: dict[str, float] = {}
+    if cp.executor == "ray":
+        outcomes = _run_ray(tasks, cp, say, stats)
+    else:
+        outcomes = _run_local(tasks, cp, say)
     if perf is not None:
-        _write_perf(perf, label, cp, outcomes, time.perf_counter() - t0)
+        _write_perf(perf, label, cp, outcomes, time.perf_counter() - t0, stats)
     return outcomes
 
 
@@ -192,17 +196,20 @@ def _local_one(task: Task) -> Outcome:
 # --- ray -----------------------------------------------------------------------------------------
 
 
-def _run_ray(tasks: list[Task], cp: ClusterParams, say: _Progress) -> list[Outcome]:
+def _run_ray(tasks: list[Task], cp: ClusterParams, say: _Progress,
+             stats: dict[str, float]) -> list[Outcome]:
+    t0 = time.perf_counter()
     ray = _import_ray()
     address = _reachable(ray, cp.ray_address, cp.connect_timeout_s)
     ray.init(address=address, logging_level=logging.WARNING, configure_logging=True)
     try:
-        return _submit(ray, tasks, cp, say)
+        return _submit(ray, tasks, cp, say, stats, t0)
     finally:
         ray.shutdown()
 
 
-def _submit(ray: Any, tasks: list[Task], cp: ClusterParams, say: _Progress) -> list[Outcome]:
+def _submit(ray: Any, tasks: list[Task], cp: ClusterParams, say: _Progress,
+            stats: dict[str, float], t0: float) -> list[Outcome]:
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
     if not tasks:
@@ -217,6 +224,9 @@ def _submit(ray: Any, tasks: list[Task], cp: ClusterParams, say: _Progress) -> l
     counter = ray.remote(num_cpus=0)(_Attempts).options(
         scheduling_strategy=NodeAffinitySchedulingStrategy(here, soft=False)).remote()
     ray.get(counter.get.remote(""))  # alive before any task: a start is counted at once
+    stats["startup_s"] = round(time.perf_counter() - t0, 3)  # import, connect, counter
+    stats["task_cpus"] = cpus
+    stats["cluster_cpus"] = sum(per_node)
     remote = ray.remote(_ray_one).options(num_cpus=cpus, max_retries=cp.max_retries,
                                           retry_exceptions=False)
     refs = {remote.remote(dataclasses.replace(t, workers=cpus, remote=True), counter): i
@@ -368,8 +378,8 @@ class _Progress:
 
 
 def _write_perf(path: Path, label: str, cp: ClusterParams, outcomes: list[Outcome],
-                wall_s: float) -> None:
-    record = {"stage": label, "executor": cp.executor, "wall_s": round(wall_s, 3),
+                wall_s: float, stats: dict[str, float]) -> None:
+    record = {**stats, "stage": label, "executor": cp.executor, "wall_s": round(wall_s, 3),
               "task_s": round(sum(o.seconds for o in outcomes), 3),
               "recordings": {o.recording: o.perf() for o in outcomes}}
     try:
