@@ -125,7 +125,7 @@ def fit_stacked(model: nn.Module, n_rows: list[int], loss_fn: StackedLossFn, spe
             losses = loss_fn(None, None)  # (M,)
             losses.sum().backward()
             opt.step(live)
-            total = losses.detach() * n
+            epoch_loss = losses.detach()  # one batch: its mean is the epoch's
         else:
             order, valid, steps, b = plan
             total = torch.zeros(members)
@@ -137,7 +137,8 @@ def fit_stacked(model: nn.Module, n_rows: list[int], loss_fn: StackedLossFn, spe
                 losses.sum().backward()
                 opt.step([a and bool(o) for a, o in zip(live, ok[:, 0].tolist(), strict=True)])
                 total += losses.detach() * ok.sum(dim=1)
-        tr = (total / n).tolist()
+            epoch_loss = total / n
+        tr = epoch_loss.tolist()
         hist.train.append(_hold(hist.train, tr, live))
         if monitor_fn is not None:
             hist.monitor.append(_hold(hist.monitor, _evaluate(model, monitor_fn), live))
