@@ -16,6 +16,7 @@ import contextlib
 import json
 import logging
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -67,6 +68,7 @@ def local_ray_cluster(work: Path, nodes: int = 2, timeout_s: float = 120) -> Ite
     port = _free_port()
     address = f"127.0.0.1:{port}"
     procs: list[subprocess.Popen[bytes]] = []
+    temp = tempfile.mkdtemp(prefix="rc-ray-")  # short: Ray's socket paths must stay < 108
 
     def start(args: list[str], log: str) -> None:
         with (work / log).open("wb") as fh:
@@ -77,7 +79,7 @@ def local_ray_cluster(work: Path, nodes: int = 2, timeout_s: float = 120) -> Ite
 
     try:
         start(["--head", "--port", str(port), "--include-dashboard=false",
-               "--temp-dir", tempfile.mkdtemp(prefix="rc-ray-")], "head.log")
+               "--temp-dir", temp], "head.log")
         deadline = time.monotonic() + timeout_s
         while not _listening(port):
             if time.monotonic() > deadline or procs[0].poll() is not None:
@@ -90,6 +92,7 @@ def local_ray_cluster(work: Path, nodes: int = 2, timeout_s: float = 120) -> Ite
     finally:
         for p in reversed(procs):
             _stop_group(p)
+        shutil.rmtree(temp, ignore_errors=True)
 
 
 def _listening(port: int) -> bool:
