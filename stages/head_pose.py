@@ -41,7 +41,7 @@ class HeadPoseParams:
     intrinsics: tuple[float, ...] | None = param(None, gt=0, length=4)  # [fx, fy, cx, cy] px
     focal_range: tuple[float, float] = param((0.1, 20.0), gt=0, length=2)  # fx, fy / max(w, h)
     max_image_pixels: int = at_least(1, 4096 * 4096)  # larger frames: dropped, image_too_large
-    runtime: str = choice("auto", "cv2", "litert")  # model runtime; auto: LiteRT if installed
+    runtime: str = choice(*face.RUNTIMES)  # auto (LiteRT if installed) | cv2 | litert
     camera_frame: str = "camera_a_optical"  # the face camera's frame in /tf_static or /tf
     base_frame: str = "base_link"  # frame the camera's pose is recorded in (metrics)
     extrinsics: tf.Extrinsics | None = None  # camera_frame's pose in base_frame, if not in tf
