@@ -73,6 +73,8 @@ def step_times(datasets: Path, model: str, *, epochs: int = 20, stack: int = 30,
                                            "params.yaml"), epochs=epochs)
     xs, ys, anchor, center = _members(datasets, model)
     stack = min(stack, len(xs))
+    fit_mlps(xs[:1], ys[:1], dataclasses.replace(cfg, epochs=2), seed=0, device=torch.device("cpu"),
+             label=model, progress_s=0, anchor=anchor, center=center)  # warm-up: first-use costs
     wall: dict[int, list[float]] = {1: [], stack: []}
     cpu: dict[int, list[float]] = {1: [], stack: []}  # this process's CPU time: robust to load
     for _ in range(repeats):
