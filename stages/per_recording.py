@@ -33,7 +33,7 @@ def code_version(command: str, extra: list[str] | None = None) -> str:
     re-runs every recording.
     """
     h = hashlib.blake2b(digest_size=16)
-    for rel in closure([__name__, COMMANDS[command]]):
+    for rel in closure(["stages.per_recording", COMMANDS[command]]):  # not __name__ (-m)
         h.update(f"{rel.as_posix()}\0".encode())
         h.update((ROOT / rel).read_bytes())
     for root in sorted(extra or []):

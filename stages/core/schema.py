@@ -107,10 +107,10 @@ def _atomic(path: Path, write: Any) -> None:
 def _parquet(df: pl.DataFrame, path: Path) -> None:
     """Write Parquet bytes through Python's file I/O, so an OS refusal (disk full, EFBIG) is an
     OSError with its errno (polars reports those as an unspecific "transport error")."""
-    buf = io.BytesIO()
-    df.write_parquet(buf, compression="zstd", statistics=True)
-    view = buf.getbuffer()
     with open(path, "wb") as f:
+        buf = io.BytesIO()
+        df.write_parquet(buf, compression="zstd", statistics=True)
+        view = buf.getbuffer()
         for i in range(0, len(view), 1 << 22):
             f.write(view[i : i + (1 << 22)])
     del view
