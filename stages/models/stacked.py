@@ -58,20 +58,23 @@ class StackedAdam:
             grad = p.grad if self.weight_decay == 0 else p.grad.add(p, alpha=self.weight_decay)
             m.lerp_(grad, 1 - b1)
             v.mul_(b2).addcmul_(grad, grad, value=1 - b2)
-            if len(counts) == 1:  # the usual case: torch's scalar arithmetic, bit for bit
-                n = next(iter(counts))
-                step_size = self.lr / (1 - b1**n)
-                denom = (v.sqrt() / (1 - b2**n) ** 0.5).add_(self.eps)
-                p.addcdiv_(m, denom, value=-step_size)
-            else:  # members at different step counts (uneven minibatches): per-member scalars
-                n_t = torch.tensor([max(s, 1) for s in self.steps], dtype=torch.float64)
-                shape = (-1,) + (1,) * (p.dim() - 1)
-                size = (self.lr / (1 - b1**n_t)).to(p.dtype).view(shape)
-                bc2 = ((1 - b2**n_t) ** 0.5).to(p.dtype).view(shape)
-                denom = (v.sqrt() / bc2).add_(self.eps)
-                p.sub_(m / denom * size)
+            if len(counts) == 1:  # the usual case: every active member at the same step
+                self._apply(p, m, v, next(iter(counts)))
+            else:  # uneven minibatches: each step count on its own members, same arithmetic
+                for n in sorted(counts):
+                    sel = torch.tensor([i for i in on if self.steps[i] == n], dtype=torch.long)
+                    part = p[sel]
+                    self._apply(part, m[sel], v[sel], n)
+                    p[sel] = part
             if saved is not None:
                 p[keep], m[keep], v[keep] = saved
+
+
+    def _apply(self, p: torch.Tensor, m: torch.Tensor, v: torch.Tensor, n: int) -> None:
+        """Apply Adam's bias-corrected update at step n to p in place (torch's scalar path)."""
+        b1, b2 = self.betas
+        denom = (v.sqrt() / (1 - b2**n) ** 0.5).add_(self.eps)
+        p.addcdiv_(m, denom, value=-self.lr / (1 - b1**n))
 
 
 def _batches(n_rows: list[int], bs: int, gens: list[torch.Generator]
