@@ -168,7 +168,8 @@ def test_page_carries_thesis_and_our_numbers(page: str) -> None:
     assert '<td class="n">1.5</td>' in spectral  # ours
     assert "Not available" not in page.split('id="against"')[0].split('id="bench"')[0]
     assert "0123456789abcdef0123456789abcdef.dir" in page
-    assert "no_label: 1" in page and "corrupt JPEG: 1" in page and "damaged recording, salvaged" in page
+    assert "no_label: 1" in page and "corrupt JPEG: 1" in page
+    assert "damaged recording, salvaged" in page
     assert "1459 message(s) read; 2 chunk(s) skipped (crc_mismatch 2)" in page
     assert "unknown message encoding" in page and "protobuf" in page
 
