@@ -29,6 +29,7 @@ BENCHES: dict[str, str] = {
     "dvc_noop": "stages.bench_ingest:bench_dvc_noop",
     "growth_incremental": "stages.bench_growth:bench_incremental",
     "growth_memory": "stages.bench_growth:bench_memory",
+    "executor": "stages.bench_executor:bench_executor",  # head pose: 1 vs 2 processes, Ray
 }
 
 # Run only when named with --only: simulating the default sample takes minutes (the sample stage's
