@@ -219,6 +219,9 @@ def prediction_rows(member: Member, model: str, pred_train: np.ndarray, pred_tes
     parts = []
     for split, rows, pred in (("train", member.train, pred_train),
                               ("test", member.test, pred_test)):
+        # a fold without trials (few reaches kept) has no rows; stacked members are padded to
+        # at least one row, so a prediction can be longer than its rows but never shorter
+        pred = np.asarray(pred, dtype=np.float64).reshape(-1, len(PRED))[: len(rows)]
         lab = labels(rows)
         parts.append(pl.DataFrame({
             "model": [model] * len(rows), "protocol": [member.protocol] * len(rows),

@@ -184,3 +184,18 @@ def test_stacked_adam_is_torch_adam_per_member_with_weight_decay() -> None:
             ref.grad = g[i].clone()
             adam.step()
         assert torch.equal(p[i], ref), i  # elementwise arithmetic: bit for bit
+
+
+def test_a_fold_without_test_trials_gives_train_rows_only() -> None:
+    """A leave-one-out fold whose participant kept no reach: no test rows, no crash."""
+    import polars as pl
+    from model_data import make_reach
+
+    from stages.models import reach as R
+
+    rows = make_reach(n_participants=2, trials=4, n_points=5)
+    member = R.Member("lopo", "p9", 1.0, rows, rows.head(0))
+    padded = np.ones((1, 3))  # stacked members are padded to at least one row
+    out = R.prediction_rows(member, "gaze_mlp", np.zeros((len(rows), 3)), padded)
+    assert out["split"].to_list() == ["train"] * len(rows)
+    assert isinstance(out, pl.DataFrame) and out["pred_x"].to_list() == [0.0] * len(rows)
