@@ -3,10 +3,11 @@
     python -m stages.bench_executor [--merge reports/bench.json]
 
 Local: N recordings with one process (cluster.cores 1, one frame worker), then two side by side
-(cores 2); the speedup is the first wall time over the second. Ray: the same recordings on a
+(cores 2), each a `python -m stages.per_recording head-pose` as DVC runs it; the speedup is the
+first wall time over the second. Ray: the same recordings on a
 two-node cluster started here on 127.0.0.1 (one CPU a node, each node its own process group,
-stopped by group afterwards); its overhead per task is the wall time beyond the local
-two-process run, per recording, as a share of one recording's time.
+stopped by group afterwards); its overhead per task is the stage's wall time after connecting,
+times the task slots, less the tasks' own seconds, per task (and as a share of a task's time).
 """
 
 from __future__ import annotations
@@ -31,7 +32,6 @@ import yaml
 
 from stages.bench_vision import face_frames, write_recording
 from stages.code_deps import ROOT
-from stages.per_recording import run_all
 
 SECTIONS = ["roles", "head_pose"]
 
@@ -53,10 +53,15 @@ def _params(work: Path, raw: Path, name: str, **cluster: Any) -> str:
 
 
 def _timed(work: Path, params: str, name: str, again: bool = False) -> tuple[float, dict[str, Any]]:
+    """Run head pose as dvc.yaml does (a process of its own); return its wall time and perf."""
     out, perf = work / name, work / f"perf-{name}{'-again' if again else ''}"
+    cmd = [sys.executable, "-m", "stages.per_recording", "head-pose", "--out", str(out),
+           "--params", params, "--sections", *SECTIONS, "--perf-dir", str(perf)]
     t0 = time.perf_counter()
-    run_all("head-pose", out, params, SECTIONS, perf_dir=perf)
+    res = subprocess.run(cmd, capture_output=True, text=True, check=False)
     wall = time.perf_counter() - t0
+    if res.returncode != 0:
+        raise RuntimeError(f"{name}: {res.stderr.strip().splitlines()[-1:]}")
     return wall, json.loads((perf / "head-pose.json").read_text())
 
 
@@ -133,7 +138,7 @@ def _stop_group(p: subprocess.Popen[bytes]) -> None:
         p.wait(10)
 
 
-def bench_executor(work: Path, recordings: int = 4, frames: int = 120) -> dict[str, Any]:
+def bench_executor(work: Path, recordings: int = 6, frames: int = 300) -> dict[str, Any]:
     """Time head pose over `recordings` sessions: 1 process, 2 side by side, two Ray nodes."""
     raw = work / "raw"
     raw.mkdir()
@@ -160,7 +165,7 @@ def bench_executor(work: Path, recordings: int = 4, frames: int = 120) -> dict[s
     task_s = [t["seconds"] for t in perf["recordings"].values()]
     slots = int(perf["cluster_cpus"]) // int(perf["task_cpus"])
     # the wall time past connecting, beyond the tasks' own time spread over the slots, per task
-    per_task = ((on_ray - perf["startup_s"]) * slots - sum(task_s)) / recordings
+    per_task = ((perf["wall_s"] - perf["startup_s"]) * slots - sum(task_s)) / recordings
     out.update({
         "ray_2_nodes_s": round(on_ray, 2),
         "ray_startup_s": perf["startup_s"],
@@ -179,8 +184,8 @@ def main(argv: list[str] | None = None) -> int:
     """Run the benchmark; print it, or merge it into a bench.json under benchmarks.executor."""
     ap = argparse.ArgumentParser(prog="python -m stages.bench_executor")
     ap.add_argument("--merge", type=Path, default=None, help="bench.json to add the figures to")
-    ap.add_argument("--recordings", type=int, default=4)
-    ap.add_argument("--frames", type=int, default=120)
+    ap.add_argument("--recordings", type=int, default=6)
+    ap.add_argument("--frames", type=int, default=300)
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="bench-executor-") as work:
         t0 = time.perf_counter()
