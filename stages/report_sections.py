@@ -269,8 +269,12 @@ def _delta(d: float | None) -> str:
 
 
 def bench_section(inputs: Inputs) -> str:
-    """Show reports/bench.json as a table of its numbers."""
+    """Show reports/bench.json as a table per area (ours, reference, ratio, target); raw keys
+    folded away."""
     if not inputs.bench:
         return not_available("no reports/bench.json (run make bench)")
+    from stages.report_bench import bench_tables
+
     rows = [(Raw(f"<code>{esc(k)}</code>"), v) for k, v in flatten(inputs.bench).items()]
-    return table(["measure", "value"], rows, cls="num")
+    raw = table(["measure", "value"], rows, cls="num")
+    return bench_tables(inputs.bench) + _details(f"Every raw figure ({len(rows)})", raw)
