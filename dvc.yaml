@@ -381,6 +381,7 @@ stages:
       - stages/report.py
       - stages/report_inputs.py
       - stages/report_sections.py
+      - stages/report_bench.py
       - stages/report_models.py
       - stages/report_forecast.py
       - stages/report_seeds.py
