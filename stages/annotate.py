@@ -13,6 +13,7 @@ import numpy as np
 import polars as pl
 
 from stages import ee_labels, glove, hand_track, head_pose, ingest
+from stages.annotate_forecast import DEG, Forecast, forecast_layer
 from stages.annotate_layers import (
     CameraLayer,
     Msg,
@@ -24,6 +25,7 @@ from stages.core import geometry, outputs, trials
 from stages.core.errors import MissingRoleError, ReachcastError
 from stages.core.params import from_dict, load_yaml
 from stages.core.recordings import session_name
+from stages.evaluate import EvalParams
 from stages.io import foxglove as fx
 from stages.io.reader import open_recording
 from stages.io.roles import Roles
@@ -36,6 +38,13 @@ GLOVE_SCHEMA = {
     "title": "reachcast.ShadowHandAngles",
     "type": "object",
     "description": "the 24 Shadow Hand joint angles from the glove stage, degrees (10 fps)",
+    "properties": {j: {"type": "number", "description": f"{j}, degrees"} for j in SHADOW_JOINTS},
+}
+FORECAST_SCHEMA = {
+    "title": "reachcast.ShadowHandForecast",
+    "type": "object",
+    "description": "a forecaster's prediction of the 24 Shadow Hand joint angles 500 ms ahead, "
+                   "degrees, logged at the time it predicts",
     "properties": {j: {"type": "number", "description": f"{j}, degrees"} for j in SHADOW_JOINTS},
 }
 FRACTION_COLOURS = (0.2, 0.5, 1.0)  # predictions: blue, alpha by fraction
@@ -186,6 +195,21 @@ def glove_messages(df: pl.DataFrame) -> list[Msg]:
     return out
 
 
+def forecast_topic(model: str) -> str:
+    """Return the channel of a forecaster's 500 ms prediction."""
+    return f"/forecast/{model}/500ms"
+
+
+def forecast_messages(fc: Forecast) -> list[Msg]:
+    """Return one JSON message of the 24 predicted angles (degrees) per origin, at its time."""
+    topic = forecast_topic(fc.model)
+    out = []
+    for row in fc.table.select("time_ns", *DEG).iter_rows():
+        doc = {j: float(v) for j, v in zip(SHADOW_JOINTS, row[1:], strict=True)}
+        out.append(Msg(int(row[0]), 6, topic, doc))
+    return out
+
+
 def load_predictions(models: Path | None, session: str) -> pl.DataFrame | None:
     """Read every model's predictions of this session (seed protocol, first fold); None if none."""
     if models is None or not models.is_dir():
@@ -264,7 +288,8 @@ def log_messages(s: Session, t0: int) -> list[Msg]:
     return out
 
 
-def session_messages(s: Session, preds: pl.DataFrame | None, base: str = BASE) -> list[Msg]:
+def session_messages(s: Session, preds: pl.DataFrame | None, base: str = BASE,
+                     fc: Forecast | None = None) -> list[Msg]:  # fmt: skip
     """Return every non-image message, sorted by (time, channel rank, arrival)."""
     msgs: list[Msg] = []
     for layer in (s.head, s.hand):
@@ -279,6 +304,8 @@ def session_messages(s: Session, preds: pl.DataFrame | None, base: str = BASE) -
         msgs += tool_transforms(s.ee, base)
     if s.glove is not None:
         msgs += glove_messages(s.glove)
+    if fc is not None:
+        msgs += forecast_messages(fc)
     msgs += scene_messages(s, preds, base)
     starts = [int(m.time_ns) for m in msgs]
     t0 = min([*starts, *s.trials["start_ns"].to_list()]) if (starts or s.trials.height) else 0
@@ -300,7 +327,9 @@ def write_mcap(path: Path, recording: Path, s: Session, msgs: list[Msg], *, imag
             if m.time_ns < last.get(m.topic, m.time_ns):
                 continue  # an out-of-order frame: channels stay monotonic
             last[m.topic] = m.time_ns
-            if isinstance(m.msg, dict):
+            if isinstance(m.msg, dict) and m.topic.startswith("/forecast/"):
+                w.json(m.topic, m.time_ns, m.msg, "reachcast.ShadowHandForecast", FORECAST_SCHEMA)
+            elif isinstance(m.msg, dict):
                 w.json(m.topic, m.time_ns, m.msg, "reachcast.ShadowHandAngles", GLOVE_SCHEMA)
             else:
                 w.proto(m.topic, m.time_ns, m.msg)
@@ -310,11 +339,17 @@ def write_mcap(path: Path, recording: Path, s: Session, msgs: list[Msg], *, imag
 
 
 def annotate(recording: Path, out: Path, params: str, *, images: bool = True,
-             models: Path | None = None) -> dict[str, Any]:  # fmt: skip
+             models: Path | None = None, datasets: Path = Path("data/datasets"),
+             forecaster: str | None = None) -> dict[str, Any]:  # fmt: skip
     """Build the session's layers and write the annotated MCAP; return a summary."""
     s = load_session(recording, params)
-    preds = load_predictions(models, session_name(recording))
-    msgs = session_messages(s, preds)
+    name = session_name(recording)
+    preds = load_predictions(models, name)
+    ep = _section(load_yaml(params), EvalParams, "evaluate", params)
+    fc = (forecast_layer(s.glove, name, models=models, datasets=datasets, name=forecaster,
+                         evaluate_first=ep.first_origin)
+          if models is not None else None)  # fmt: skip
+    msgs = session_messages(s, preds, fc=fc)
     st = outputs.current()
     if st is not None:
         st.add(out, lambda tmp: write_mcap(tmp, recording, s, msgs, images=images))
@@ -325,7 +360,8 @@ def annotate(recording: Path, out: Path, params: str, *, images: bool = True,
     return {"layers": [n for n, v in (("head", s.head), ("hand", s.hand), ("ee", s.ee),
                                       ("glove", s.glove)) if v is not None],
             "messages": dict(sorted(counts.items())), "cut": s.cut,
-            "predictions": preds is not None}  # fmt: skip
+            "predictions": preds is not None,
+            "forecast": f"{fc.model} ({fc.setting})" if fc is not None else None}  # fmt: skip
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -337,12 +373,19 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--models", type=Path, default=Path("data/models"),
                         help="folder of <model>/predictions.parquet (default data/models; "
                         "skipped when absent)")  # fmt: skip
+    parser.add_argument("--forecaster", default=None,
+                        help="motion model whose 500 ms forecast to plot (default: the first of "
+                        "gru, lstm, stable_var, var, transformer trained under --models)")
+    parser.add_argument("--datasets", type=Path, default=Path("data/datasets"),
+                        help="folder of hand_motion.norm.json and splits.json (default "
+                        "data/datasets)")  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
-    """`reachcast annotate SESSION -o OUT.mcap [--no-images]`."""
+    """`reachcast annotate SESSION -o OUT.mcap [--no-images] [--forecaster NAME]`."""
     summary = annotate(args.recording, args.output, args.params, images=args.images,
-                       models=args.models)  # fmt: skip
+                       models=args.models, datasets=args.datasets,
+                       forecaster=args.forecaster)  # fmt: skip
     print(f"annotate: layers {', '.join(summary['layers']) or 'none'}, trials cut by "
-          f"{summary['cut']} -> {args.output}")
+          f"{summary['cut']}, forecast {summary['forecast'] or 'none'} -> {args.output}")
     return 0
