@@ -12,7 +12,7 @@ import numpy as np
 import polars as pl
 
 from stages.core import tf
-from stages.core.errors import MissingRoleError, RecordingError
+from stages.core.errors import MissingRoleError
 from stages.core.parallel import resolve_workers
 from stages.core.params import at_least, choice, load_section, param, positive
 from stages.core.schema import write_json, write_table
@@ -166,20 +166,11 @@ def _camera(
     rec: Any, path: Path, roles: Roles, p: HandTrackParams, topics: list[str]
 ) -> tuple[np.ndarray, stream.Distortion, str]:
     """Return (K, D, source) from the first calibrated CameraInfo, else params, else raise."""
-    topic = roles.hand_info
-    infos = (r for _raw, r, _err in rec.decoded([topic])) if topic in topics else ()
-    try:
-        got = stream.camera(
-            infos, lambda: stream.first_image_size(rec.decoded([roles.hand_image])), p.intrinsics,
-            info_topic=topic, section="hand_track", focal_range=p.focal_range,
-        )  # fmt: skip
-    except stream.IntrinsicsError as err:
-        raise RecordingError(path, str(err)) from err
-    if got is not None:
-        return got
-    if topic not in topics:
-        raise MissingRoleError(path, "hand_info", topic, topics)
-    raise RecordingError(path, f"no usable CameraInfo on {topic} and no intrinsics in params")
+    return stream.recording_camera(
+        rec.decoded, path, topics, info_role="hand_info", info_topic=roles.hand_info,
+        image_topic=roles.hand_image, params_k=p.intrinsics, section="hand_track",
+        focal_range=p.focal_range,
+    )
 
 
 def _extrinsics(

@@ -200,20 +200,11 @@ def _camera(
     rec: Any, path: Path, roles: Roles, p: HeadPoseParams, topics: list[str]
 ) -> tuple[np.ndarray, stream.Distortion, str]:
     """Return (K, D, source) from the first calibrated CameraInfo, else params, else raise."""
-    topic = roles.face_info
-    infos = (r for _raw, r, _err in rec.decoded([topic])) if topic in topics else ()
-    try:
-        got = stream.camera(
-            infos, lambda: stream.first_image_size(rec.decoded([roles.face_image])), p.intrinsics,
-            info_topic=topic, section="head_pose", focal_range=p.focal_range,
-        )  # fmt: skip
-    except stream.IntrinsicsError as err:
-        raise RecordingError(path, str(err)) from err
-    if got is not None:
-        return got
-    if topic not in topics:
-        raise MissingRoleError(path, "face_info", topic, topics)
-    raise RecordingError(path, f"no usable CameraInfo on {topic} and no intrinsics in params")
+    return stream.recording_camera(
+        rec.decoded, path, topics, info_role="face_info", info_topic=roles.face_info,
+        image_topic=roles.face_image, params_k=p.intrinsics, section="head_pose",
+        focal_range=p.focal_range,
+    )
 
 
 def _extrinsics(

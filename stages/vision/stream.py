@@ -15,7 +15,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from stages.core.errors import ParamsError, ReachcastError
+from stages.core.errors import MissingRoleError, ParamsError, ReachcastError, RecordingError
 from stages.core.parallel import chunked, parallel_map
 from stages.core.progress import Progress
 from stages.io.records import CameraInfo, CompressedImage, Image, RawMessage, Record
@@ -182,6 +182,38 @@ def camera(
     except IntrinsicsError as err:
         raise IntrinsicsError(f"params {section}.intrinsics: {err}") from err
     return k, d, "params"
+
+
+def recording_camera(
+    decoded: Callable[[list[str]], Iterable[tuple[RawMessage, Record | None, str | None]]],
+    path: Path,
+    topics: list[str],
+    *,
+    info_role: str,
+    info_topic: str,
+    image_topic: str,
+    params_k: tuple[float, ...] | None,
+    section: str,
+    focal_range: tuple[float, float] = FOCAL_RANGE,
+) -> tuple[np.ndarray, Distortion, str]:
+    """Return a recording's camera (K, D, source): CameraInfo, else params, else raise.
+
+    `decoded` is the opened recording's `decoded` (topics -> records), so this stays free of
+    readers; errors name the recording, the role and its topic.
+    """
+    infos = (r for _raw, r, _err in decoded([info_topic])) if info_topic in topics else ()
+    try:
+        got = camera(
+            infos, lambda: first_image_size(decoded([image_topic])), params_k,
+            info_topic=info_topic, section=section, focal_range=focal_range,
+        )  # fmt: skip
+    except IntrinsicsError as err:
+        raise RecordingError(path, str(err)) from err
+    if got is not None:
+        return got
+    if info_topic not in topics:
+        raise MissingRoleError(path, info_role, info_topic, topics)
+    raise RecordingError(path, f"no usable CameraInfo on {info_topic} and no intrinsics in params")
 
 
 def first_image_size(
