@@ -112,7 +112,7 @@ def _fmt(v: Any, unit: str = "") -> str:
 
 def rows_of(bench: dict[str, Any], area: list[Row]) -> list[tuple[str, ...]]:
     """Return the cells (escaped HTML) of each row whose figure the bench produced."""
-    out = []
+    out: list[tuple[str, ...]] = []
     for r in area:
         ours = _get(bench, r.ours)
         if not finite(ours):
@@ -121,7 +121,7 @@ def rows_of(bench: dict[str, Any], area: list[Row]) -> list[tuple[str, ...]]:
         ratio = _get(bench, r.ratio)
         if not finite(ratio) and finite(ref) and float(ref) != 0.0:
             ratio = float(ours) / float(ref)
-        target = _get(bench, r.target) if isinstance(r.target, str) else r.target
+        target: Any = _get(bench, r.target) if isinstance(r.target, str) else r.target
         bounded = ours if r.target_of == "ours" else ratio
         if finite(target) and finite(bounded):
             ok = float(bounded) >= float(target) if r.higher_is_better else \

@@ -80,7 +80,8 @@ def test_output_inside_or_around_the_input_is_refused(rec: Path, params: Path,
     copy = tmp_path / "data" / rec.name
     copy.parent.mkdir()
     copy.write_bytes(rec.read_bytes())
-    one_error(cli("ingest", copy, "-o", tmp_path / "data", "--params", params), "contains the input")
+    one_error(cli("ingest", copy, "-o", tmp_path / "data", "--params", params),
+              "contains the input")
     assert tree(tmp_path) == {**before, f"data/{rec.name}": rec.read_bytes()}
 
 
@@ -144,7 +145,7 @@ def test_concurrent_ingests_into_one_folder_all_complete(rec: Path, params: Path
     for round_ in range(2):
         out = tmp_path / f"out{round_}"
         with ThreadPoolExecutor(6) as ex:
-            runs = list(ex.map(lambda _: cli("ingest", rec, "-o", out, "--params", params),
+            runs = list(ex.map(lambda _, o=out: cli("ingest", rec, "-o", o, "--params", params),
                                range(6)))  # fmt: skip
         assert [r.returncode for r in runs] == [0] * 6, [r.stderr for r in runs]
         assert tree(out) == want
