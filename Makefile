@@ -29,10 +29,9 @@ setup: $(VENV)/.installed $(ASSETS)
 ray: $(VENV)/.installed
 	$(PIP) install -q -c requirements.lock -e '.[ray]'
 
+# dvc repro, timed per stage into reports/perf/repro.json (`make bench` puts it in bench.json).
 repro: setup
-	@start=$$(date +%s); $(DVC) repro && \
-	echo "{\"make_repro_s\": $$(( $$(date +%s) - start ))}" > .repro_time.json && \
-	cat .repro_time.json
+	$(PY) -m stages.tools.repro_timed
 
 test: setup
 	$(VENV)/bin/pytest

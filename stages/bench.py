@@ -30,6 +30,7 @@ BENCHES: dict[str, str] = {
     "growth_incremental": "stages.bench_growth:bench_incremental",
     "growth_memory": "stages.bench_growth:bench_memory",
     "executor": "stages.bench_executor:bench_executor",  # head pose: 1 vs 2 processes, Ray
+    "repro": "stages.tools.repro_timed:bench_last_repro",  # the last from-scratch `make repro`
 }
 
 # Run only when named with --only: simulating the default sample takes minutes (the sample stage's

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from stages.plots.svg import esc, finite, num
+from stages.plots.svg import bar_chart, esc, finite, num
 
 
 @dataclass(frozen=True)
@@ -30,6 +30,10 @@ class Row:
 
 
 AREAS: dict[str, list[Row]] = {
+    "First run": [
+        Row("dvc repro of the default sample, from scratch", "repro.total_s", "s",
+            target="repro.target_s", higher_is_better=False, target_of="ours"),
+    ],
     "Reading recordings": [
         Row("ingest throughput (1 GB recording)", "ingest.ingest_mb_per_s", "MB/s",
             "ingest.reference_mb_per_s", "mcap's decode loop", "ingest.throughput_ratio",
@@ -149,9 +153,25 @@ def bench_tables(bench: dict[str, Any]) -> str:
         body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in row) + "</tr>" for row in rows)
         parts.append(f"<h3>{esc(name)}</h3><table class=\"num bench\"><thead><tr>{th}</tr>"
                      f"</thead><tbody>{body}</tbody></table>")
+    parts.append(stage_time_chart(bench))
     machine = bench.get("machine") or {}
     where = ", ".join(f"{esc(str(k))} {esc(str(v))}" for k, v in sorted(machine.items()))
     note = (f"<p>From <code>make bench</code> (reports/bench.json){': ' + where if where else ''}."
             " Ratios compare figures measured in the same run; the machine may have been shared."
             "</p>")
     return note + "".join(parts)
+
+
+def stage_time_chart(bench: dict[str, Any]) -> str:
+    """The last from-scratch `make repro`'s wall time per stage, longest first ('' if none)."""
+    rec = _get(bench, "repro")
+    stage_s = rec.get("stage_s") if isinstance(rec, dict) else None
+    if not isinstance(stage_s, dict) or not stage_s:
+        return ""
+    items = sorted(((str(k), v) for k, v in stage_s.items() if finite(v)), key=lambda kv: -kv[1])
+    total = rec.get("total_s")
+    title = (f"Stage wall time, last from-scratch make repro ({_fmt(total, 's')} in all)"
+             if finite(total) else "Stage wall time, last from-scratch make repro")
+    chart = bar_chart([k for k, _ in items], [v for _, v in items], title=title,
+                      unit="seconds (includes DVC's hashing of each stage's outputs)")
+    return f"<h3>Where a first run's time goes</h3>{chart}" if chart else ""

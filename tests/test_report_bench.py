@@ -34,3 +34,23 @@ def test_tables_only_for_areas_with_figures() -> None:
     html = bench_tables(BENCH)
     assert "<h3>Reading recordings</h3>" in html and "<h3>Models</h3>" not in html
     assert html.count("<table") == 3 and "cpus 2" in html
+
+
+def test_stage_time_chart_draws_each_stage_longest_first() -> None:
+    bench = {"benchmarks": {"repro": {"total_s": 655.0, "target_s": 600.0,
+                                      "stage_s": {"ingest": 30.0, "sample": 120.5,
+                                                  "train@gru": 61.25}}}}
+    html = bench_tables(bench)
+    first = rows_of(bench, AREAS["First run"])
+    assert first[0][1] == "655 s"
+    assert first[0][4:] == ("≤ 600 s", '<span class="down">not met</span>')
+    assert "Where a first run" in html and html.count('<g class="bar">') == 3
+    order = [html.index(f">{s}</text>") for s in ("sample", "train@gru", "ingest")]
+    assert order == sorted(order)  # longest first
+    assert "<title>sample: 120.5 seconds" in html and "655 s in all" in html
+    # bars scale to the last tick (150 s here) over the 475 px plot: 120.5 s is 381.58 px
+    assert ">150</text>" in html and 'width="381.58" height="16"' in html
+
+
+def test_no_stage_chart_without_a_repro_record() -> None:
+    assert "Where a first run" not in bench_tables(BENCH)

@@ -233,3 +233,49 @@ def heatmap(
             )
     out.append("</svg>")
     return "".join(out)
+
+
+def bar_chart(
+    labels: Sequence[str],
+    values: Sequence[float],
+    *,
+    title: str,
+    unit: str,
+    width: int = 620,
+    bar: int = 16,
+) -> str:
+    """Draw one horizontal bar per label, longest first as given; '' when no value is finite."""
+    rows = [(str(lab), float(v)) for lab, v in zip(labels, values, strict=True)
+            if finite(v) and v >= 0]
+    if not rows:
+        return ""
+    ml = 12 + max(7 * max(len(lab) for lab, _ in rows), 40)
+    mr, mt = 70, 28
+    pw = width - ml - mr
+    ticks = nice_ticks(0.0, max(v for _, v in rows), 5)
+    top = ticks[-1] or 1.0
+    height = mt + (bar + 4) * len(rows) + 30
+    out = [_svg_open(width, height, title, "bar")]
+    out.append(f'<text x="4" y="16" class="ttl">{esc(title)}</text>')
+    bottom = mt + (bar + 4) * len(rows)
+    for t in ticks:
+        x = ml + t / top * pw
+        out.append(
+            f'<line x1="{num(x)}" y1="{mt}" x2="{num(x)}" y2="{bottom}" class="grid"/>'
+            f'<text x="{num(x)}" y="{bottom + 14}" class="tk" text-anchor="middle">'
+            f"{num(t, 3)}</text>"
+        )
+    out.append(f'<text x="{num(ml + pw / 2)}" y="{bottom + 28}" class="ax" '
+               f'text-anchor="middle">{esc(unit)}</text>')
+    for i, (lab, v) in enumerate(rows):
+        y = mt + (bar + 4) * i
+        w = v / top * pw
+        out.append(
+            f'<g class="bar"><text x="{ml - 5}" y="{num(y + bar - 4)}" class="tk" '
+            f'text-anchor="end">{esc(lab)}</text><rect x="{ml}" y="{y}" width="{num(w)}" '
+            f'height="{bar}" fill="{PALETTE[0]}"/><text x="{num(ml + w + 4)}" '
+            f'y="{num(y + bar - 4)}" class="tk">{num(v, 1)}</text>'
+            f"<title>{esc(lab)}: {num(v, 2)} {esc(unit)}</title></g>"
+        )
+    out.append("</svg>")
+    return "".join(out)
