@@ -23,7 +23,7 @@ from stages.core.parallel import chunked
 from stages.io import foxglove as fx
 from stages.io.reader import open_recording
 from stages.io.records import CompressedImage, Image
-from stages.io.roles import Roles
+from stages.io.roles import Roles, message_time
 from stages.vision import board, face, frames, marker, stream
 
 # MediaPipe FaceMesh's face oval, in order around the face
@@ -222,7 +222,7 @@ def image_messages(recording: Path, layer: CameraLayer) -> Iterator[Msg]:
         for _raw, r, _err in rec.decoded([layer.source_topic]):
             if not isinstance(r, CompressedImage | Image):
                 continue
-            t = int(r.stamp if layer.time_source == "header" and r.stamp > 0 else r.log_time)
+            t = message_time(r.stamp, r.log_time, layer.time_source)
             if t not in keep or t in seen:
                 continue
             seen.add(t)

@@ -124,8 +124,7 @@ def run_command(module: Any, args: argparse.Namespace) -> int:
         folder = bool(getattr(module, "OUTPUT_IS_FOLDER", False))
         outputs.check_output(output, inputs, folder=folder)
         if not folder:
-            o = Path(output)
-            outputs.check_output(o.with_name(o.stem + ".metrics.json"), inputs)
+            outputs.check_output(outputs.metrics_path(output), inputs)
     from stages.io import base
 
     base.forget_salvages()

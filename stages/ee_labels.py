@@ -16,12 +16,13 @@ import numpy as np
 import polars as pl
 
 from stages.core.errors import MissingRoleError, ParamsError
+from stages.core.outputs import metrics_path
 from stages.core.params import load_section
 from stages.core.schema import write_json, write_table
 from stages.io.base import salvage_seen
 from stages.io.reader import open_recording
 from stages.io.records import JointState
-from stages.io.roles import Roles
+from stages.io.roles import Roles, message_time
 from stages.kinematics import arm, ur5
 
 NONFINITE = "nonfinite_joint"
@@ -127,8 +128,7 @@ def read_joints(
                 absent.update(lacking[names])
                 continue
             rows.append(np.asarray(record.position, dtype=np.float64)[index])
-            use_header = roles.time_source == "header" and record.stamp
-            times.append(int(record.stamp if use_header else raw.log_time))
+            times.append(message_time(record.stamp, raw.log_time, roles.time_source))
     q = np.stack(rows) if rows else np.zeros((0, len(a.joint_names)))
     return np.array(times, dtype=np.int64), q, drops, absent
 
@@ -152,12 +152,6 @@ def ee_labels(path: Path, p: EeParams, roles: Roles) -> tuple[pl.DataFrame, dict
         "salvage": salvage_seen(path),  # what reading a damaged file lost
     }
     return df, metrics
-
-
-def metrics_path(out: str | Path) -> Path:
-    """Return OUT's metrics JSON path: same stem, .metrics.json."""
-    o = Path(out)
-    return o.with_name(o.stem + ".metrics.json")
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

@@ -25,12 +25,13 @@ import polars as pl
 from scipy.signal import resample_poly
 
 from stages.core.errors import MissingRoleError, ParamsError
+from stages.core.outputs import metrics_path
 from stages.core.params import choice, load_section, positive
 from stages.core.schema import write_json, write_table
 from stages.io.base import salvage_seen
 from stages.io.reader import open_recording
 from stages.io.records import Text
-from stages.io.roles import Roles
+from stages.io.roles import Roles, message_time
 from stages.kinematics import rokoko
 from stages.kinematics.rokoko import SHADOW_JOINTS
 
@@ -186,8 +187,7 @@ def read_glove(path: Path, roles: Roles) -> tuple[np.ndarray, list[str], Counter
             if not isinstance(record, Text):
                 drops[error or f"unexpected type {raw.msgtype}"] += 1
                 continue
-            use_header = roles.time_source == "header" and record.stamp
-            times.append(int(record.stamp if use_header else raw.log_time))
+            times.append(message_time(record.stamp, raw.log_time, roles.time_source))
             frames.append(record.data)
     return np.array(times, dtype=np.int64), frames, drops
 
@@ -212,8 +212,7 @@ def read_parsed(
                 if not isinstance(record, Text):
                     read_drops[error or f"unexpected type {raw.msgtype}"] += 1
                     continue
-                use_header = roles.time_source == "header" and record.stamp
-                times.append(int(record.stamp if use_header else raw.log_time))
+                times.append(message_time(record.stamp, raw.log_time, roles.time_source))
                 yield record.data
 
         idx, deg, drops = parse_frames(texts(), p)
@@ -238,12 +237,6 @@ def glove(path: Path, p: GloveParams, roles: Roles) -> tuple[pl.DataFrame, dict[
         "salvage": salvage_seen(path),  # what reading a damaged file lost
     }
     return df, metrics
-
-
-def metrics_path(out: str | Path) -> Path:
-    """Return OUT's metrics JSON path: same stem, .metrics.json."""
-    o = Path(out)
-    return o.with_name(o.stem + ".metrics.json")
 
 
 def write(recording: Path, out: Path, p: GloveParams, roles: Roles) -> dict[str, Any]:

@@ -13,6 +13,7 @@ import polars as pl
 
 from stages.core import tf
 from stages.core.errors import MissingRoleError
+from stages.core.outputs import metrics_path
 from stages.core.parallel import resolve_workers
 from stages.core.params import at_least, choice, load_section, param, positive
 from stages.core.schema import write_json, write_table
@@ -243,7 +244,7 @@ def run(args: argparse.Namespace) -> int:
     roles = load_section(Roles, "roles", args.params)
     df, metrics = hand_track(args.recording, p, roles)
     write_table(df, "hand_track", args.output)
-    write_json(metrics, stream.metrics_path(args.output))
+    write_json(metrics, metrics_path(args.output))
     print(
         f"hand-track: {df.height} rows, marker in {metrics['detected']}, "
         f"{metrics['rejected_by_speed_limit']} rejected, "

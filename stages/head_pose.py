@@ -14,6 +14,7 @@ import polars as pl
 
 from stages.core import geometry, tf
 from stages.core.errors import MissingRoleError, ParamsError, RecordingError
+from stages.core.outputs import metrics_path
 from stages.core.parallel import resolve_workers
 from stages.core.params import at_least, choice, fraction, load_section, param, positive
 from stages.core.schema import write_json, write_table
@@ -290,7 +291,7 @@ def run(args: argparse.Namespace) -> int:
     roles = load_section(Roles, "roles", args.params)
     df, metrics = head_pose(args.recording, p, roles)
     write_table(df, "head_pose", args.output)
-    write_json(metrics, stream.metrics_path(args.output))
+    write_json(metrics, metrics_path(args.output))
     dropped = sum(metrics["dropped"].values())
     print(
         f"head-pose: {df.height} rows, face found in {metrics['face_found']}, "

@@ -24,7 +24,7 @@ from stages.core.schema import empty, load_schema, write_json, write_table
 from stages.io.decode import DECODABLE_ENCODINGS
 from stages.io.reader import open_recording
 from stages.io.records import CameraInfo, CompressedImage, Image, JointState, Text, TFMessage
-from stages.io.roles import Roles
+from stages.io.roles import Roles, message_time
 
 # role -> (output file stem, schema table, record types accepted)
 ROLE_TABLES: dict[str, tuple[str, type | tuple[type, ...]]] = {
@@ -69,10 +69,6 @@ class _Role:
     dropped: Counter[str] = field(default_factory=Counter)
     out_of_order: int = 0
     last_time: int | None = None
-
-
-def _time(stamp: int, log_time: int, source: str) -> int:
-    return int(stamp) if source == "header" and stamp else int(log_time)
 
 
 def _row(role: str, rec: Any, t: int) -> list[dict[str, Any]]:
@@ -128,7 +124,7 @@ def _row(role: str, rec: Any, t: int) -> list[dict[str, Any]]:
     if isinstance(rec, TFMessage):
         return [
             dict(
-                time_ns=_time(tf.stamp, t, "header"),
+                time_ns=message_time(tf.stamp, t, "header"),
                 parent=tf.parent,
                 child=tf.child,
                 tx=tf.translation[0],
@@ -282,7 +278,7 @@ def ingest(path: Path, roles: Roles, p: IngestParams) -> tuple[dict[str, pl.Data
             if not isinstance(record, accepted):
                 r.dropped[f"unexpected type {raw.msgtype}"] += 1
                 continue
-            t = _time(record.stamp, raw.log_time, roles.time_source)
+            t = message_time(record.stamp, raw.log_time, roles.time_source)
             try:
                 rows = _row(by_topic[raw.topic], record, t)
             except ValueError as err:

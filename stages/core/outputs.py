@@ -44,6 +44,12 @@ class OutputError(ReachcastError):
         super().__init__(f"{path}: {reason}")
 
 
+def metrics_path(out: str | Path) -> Path:
+    """Return the metrics JSON beside a stage's table: OUT's stem + `.metrics.json`."""
+    o = Path(out)
+    return o.with_name(o.stem + ".metrics.json")
+
+
 def temp_sibling(path: Path) -> Path:
     """Return a run-unique hidden temp path beside `path` (`.NAME.HOST-PID-RAND.tmp`)."""
     return path.with_name(f".{path.name}.{_HOST}-{os.getpid()}-{secrets.token_hex(4)}.tmp")

@@ -37,6 +37,12 @@ class Roles:
         }
 
 
+def message_time(stamp: int, log_time: int, time_source: str) -> int:
+    """A message's time (int ns): its header stamp when time_source is header and the stamp is
+    set (> 0; 0 means the publisher left it empty), else its log time."""
+    return int(stamp) if time_source == "header" and stamp > 0 else int(log_time)
+
+
 def require(path: object, roles: Roles, role: str, available: list[str]) -> str:
     """Return the topic of `role`, or raise MissingRoleError naming what exists."""
     from stages.core.errors import MissingRoleError

@@ -19,6 +19,7 @@ from stages.core.errors import MissingRoleError, ParamsError, ReachcastError, Re
 from stages.core.parallel import chunked, parallel_map
 from stages.core.progress import Progress
 from stages.io.records import CameraInfo, CompressedImage, Image, RawMessage, Record
+from stages.io.roles import message_time
 from stages.vision import frames
 
 Frame = tuple[int, int, CompressedImage | Image]  # (time ns, arrival index, image record)
@@ -275,8 +276,7 @@ def image_frames(
         if (reason := frames.check(rec, max_pixels=max_pixels)) is not None:
             counts["dropped:" + reason] += 1
             continue
-        t = rec.stamp if time_source == "header" and rec.stamp > 0 else rec.log_time
-        yield int(t), i, rec
+        yield message_time(rec.stamp, rec.log_time, time_source), i, rec
 
 
 def process_frames(
@@ -347,12 +347,6 @@ def time_ordered(rows: list[tuple[Any, ...]]) -> tuple[list[tuple[Any, ...]], in
             continue
         out.append(r)
     return out, len(rows) - len(out)
-
-
-def metrics_path(out: str | Path) -> Path:
-    """Return the metrics JSON path beside a stage output: OUT stem + .metrics.json."""
-    p = Path(out)
-    return p.with_name(p.stem + ".metrics.json")
 
 
 def dropped(counts: Counter[str]) -> dict[str, int]:

@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
+from stages.core.outputs import metrics_path
 from stages.io.records import CameraInfo, CompressedImage, Image, RawMessage, Text
 from stages.vision import frames, stream
 
@@ -88,7 +89,7 @@ def test_image_frames_counts_and_times() -> None:
     }
     logs = list(stream.image_frames(items[:1], time_source="log", counts=Counter()))
     assert logs[0][0] == 9
-    assert stream.metrics_path("out/s1.parquet").as_posix() == "out/s1.metrics.json"
+    assert metrics_path("out/s1.parquet").as_posix() == "out/s1.metrics.json"
 
 
 def test_time_ordered_drops_repeated_stamps() -> None:
