@@ -184,7 +184,7 @@ stages:
       - data/interim
       - data/features/glove
       - stages/motion_dataset.py
-      - stages/split.py
+      - stages/core/folds.py
       - stages/core/trials.py
       - stages/kinematics/rokoko.py
       - schemas/hand_motion.yaml
@@ -216,6 +216,7 @@ stages:
       - data/datasets/reach.parquet
       - data/datasets/hand_motion.parquet
       - stages/split.py
+      - stages/core/folds.py
       - stages/cli.py
       - stages/core/errors.py
       - stages/core/outputs.py

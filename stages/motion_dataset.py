@@ -24,11 +24,11 @@ import numpy as np
 import polars as pl
 
 from stages.core.errors import ParamsError, ReachcastError
+from stages.core.folds import SplitParams, motion_folds
 from stages.core.params import at_least, choice, load_section, pattern
 from stages.core.schema import empty, write_json, write_table
 from stages.core.trials import pair_events, participant_of, session_matches
 from stages.kinematics.rokoko import SHADOW_JOINTS
-from stages.split import SplitParams, motion_folds
 
 DEG = [f"{j}_deg" for j in SHADOW_JOINTS]
 DROP_REASONS = (

@@ -11,9 +11,9 @@ import polars as pl
 import pytest
 
 from stages.core.errors import ParamsError
+from stages.core.folds import SplitParams, motion_folds
 from stages.kinematics.rokoko import SHADOW_JOINTS
 from stages.motion_dataset import MotionParams, PoseSession, build_motion, run, zscore_stats
-from stages.split import SplitParams, motion_folds
 
 NS = 1_000_000_000
 STEP = NS // 10

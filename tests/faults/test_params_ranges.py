@@ -40,7 +40,7 @@ from stages.reach_dataset import ReachParams
 from stages.report import ReportParams
 from stages.sample import SampleParams, SmallPreset
 from stages.sim.lab import LabParams
-from stages.split import SplitParams
+from stages.core.folds import SplitParams
 from stages.train import TrainParams, load_train_params
 from stages.vision.board import BoardParams
 
