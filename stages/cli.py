@@ -15,7 +15,7 @@ from stages.core.errors import ReachcastError, printable
 # command -> module; each module defines configure(parser) and run(args) -> int.
 COMMANDS: dict[str, str] = {
     "simulate": "stages.sample",
-    "inspect": "stages.inspect",
+    "inspect": "stages.tools.inspect_recording",
     "ingest": "stages.ingest",
     "head-pose": "stages.head_pose",
     "hand-track": "stages.hand_track",

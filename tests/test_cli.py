@@ -38,6 +38,6 @@ def test_help_imports_no_stage() -> None:
 
 def test_a_command_imports_only_its_own_stage() -> None:
     got = _imported("inspect", "--help") & set(COMMANDS.values())
-    assert got == {"stages.inspect"}
+    assert got == {"stages.tools.inspect_recording"}
     assert "torch" not in _imported("glove", "--help")  # nothing heavy a command does not use
     assert "argparse" in _imported("--help")
