@@ -387,6 +387,7 @@ stages:
       - stages/report_forecast.py
       - stages/report_seeds.py
       - stages/report_session.py
+      - stages/report_search.py
       - stages/plots
       - reports/metrics
       - reports/plots

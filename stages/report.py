@@ -13,6 +13,7 @@ from pathlib import Path
 
 from stages import report_forecast as rf
 from stages import report_models as rm
+from stages import report_search as rse
 from stages import report_session as rsp
 from stages.core.params import at_least, from_dict, load_yaml, param
 from stages.plots.scatter3d import SCRIPT
@@ -104,6 +105,7 @@ def sections(inputs: Inputs, p: ReportParams) -> list[tuple[str, str, str]]:
          rf.spectral_section(inputs, p.report_columns)),
         ("fingertip", "Fingertip errors", rf.fingertip_section(inputs)),
         ("latency", "Inference latency", rf.latency_section(inputs)),
+        ("search", "Hyperparameter search (report 5.1.1)", rse.search_section(inputs)),
     ]
     if inputs.against:
         out.append(("against", f"Difference against {inputs.against}",
