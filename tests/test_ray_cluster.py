@@ -183,7 +183,11 @@ def test_the_five_stages_on_ray_give_the_local_bytes_and_stamps(cluster: Cluster
         for r in record["recordings"].values():
             assert r["status"] == "ran" and r["retries"] == 0 and r["workers"] == 1
             assert r["seconds"] > 0 and len(r["node"]) == 56  # a Ray node id
+            # Ray's share: submitted -> began, around the work inside the task, ended -> back
+            assert r["to_start_s"] > 0 and 0 <= r["in_task_s"] < 1 and r["back_s"] >= 0, r
+            assert r["to_start_s"] + r["in_task_s"] + r["back_s"] <= record["wall_s"] - r["seconds"]
             nodes.add(r["node"])
+        assert record["startup_s"] < record["wall_s"] and record["task_cpus"] == 1
     assert len(nodes) == 2  # both nodes ran recordings
 
 

@@ -70,12 +70,21 @@ class Outcome:
     attempts: int = 1
     workers: int | None = None  # frame workers forced on the stage (None: its own `workers`)
     error: BaseException | None = field(default=None, repr=False)
+    # ray: epoch seconds the driver submitted the task, the task began and ended, the driver had
+    # its result (0: not on Ray); what lies outside `seconds` is Ray's overhead for this task
+    times: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
     def perf(self) -> dict[str, Any]:
         """Return the record for the perf file."""
-        return {"status": self.status, "host": self.host, "node": self.node,
-                "seconds": round(self.seconds, 3), "retries": self.attempts - 1,
-                "workers": self.workers}
+        record = {"status": self.status, "host": self.host, "node": self.node,
+                  "seconds": round(self.seconds, 3), "retries": self.attempts - 1,
+                  "workers": self.workers}
+        submitted, began, ended, got = self.times
+        if submitted:
+            record.update({"to_start_s": round(began - submitted, 3),
+                           "in_task_s": round(ended - began - self.seconds, 3),
+                           "back_s": round(got - ended, 3)})
+        return record
 
 
 @dataclass(frozen=True)
@@ -210,8 +219,6 @@ def _run_ray(tasks: list[Task], cp: ClusterParams, say: _Progress,
 
 def _submit(ray: Any, tasks: list[Task], cp: ClusterParams, say: _Progress,
             stats: dict[str, float], t0: float) -> list[Outcome]:
-    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
-
     if not tasks:
         return []
     nodes = [n for n in ray.nodes() if n.get("Alive")]
@@ -219,18 +226,16 @@ def _submit(ray: Any, tasks: list[Task], cp: ClusterParams, say: _Progress,
     if not per_node or max(per_node) < 1:
         raise ReachcastError(f"ray cluster at {cp.ray_address}: no node with a CPU")
     cpus = max(1, min(max(per_node), sum(per_node) // len(tasks)))
-    here = ray.get_runtime_context().get_node_id()
-    # the attempt counter lives beside the driver, so a node that dies does not take it along
-    counter = ray.remote(num_cpus=0)(_Attempts).options(
-        scheduling_strategy=NodeAffinitySchedulingStrategy(here, soft=False)).remote()
-    ray.get(counter.get.remote(""))  # alive before any task: a start is counted at once
-    stats["startup_s"] = round(time.perf_counter() - t0, 3)  # import, connect, counter
+    stats["startup_s"] = round(time.perf_counter() - t0, 3)  # import Ray, connect, list nodes
     stats["task_cpus"] = cpus
     stats["cluster_cpus"] = sum(per_node)
     remote = ray.remote(_ray_one).options(num_cpus=cpus, max_retries=cp.max_retries,
                                           retry_exceptions=False)
-    refs = {remote.remote(dataclasses.replace(t, workers=cpus, remote=True), counter): i
-            for i, t in enumerate(tasks)}
+    submitted: dict[int, float] = {}
+    refs = {}
+    for i, t in enumerate(tasks):
+        submitted[i] = time.time()
+        refs[remote.remote(dataclasses.replace(t, workers=cpus, remote=True))] = i
     outcomes: dict[int, Outcome] = {}
     try:
         while len(outcomes) < len(tasks):
@@ -245,8 +250,8 @@ def _submit(ray: Any, tasks: list[Task], cp: ClusterParams, say: _Progress,
                 raise ReachcastError(
                     f"{tasks[i].recording}: the Ray task failed {tries} time(s) "
                     f"({type(err).__name__}); see `ray status` and the node logs") from None
+            o.times = (submitted[i], o.times[1], o.times[2], time.time())
             _raise_failed(o)
-            o.attempts = max(1, int(ray.get(counter.get.remote(str(tasks[i].recording)))))
             outcomes[i] = say(o)
     finally:
         for r, i in refs.items():
@@ -256,27 +261,18 @@ def _submit(ray: Any, tasks: list[Task], cp: ClusterParams, say: _Progress,
     return [outcomes[i] for i in range(len(tasks))]
 
 
-def _ray_one(task: Task, counter: Any) -> Outcome:
+def _ray_one(task: Task) -> Outcome:
     import ray
 
-    # not waited for: a task blocked in ray.get lends its CPUs to another task meanwhile
-    counter.hit.remote(str(task.recording))
+    began = time.time()
     o = run_one(task)
     o.host, o.node = _HOST, ray.get_runtime_context().get_node_id()
+    # Ray counts the attempts itself (0 first; a retry after a dead worker or node adds one);
+    # RuntimeContext has no public getter for it in the pinned Ray
+    worker: Any = ray._private.worker.global_worker
+    o.attempts = 1 + int(worker.core_worker.get_current_task_attempt_number())
+    o.times = (0.0, began, time.time(), 0.0)
     return o
-
-
-class _Attempts:
-    """Count the starts of each task (a Ray actor): retries = starts - 1."""
-
-    def __init__(self) -> None:
-        self.seen: dict[str, int] = {}
-
-    def hit(self, key: str) -> None:
-        self.seen[key] = self.seen.get(key, 0) + 1
-
-    def get(self, key: str) -> int:
-        return self.seen.get(key, 0)
 
 
 def _import_ray() -> Any:

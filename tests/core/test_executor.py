@@ -73,6 +73,7 @@ def test_side_by_side_and_split_frames_give_the_bytes_of_one_at_a_time(
     assert p2["recordings"]["p09-poses.mcap"]["status"] == "without_role"
     assert p2["executor"] == "local" and all(r["retries"] == 0 for r in ran)
     assert all(r["seconds"] > 0 for r in ran)
+    assert not any("to_start_s" in r for r in ran)  # Ray's timings only where Ray ran it
     err = capfd.readouterr().err.splitlines()
     lines = [ln for ln in err if ln.startswith("head-pose: [")]
     assert len(lines) == 12 and sum(" ran on " in ln for ln in lines) == 9  # one per recording
