@@ -4,16 +4,16 @@
     python -m stages.search --model gru --queue      # queue them (dvc exp run --queue ...)
     dvc queue start -j 2                             # run the queue, two trials at a time
     dvc queue status                                 # until no trial is Queued or Running
-    dvc exp show --only-changed --sort-order asc \
-        --sort-by reports/metrics/gru.json:protocols.seed.settings.poses1-5.val_l1_best
+    dvc exp show --csv                               # each trial's params and metrics (README)
+    python -m stages.search --model gru --collect    # reports/search/gru.json, read by the report
     dvc queue stop
 
-Each trial runs `dvc repro evaluate@MODEL` in a copy of the last commit with the trial's params:
-commit dvc.lock first (with its outputs in the DVC cache), so only training and evaluation run.
-Trial names are search-MODEL-NN: queue a second search under new names with --seed/--prefix.
-The report picks the configuration with the lowest validation error; every trial's metrics hold
-the best validation L1 per setting (val_l1_best) beside the test MAE.
-"""
+Each trial runs `dvc repro evaluate@MODEL` in a copy of the last commit with the trial's params
+(and the ignored COPY_PATHS copied in): commit dvc.lock first (with its outputs in the DVC
+cache), so only training and evaluation run. Trial names are search-MODEL-NN: queue a second
+search under new names with --seed/--prefix. The best trial is the one with the lowest
+validation L1 on SELECT's setting; every trial's metrics hold the best validation L1 per setting
+(val_l1_best) beside the test MAE, and --collect keeps both, without revisions or times."""
 
 from __future__ import annotations
 
