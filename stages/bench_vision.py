@@ -6,21 +6,25 @@ runs `bench_vision` in its own process and writes it to reports/bench.json.
 
 from __future__ import annotations
 
+import os
+import resource
 import time
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
+import polars as pl
 
 from stages import hand_track as ht
 from stages import head_pose as hp
 from stages.core import geometry
+from stages.io.reader import open_recording
 from stages.io.records import CameraInfo, CompressedImage, TFMessage, Transform
 from stages.io.roles import Roles
 from stages.io.writer import RecordingWriter
 from stages.sim import render
-from stages.vision import face, marker
+from stages.vision import face, frames, marker
 
 T0 = 1_700_000_000_000_000_000
 FRAME_NS = 33_333_333
@@ -77,11 +81,11 @@ def write_recording(path: Path, *, hand: list[bytes], face_jpegs: list[bytes]) -
         w.write(roles.face_info, _info(k, "camera_a_optical"))
         tf = Transform(T0, "base_link", "camera_b_optical", (0.5, 0.0, 0.8), (1.0, 0.0, 0.0, 0.0))
         w.write(roles.tf_static, TFMessage(T0, T0, (tf,)))
-        for topic, frames, fid in (
+        for topic, jpegs, fid in (
             (roles.hand_image, hand, "camera_b_optical"),
             (roles.face_image, face_jpegs, "camera_a_optical"),
         ):
-            for i, data in enumerate(frames):
+            for i, data in enumerate(jpegs):
                 t = T0 + i * FRAME_NS
                 w.write(topic, CompressedImage(t, t, fid, "jpeg", data))
     return path
@@ -141,29 +145,28 @@ def bench_hand_track(work: Path, n: int = 600, repeats: int = 3) -> dict[str, An
     }
 
 
-def bench_face_runtimes(jpegs: list[bytes], repeats: int = 3) -> dict[str, Any]:
-    """The landmark model on cv2.dnn and on LiteRT, same tracked crops: landmarks/s, agreement."""
+def bench_face_runtimes(
+    pairs: list[tuple[np.ndarray, face.Roi]], repeats: int = 3
+) -> dict[str, Any]:
+    """The landmark model on cv2.dnn and on LiteRT, same (image, tracked crop) pairs.
+
+    Landmarks per wall second and per CPU-second (this process only: robust to other load), and
+    the largest landmark (px) and face-score disagreement over the pairs.
+    """
     cv2.setNumThreads(1)
-    decoded = (cv2.imdecode(np.frombuffer(d, np.uint8), cv2.IMREAD_COLOR) for d in jpegs)
-    imgs = [im for im in decoded if im is not None]
     trackers = {rt: face.FaceTracker(runtime=rt) for rt in ("cv2", "litert")}
-    rois = []  # the crops tracking gives (cv2.dnn), so both runtimes see the same pixels
-    for img in imgs:
-        trackers["cv2"].step(img)
-        if trackers["cv2"]._roi is not None:
-            rois.append((img, trackers["cv2"]._roi))
 
     def loop(rt: str) -> Any:
-        return lambda: [trackers[rt].landmarks_in(img, roi) for img, roi in rois]
+        return lambda: [trackers[rt].landmarks_in(img, roi) for img, roi in pairs]
 
     wall = _best([loop("cv2"), loop("litert")], repeats)
     cpu = _best([loop("cv2"), loop("litert")], repeats, time.process_time)
     px, score = 0.0, 0.0
-    for img, roi in rois:
+    for img, roi in pairs:
         (a, sa), (b, sb) = (trackers[rt].landmarks_in(img, roi) for rt in ("cv2", "litert"))
         px = max(px, float(np.abs(a[:, :2] - b[:, :2]).max()))
         score = max(score, abs(sa - sb))
-    n = len(rois)
+    n = len(pairs)
     return {
         "crops": n,
         "cv2_landmarks_per_s": round(n / wall[0], 1),
@@ -178,51 +181,175 @@ def bench_face_runtimes(jpegs: list[bytes], repeats: int = 3) -> dict[str, Any]:
     }
 
 
-def bench_head_pose(work: Path, n: int = 512, repeats: int = 2) -> dict[str, Any]:
-    """head_pose frames/s (1 and 2 workers, each runtime) beside imdecode + landmark inference.
+SAMPLE = Path("data/raw/sample")  # the default sample (`dvc repro sample`)
+# the face stage's topics an excerpt keeps, with camera-b's, which share its MCAP chunks (the
+# parent decompresses them too); glove and joint messages are left out
+_EXCERPT_ROLES = ("face_image", "face_info", "hand_image", "hand_info", "tf_static", "tf", "trials")
 
-    n is a multiple of chunk_frames (64) so that 2 workers get equal shares of the chunks.
+
+def excerpt(src: Path, dst: Path, frames: int, roles: Roles) -> int:
+    """Copy src's first `frames` face frames, with the messages logged among them, to dst.
+
+    Returns the face frames copied (fewer when src has fewer).
     """
-    jpegs = face_frames(n)
-    rec = write_recording(work / "bench_face.mcap", hand=[], face_jpegs=jpegs)
+    want = {getattr(roles, r) for r in _EXCERPT_ROLES}
+    n = 0
+    with open_recording(src) as rec, RecordingWriter(dst) as w:
+        topics = [c.topic for c in rec.channels() if c.topic in want]
+        for raw, r, _err in rec.decoded(topics):
+            if r is None:
+                continue
+            if raw.topic == roles.face_image:
+                if n == frames:
+                    break
+                n += 1
+            w.write(raw.topic, r, log_time=raw.log_time)
+    return n
+
+
+def face_recordings(work: Path, frames: int, per: int = 1024) -> tuple[list[Path], str]:
+    """Return excerpts of the sample's face recordings (`per` frames each, `frames` in all).
+
+    Without the sample, one recording of rendered frames (face_frames) stands in; the second
+    value says which.
+    """
+    roles = Roles()
+    srcs = []
+    for src in sorted(SAMPLE.glob("*.mcap")) if SAMPLE.is_dir() else []:
+        with open_recording(src) as rec:
+            if any(c.topic == roles.face_image and c.count for c in rec.channels()):
+                srcs.append(src)
+    if not srcs:
+        path = write_recording(work / "bench_face.mcap", hand=[], face_jpegs=face_frames(frames))
+        return [path], "rendered (no default sample in data/raw/sample)"
+    out, left = [], frames
+    for src in srcs:
+        if left <= 0:
+            break
+        dst = work / f"excerpt_{src.stem}.mcap"
+        left -= excerpt(src, dst, min(per, left), roles)
+        out.append(dst)
+    names = ", ".join(f"{p.stem.removeprefix('excerpt_')}" for p in out)
+    return out, f"{SAMPLE} ({names}: the first {per} face frames of each)"
+
+
+def _tree_cpu_s() -> float:
+    """CPU seconds of this process and of its children and their descendants that have ended."""
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _stop_forkserver() -> None:
+    """End the multiprocessing fork server, so that its workers' CPU time reaches RUSAGE_CHILDREN.
+
+    The stage's worker processes are children of the fork server (stages.core.parallel), which
+    reaps them; its own rusage, theirs included, is counted here once it has ended and been
+    waited for. The next pool starts a fresh server, whose start is then part of what is timed.
+    """
+    from multiprocessing import forkserver
+
+    forkserver._forkserver._stop()  # type: ignore[attr-defined]  # the stdlib has no public stop
+
+
+def _stage_runs(
+    recs: list[Path], workers: int, repeats: int
+) -> tuple[float, float, list[pl.DataFrame]]:
+    """Run head_pose on recs `repeats` times: (best wall s, best CPU s of all processes, tables)."""
+    p, roles = hp.HeadPoseParams(workers=workers), Roles()
+    wall, cpu, tables = float("inf"), float("inf"), []
+    for _ in range(repeats):
+        _stop_forkserver()
+        c0, t0 = _tree_cpu_s(), time.perf_counter()
+        tables = [hp.head_pose(rec, p, roles)[0] for rec in recs]
+        t = time.perf_counter() - t0
+        _stop_forkserver()
+        wall, cpu = min(wall, t), min(cpu, _tree_cpu_s() - c0)
+    return wall, cpu, tables
+
+
+def _tracked_crops(recs: list[Path]) -> tuple[list[bytes], list[face.Roi | None]]:
+    """Return every face frame's JPEG and the crop tracking ran its landmarks in (one pass).
+
+    None: the frame ran the detector (tracking had no face from the frame before).
+    """
+    roles, tracker = Roles(), face.FaceTracker()
+    jpegs: list[bytes] = []
+    rois: list[face.Roi | None] = []
+    for rec in recs:
+        tracker.reset()
+        with open_recording(rec) as r:
+            for _raw, msg, _err in r.decoded([roles.face_image]):
+                if not isinstance(msg, CompressedImage):
+                    continue
+                img, _ = frames.decode(msg)
+                if img is None:
+                    continue
+                jpegs.append(msg.data)
+                rois.append(tracker.roi)
+                tracker.step(img)
+    return jpegs, rois
+
+
+def bench_head_pose(work: Path, n: int = 2048, repeats: int = 2) -> dict[str, Any]:
+    """head_pose over the sample's face frames: frames/s on 1 and 2 workers, per CPU-second.
+
+    The reference, same frames, same run: a bare loop of imdecode + the landmark model on each
+    frame's tracked crop (no detection, PnP, tables or processes). CPU-seconds count every
+    process (fork server and workers too), so they hold under other load on the machine; the
+    2-core projection is what two otherwise idle cores would give at that CPU cost.
+    """
+    load0 = os.getloadavg()[0]
+    recs, source = face_recordings(work, n)
     cv2.setNumThreads(1)
-    tracker = face.FaceTracker()
-    first = cv2.imdecode(np.frombuffer(jpegs[0], np.uint8), cv2.IMREAD_COLOR)
-    assert first is not None
-    tracker.step(first)
-    roi = tracker._roi  # a fixed crop: the bare loop does no tracking or detection
-    assert roi is not None
+    c0 = time.process_time()
+    tracker = face.FaceTracker()  # what each worker loads once
+    model_load_s = time.process_time() - c0
+    jpegs, rois = _tracked_crops(recs)
+    pairs = [(data, roi) for data, roi in zip(jpegs, rois, strict=True) if roi is not None]
 
     def bare() -> None:
-        for data in jpegs:
+        for data, roi in pairs:
             img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
             if img is not None:
                 tracker.landmarks_in(img, roi)
 
-    def stage(workers: int, runtime: str = "auto") -> Any:
-        p = hp.HeadPoseParams(workers=workers, runtime=runtime)
-        return lambda: hp.head_pose(rec, p, Roles())
-
-    t_bare, t1, t2, t1_cv, t2_cv = _best(
-        [bare, stage(1), stage(2), stage(1, "cv2"), stage(2, "cv2")], repeats
-    )
-    c_bare, c1, c1_cv = _best([bare, stage(1), stage(1, "cv2")], repeats, time.process_time)
+    t_bare, c_bare = float("inf"), float("inf")
+    for _ in range(repeats):
+        c0, t0 = time.process_time(), time.perf_counter()
+        bare()  # one process: its own CPU time is all of it
+        c_bare = min(c_bare, time.process_time() - c0)
+        t_bare = min(t_bare, time.perf_counter() - t0)
+    t1, c1, tables = _stage_runs(recs, 1, repeats)
+    t2, c2, tables2 = _stage_runs(recs, 2, repeats)
+    same = all(a.equals(b) for a, b in zip(tables, tables2, strict=True))
+    rows = sum(t.height for t in tables)
+    crops = []  # every k-th pair, decoded: the runtimes see the same pixels and crops
+    for data, roi in pairs[:: max(1, len(pairs) // 128)]:
+        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+        if img is not None:
+            crops.append((img, roi))
     return {
+        "frames": len(jpegs),
+        "frames_source": source,
+        "recordings": len(recs),
+        "load_average_1min_before_after": [round(load0, 2), round(os.getloadavg()[0], 2)],
         "runtime": tracker.runtime,
-        "cpu_throughput_vs_bare_1_worker": round(c_bare / c1, 3),
-        "stage_fps_per_cpu_second": round(n / c1, 1),
-        "frames": n,
-        "bare_decode_landmarks_fps": round(n / t_bare, 1),
-        "stage_fps_per_core": round(n / t1, 1),
-        "stage_2_workers_fps": round(n / t2, 1),  # target: 250 on 2 cores
-        "stage_2_workers_target_met": n / t2 >= 250.0,
-        "throughput_vs_bare_1_worker": round(t_bare / t1, 3),
+        "face_found": int(sum(int(t["face_found"].sum()) for t in tables)),
+        "stage_2_workers_fps": round(rows / t2, 1),  # target: 250 on 2 cores
+        "stage_2_workers_target_met": rows / t2 >= 250.0,
+        "stage_2_workers_frames_per_cpu_second": round(rows / c2, 1),  # every process
+        "stage_2_core_fps_projected": round(2 * rows / c2, 1),  # two idle cores at that cost
+        "stage_fps_per_core": round(rows / t1, 1),  # 1 worker (inline), wall clock
+        "stage_fps_per_cpu_second": round(rows / c1, 1),  # 1 worker, every process
+        "bare_decode_landmarks_fps": round(len(pairs) / t_bare, 1),
+        "bare_decode_landmarks_per_cpu_second": round(len(pairs) / c_bare, 1),
+        "cpu_throughput_vs_bare_1_worker": round((rows / c1) / (len(pairs) / c_bare), 3),
+        "throughput_vs_bare_1_worker": round((rows / t1) / (len(pairs) / t_bare), 3),
         "speedup_2_over_1_workers": round(t1 / t2, 3),
-        "cv2_stage_fps_per_cpu_second": round(n / c1_cv, 1),
-        "cv2_stage_fps_per_core": round(n / t1_cv, 1),
-        "cv2_stage_2_workers_fps": round(n / t2_cv, 1),
-        "speedup_over_cv2_2_workers": round(t2_cv / t2, 3),
-        "runtimes": bench_face_runtimes(jpegs[:: max(1, n // 128)]),
+        "tables_same_on_1_and_2_workers": same,
+        "model_load_cpu_s_per_worker": round(model_load_s, 3),  # both models, once a worker
+        "runtimes": bench_face_runtimes(crops),
     }
 
 
@@ -240,8 +367,6 @@ def yaw_error_curve(step_deg: int = 10, pitch_deg: float = 5.0) -> dict[str, flo
 
 def bench_vision(work: Path) -> dict[str, Any]:
     """Run every perception benchmark; return one dict of figures."""
-    import os
-
     return {
         "cores_available": len(os.sched_getaffinity(0)),
         "load_average_1min_at_start": round(os.getloadavg()[0], 2),

@@ -211,6 +211,11 @@ class FaceTracker:
         """Forget the tracked face (the next frame runs the detector)."""
         self._roi = None
 
+    @property
+    def roi(self) -> Roi | None:
+        """The crop the next frame is tracked in; None: the next frame runs the detector."""
+        return self._roi
+
     def detect(self, image: np.ndarray) -> list[Detection]:
         """Return BlazeFace detections, best first, in image px; tilted faces via rotated copies."""
         h, w = image.shape[:2]
@@ -283,7 +288,7 @@ class FaceTracker:
         outs = self._mesh(cv2.cvtColor(crop, cv2.COLOR_BGR2RGB), 255.0)  # to [0, 1]
         lm = outs["Identity"].reshape(478, 3).astype(np.float64)  # crop pixels
         logit = float(outs["Identity_1"].ravel()[0])  # face presence (Identity_2: tongue)
-        score = 1.0 / (1.0 + np.exp(-np.clip(logit, -100.0, 100.0)))
+        score = 1.0 / (1.0 + np.exp(-min(max(logit, -100.0), 100.0)))  # np.clip: ~10 us a call
         xy = lm[:, :2] @ m[:, :2].T + m[:, 2]
         z = lm[:, 2] * roi.size / LANDMARK_SIZE
         return np.column_stack([xy, z]), float(score)

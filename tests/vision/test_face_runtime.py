@@ -40,9 +40,9 @@ def test_landmarks_agree_within_half_a_pixel(trackers) -> None:
     for img in _frames():
         cv.reset()
         lm, _, _ = cv.step(img)
-        assert lm is not None and cv._roi is not None
-        a, score_a = cv.landmarks_in(img, cv._roi)  # the same crop on both runtimes
-        b, score_b = lite.landmarks_in(img, cv._roi)
+        assert lm is not None and cv.roi is not None
+        a, score_a = cv.landmarks_in(img, cv.roi)  # the same crop on both runtimes
+        b, score_b = lite.landmarks_in(img, cv.roi)
         assert score_a > 0.9 and abs(score_a - score_b) < 1e-3
         worst = max(worst, float(np.abs(a[:, :2] - b[:, :2]).max()))
     assert worst < 0.5, f"landmarks differ by up to {worst:.4f} px"
