@@ -22,6 +22,7 @@ stages:
       - stages/core/params.py
       - stages/io/base.py
       - stages/io/decode.py
+      - stages/runner.py
     params:
       - sample
       - roles
@@ -46,6 +47,7 @@ stages:
       - schemas/tf_static.yaml
       - stages/cli.py
       - stages/code_deps.py
+      - stages/runner.py
     params:
       - dataset.raw_dir
       - roles
@@ -70,6 +72,7 @@ stages:
       - schemas/head_pose.yaml
       - stages/cli.py
       - stages/code_deps.py
+      - stages/runner.py
     params:
       - dataset.raw_dir
       - roles
@@ -92,6 +95,7 @@ stages:
       - schemas/hand_track.yaml
       - stages/cli.py
       - stages/code_deps.py
+      - stages/runner.py
     params:
       - dataset.raw_dir
       - roles
@@ -114,6 +118,7 @@ stages:
       - schemas/ee.yaml
       - stages/cli.py
       - stages/code_deps.py
+      - stages/runner.py
     params:
       - dataset.raw_dir
       - roles
@@ -136,6 +141,7 @@ stages:
       - schemas/glove.yaml
       - stages/cli.py
       - stages/code_deps.py
+      - stages/runner.py
     params:
       - dataset.raw_dir
       - roles
@@ -167,6 +173,8 @@ stages:
       - stages/io/base.py
       - stages/io/decode.py
       - stages/io/records.py
+      - stages/io/roles.py
+      - stages/runner.py
     params:
       - reach_dataset
     outs:
@@ -198,6 +206,8 @@ stages:
       - stages/io/base.py
       - stages/io/decode.py
       - stages/io/records.py
+      - stages/io/roles.py
+      - stages/runner.py
     params:
       - motion_dataset
       - split
@@ -225,6 +235,8 @@ stages:
       - stages/io/base.py
       - stages/io/decode.py
       - stages/io/records.py
+      - stages/io/roles.py
+      - stages/runner.py
     params:
       - split
     outs:
@@ -250,6 +262,8 @@ stages:
       - stages/io/decode.py
       - stages/io/records.py
       - stages/kinematics/rokoko.py
+      - stages/io/roles.py
+      - stages/runner.py
     params:
       - train.seed
       - train.device
@@ -280,6 +294,8 @@ stages:
       - stages/io/decode.py
       - stages/io/records.py
       - stages/kinematics/rokoko.py
+      - stages/io/roles.py
+      - stages/runner.py
     params:
       - train.seed
       - train.device
@@ -311,6 +327,8 @@ stages:
       - stages/io/decode.py
       - stages/io/records.py
       - stages/kinematics/rokoko.py
+      - stages/io/roles.py
+      - stages/runner.py
     params:
       - train.seed
       - train.device
@@ -339,6 +357,8 @@ stages:
       - stages/io/decode.py
       - stages/io/records.py
       - stages/kinematics/rokoko.py
+      - stages/io/roles.py
+      - stages/runner.py
     params:
       - train.seed
     outs:
@@ -368,6 +388,8 @@ stages:
       - stages/io/records.py
       - stages/kinematics/rokoko.py
       - stages/train.py
+      - stages/io/roles.py
+      - stages/runner.py
     params:
       - evaluate
     metrics:
@@ -396,6 +418,7 @@ stages:
       - data/features
       - data/datasets
       - reports/bench.json
+      - reports/search
       - stages/cli.py
       - stages/core/errors.py
       - stages/core/outputs.py
@@ -405,6 +428,9 @@ stages:
       - stages/io/base.py
       - stages/io/decode.py
       - stages/io/records.py
+      - stages/core/schema.py
+      - stages/io/roles.py
+      - stages/runner.py
     params:
       - report
     outs:

@@ -34,7 +34,7 @@ head_pose:                   # stages/head_pose.py (HeadPoseParams)
   max_image_pixels: 16777216 # 4096 x 4096: a frame whose header says more is dropped (image_too_large), never decoded
   runtime: auto              # models on auto (LiteRT if installed, else cv2.dnn) | cv2 | litert (error if not installed)
 
-reach_dataset:               # stages/reach_dataset.py (ReachParams); times s, speeds m/s, positions m
+reach_dataset:               # stages/reach_dataset.py (ReachDatasetParams); times s, speeds m/s, positions m
   n_points: 20               # N trajectory points per observed part (thesis 4.1.2: 20; 4.2.2: 190)
   hand_max_reproj_px: null   # leave out marker detections with a larger reprojection error (px); null: keep all
   fractions: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]  # observed fractions of each reach
@@ -88,7 +88,7 @@ glove:                       # stages/glove.py (GloveParams); angles in degrees,
   max_gap_s: 0.05            # a gap between frames longer than this splits the series into segments
   scale_deg: 360.0           # normalized = degrees / scale_deg (the report divides by 360)
 
-motion_dataset:              # stages/motion_dataset.py (MotionParams)
+motion_dataset:              # stages/motion_dataset.py (MotionDatasetParams)
   normalization: divide360   # divide360 (the report's) | zscore (fitted on the training split of zscore_fold)
   zscore_fold: seed/poses1-5 # protocol/fold of the split params whose training repetitions fit the z-score
   min_steps: 2               # repetitions with fewer 10 fps samples are dropped (counted)

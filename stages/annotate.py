@@ -30,7 +30,7 @@ from stages.io import foxglove as fx
 from stages.io.reader import open_recording
 from stages.io.roles import Roles
 from stages.kinematics.rokoko import SHADOW_JOINTS
-from stages.reach_dataset import ReachParams
+from stages.reach_dataset import ReachDatasetParams
 
 BASE = "base_link"
 GLOVE_TOPIC, LOG_TOPIC, TF_TOPIC, SCENE_TOPIC = "/glove/shadow_hand", "/log", "/tf", "/scene"
@@ -76,7 +76,7 @@ def _optional(fn: Any, *args: Any) -> tuple[pl.DataFrame, dict[str, Any]] | None
 
 
 def _trial_windows(path: Path, roles: Roles, ing: Any, hand: CameraLayer | None,
-                   rp: ReachParams) -> tuple[pl.DataFrame, str]:  # fmt: skip
+                   rp: ReachDatasetParams) -> tuple[pl.DataFrame, str]:  # fmt: skip
     """Return the trial windows (events, else hand-speed movements) and the cut method."""
     tables, _manifest = ingest.ingest(path, roles, ing)
     events = tables.get("trials")
@@ -104,7 +104,7 @@ def load_session(path: Path, params: str) -> Session:
     hpp = _section(data, hand_track.HandTrackParams, "hand_track", params)
     eep = _section(data, ee_labels.EeParams, "ee_labels", params)
     gp = _section(data, glove.GloveParams, "glove", params)
-    rp = _section(data, ReachParams, "reach_dataset", params)
+    rp = _section(data, ReachDatasetParams, "reach_dataset", params)
     ing = _section(data, ingest.IngestParams, "ingest", params)
     with open_recording(path) as rec:
         topics = [c.topic for c in rec.channels()]

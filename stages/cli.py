@@ -12,7 +12,8 @@ from typing import Any
 
 from stages.core.errors import ReachcastError, printable
 
-# command -> module; each module defines configure(parser) and run(args) -> int.
+# command -> module; each module defines configure(parser) and run(args) -> int, except the
+# per-recording table stages, which declare STAGE (stages/runner.py) and have neither.
 COMMANDS: dict[str, str] = {
     "simulate": "stages.sample",
     "inspect": "stages.tools.inspect_recording",
@@ -64,7 +65,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
         if name != chosen:
             continue
         mod = importlib.import_module(modname)
-        mod.configure(p)
+        _configure(mod, p)
         p.set_defaults(_module=mod)
     return parser
 
@@ -106,7 +107,42 @@ def guarded(fn: Callable[[], int | None]) -> int:
         signal.signal(signal.SIGTERM, previous)
 
 
+def _configure(module: Any, parser: argparse.ArgumentParser) -> None:
+    if hasattr(module, "STAGE"):
+        from stages import runner
+
+        runner.configure(parser)
+    else:
+        module.configure(parser)
+
+
+def run_on(module: Any, recording: Path, output: Path, params: str | Path) -> int:
+    """Run a per-recording command on one recording, as `reachcast CMD REC -o OUT` does.
+
+    The DVC stages (stages.per_recording) call this directly: no argument parsing in between.
+    """
+    stage = getattr(module, "STAGE", None)
+
+    def call() -> int:
+        if stage is not None:
+            stage.run(recording, output, params)
+        else:
+            module.run_recording(recording, output, params)
+        return 0
+
+    return _checked(module, recording, output, params, call)
+
+
 def run_command(module: Any, args: argparse.Namespace) -> int:
+    """Run the command the parsed `args` name (see _checked)."""
+    if hasattr(module, "STAGE") or hasattr(module, "run_recording"):
+        return run_on(module, args.recording, args.output, args.params)
+    return _checked(module, getattr(args, "recording", None), getattr(args, "output", None),
+                    getattr(args, "params", None), lambda: module.run(args))
+
+
+def _checked(module: Any, recording: Path | None, output: Path | None, params: str | Path | None,
+             call: Callable[[], int | None]) -> int:
     """Check the command's output paths against its input, then run it as one result.
 
     Every table and metrics file the command writes is renamed into place together when it
@@ -114,11 +150,8 @@ def run_command(module: Any, args: argparse.Namespace) -> int:
     """
     from stages.core import outputs
 
-    recording = getattr(args, "recording", None)
-    output = getattr(args, "output", None)
     if output is not None:
         inputs = [Path(recording)] if recording is not None else []
-        params = getattr(args, "params", None)
         if params:
             inputs.append(Path(params))
         folder = bool(getattr(module, "OUTPUT_IS_FOLDER", False))
@@ -130,7 +163,7 @@ def run_command(module: Any, args: argparse.Namespace) -> int:
     base.forget_salvages()
     try:
         with outputs.one_result():
-            return int(module.run(args) or 0)
+            return int(call() or 0)
     finally:
         announce_salvages(base.salvages_seen())
 
@@ -150,7 +183,7 @@ def stage_main(module: Any, prog: str, argv: Sequence[str] | None = None) -> int
     """Run one stage module as `python -m`: --params, the module's own arguments, guarded run."""
     parser = argparse.ArgumentParser(prog=prog, description=module.__doc__)
     parser.add_argument("--params", default="params.yaml", help="params file (default params.yaml)")
-    module.configure(parser)
+    _configure(module, parser)
     args = parser.parse_args(argv)
     return guarded(lambda: run_command(module, args))
 

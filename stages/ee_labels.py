@@ -6,7 +6,6 @@ its chain from the URDF root to `ee_frame` must have six joints (the ee table's 
 
 from __future__ import annotations
 
-import argparse
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,14 +15,12 @@ import numpy as np
 import polars as pl
 
 from stages.core.errors import MissingRoleError, ParamsError
-from stages.core.outputs import metrics_path
-from stages.core.params import load_section
-from stages.core.schema import write_json, write_table
 from stages.io.base import salvage_seen
 from stages.io.reader import open_recording
 from stages.io.records import JointState
 from stages.io.roles import Roles, message_time
 from stages.kinematics import arm, ur5
+from stages.runner import RecordingStage
 
 NONFINITE = "nonfinite_joint"
 OUT_OF_LIMITS = "out_of_limits"
@@ -154,24 +151,9 @@ def ee_labels(path: Path, p: EeParams, roles: Roles) -> tuple[pl.DataFrame, dict
     return df, metrics
 
 
-def configure(parser: argparse.ArgumentParser) -> None:
-    """Add the command's arguments."""
-    parser.add_argument("recording", type=Path, help="MCAP file or bag")
-    parser.add_argument("-o", "--output", type=Path, required=True, help="OUT.parquet")
+def _summary(df: pl.DataFrame, m: dict[str, Any], p: EeParams) -> str:
+    return f"ee-labels: {m['states_kept']} of {m['states_in']} states"
 
 
-def write(recording: Path, out: Path, p: EeParams, roles: Roles) -> dict[str, Any]:
-    """Label one recording into OUT.parquet and OUT.metrics.json; return the metrics."""
-    df, metrics = ee_labels(recording, p, roles)
-    write_table(df, "ee", out)
-    write_json(metrics, metrics_path(out))
-    return metrics
-
-
-def run(args: argparse.Namespace) -> int:
-    """`reachcast ee-labels RECORDING -o OUT.parquet` (+ OUT.metrics.json)."""
-    p = load_section(EeParams, "ee_labels", args.params)
-    roles = load_section(Roles, "roles", args.params)
-    m = write(args.recording, args.output, p, roles)
-    print(f"ee-labels: {m['states_kept']} of {m['states_in']} states -> {args.output}")
-    return 0
+# `reachcast ee-labels RECORDING -o OUT.parquet` (+ OUT.metrics.json); stages/runner.py
+STAGE = RecordingStage("ee_labels", EeParams, "ee", ee_labels, _summary)

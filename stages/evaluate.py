@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from stages.core.errors import ReachcastError
-from stages.core.params import at_least, from_dict, load_yaml, param
+from stages.core.params import at_least, load_section, param
 from stages.core.schema import write_json
 from stages.models import motion as M
 from stages.models.loop import load_checkpoint, setup_torch
@@ -161,8 +161,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate the model named in args."""
-    data = load_yaml(args.params)
-    ep = from_dict(EvalParams, data.get("evaluate") or {}, f"{args.params}:evaluate")
+    ep = load_section(EvalParams, "evaluate", args.params)
     out = evaluate_model(args.model, ep, Path(args.datasets), Path(args.models_dir),
                          Path(args.metrics_dir), Path(args.plots_dir),
                          Path(args.perf_dir) if args.perf_dir else None)

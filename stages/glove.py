@@ -12,7 +12,6 @@ dataset stage (motion_dataset.normalization), which works from the _deg columns.
 
 from __future__ import annotations
 
-import argparse
 from collections import Counter
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
@@ -25,15 +24,14 @@ import polars as pl
 from scipy.signal import resample_poly
 
 from stages.core.errors import MissingRoleError, ParamsError
-from stages.core.outputs import metrics_path
-from stages.core.params import choice, load_section, positive
-from stages.core.schema import write_json, write_table
+from stages.core.params import choice, positive
 from stages.io.base import salvage_seen
 from stages.io.reader import open_recording
 from stages.io.records import Text
 from stages.io.roles import Roles, message_time
 from stages.kinematics import rokoko
 from stages.kinematics.rokoko import SHADOW_JOINTS
+from stages.runner import RecordingStage
 
 DUPLICATE = "duplicate_time"
 SHORT = "short_segment"  # a segment too short to hold one output sample
@@ -239,31 +237,17 @@ def glove(path: Path, p: GloveParams, roles: Roles) -> tuple[pl.DataFrame, dict[
     return df, metrics
 
 
-def write(recording: Path, out: Path, p: GloveParams, roles: Roles) -> dict[str, Any]:
-    """Convert one recording into OUT.parquet and OUT.metrics.json; return the metrics."""
-    df, metrics = glove(recording, p, roles)
-    write_table(df, "glove", out)
-    write_json(metrics, metrics_path(out))
-    return metrics
-
-
-def configure(parser: argparse.ArgumentParser) -> None:
-    """Add the command's arguments."""
-    parser.add_argument("recording", type=Path, help="MCAP file or bag")
-    parser.add_argument("-o", "--output", type=Path, required=True, help="OUT.parquet")
-
-
-def run(args: argparse.Namespace) -> int:
-    """`reachcast glove RECORDING -o OUT.parquet` (+ OUT.metrics.json)."""
-    p = load_section(GloveParams, "glove", args.params)
+def _check(p: GloveParams, where: str) -> None:
     try:
         p.periods_ns()
     except ParamsError as err:
-        raise ParamsError(f"{args.params}: {err}") from err
-    roles = load_section(Roles, "roles", args.params)
-    m = write(args.recording, args.output, p, roles)
-    print(
-        f"glove: {m['frames_used']} of {m['frames_in']} frames, {m['rows_out']} rows at "
-        f"{p.output_rate_hz:g} fps -> {args.output}"
-    )
-    return 0
+        raise ParamsError(f"{where}: {err}") from err
+
+
+def _summary(df: pl.DataFrame, m: dict[str, Any], p: GloveParams) -> str:
+    return (f"glove: {m['frames_used']} of {m['frames_in']} frames, {m['rows_out']} rows at "
+            f"{p.output_rate_hz:g} fps")
+
+
+# `reachcast glove RECORDING -o OUT.parquet` (+ OUT.metrics.json); stages/runner.py
+STAGE = RecordingStage("glove", GloveParams, "glove", glove, _summary, _check)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 from collections import Counter
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -13,13 +12,12 @@ import polars as pl
 
 from stages.core import tf
 from stages.core.errors import MissingRoleError
-from stages.core.outputs import metrics_path
 from stages.core.parallel import resolve_workers
-from stages.core.params import at_least, choice, load_section, param, positive
-from stages.core.schema import write_json, write_table
+from stages.core.params import at_least, choice, param, positive
 from stages.io.base import salvage_seen
 from stages.io.reader import open_recording
 from stages.io.roles import Roles
+from stages.runner import RecordingStage
 from stages.vision import board, frames, marker, stream
 from stages.vision.board import BoardParams
 
@@ -232,22 +230,11 @@ def hand_track(path: Path, p: HandTrackParams, roles: Roles) -> tuple[pl.DataFra
     return df, metrics
 
 
-def configure(parser: argparse.ArgumentParser) -> None:
-    """Add the command's arguments."""
-    parser.add_argument("recording", type=Path, help="MCAP file or bag")
-    parser.add_argument("-o", "--output", type=Path, required=True, help="OUT.parquet")
+def _summary(df: pl.DataFrame, m: dict[str, Any], p: HandTrackParams) -> str:
+    return (f"hand-track: {df.height} rows, marker in {m['detected']}, "
+            f"{m['rejected_by_speed_limit']} rejected, "
+            f"{sum(m['dropped'].values())} frame(s) dropped")
 
 
-def run(args: argparse.Namespace) -> int:
-    """`reachcast hand-track RECORDING -o OUT.parquet` (+ OUT.metrics.json)."""
-    p = load_section(HandTrackParams, "hand_track", args.params)
-    roles = load_section(Roles, "roles", args.params)
-    df, metrics = hand_track(args.recording, p, roles)
-    write_table(df, "hand_track", args.output)
-    write_json(metrics, metrics_path(args.output))
-    print(
-        f"hand-track: {df.height} rows, marker in {metrics['detected']}, "
-        f"{metrics['rejected_by_speed_limit']} rejected, "
-        f"{sum(metrics['dropped'].values())} frame(s) dropped -> {args.output}"
-    )
-    return 0
+# `reachcast hand-track RECORDING -o OUT.parquet` (+ OUT.metrics.json); stages/runner.py
+STAGE = RecordingStage("hand_track", HandTrackParams, "hand_track", hand_track, _summary)

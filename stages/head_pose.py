@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 from collections import Counter
 from dataclasses import asdict, dataclass
@@ -14,14 +13,13 @@ import polars as pl
 
 from stages.core import geometry, tf
 from stages.core.errors import MissingRoleError, ParamsError, RecordingError
-from stages.core.outputs import metrics_path
 from stages.core.parallel import resolve_workers
-from stages.core.params import at_least, choice, fraction, load_section, param, positive
-from stages.core.schema import write_json, write_table
+from stages.core.params import at_least, choice, fraction, param, positive
 from stages.io.base import salvage_seen
 from stages.io.reader import open_recording
 from stages.io.records import Text
 from stages.io.roles import Roles
+from stages.runner import RecordingStage
 from stages.vision import face, frames, stream
 
 
@@ -279,22 +277,10 @@ def head_pose(path: Path, p: HeadPoseParams, roles: Roles) -> tuple[pl.DataFrame
     return df, metrics
 
 
-def configure(parser: argparse.ArgumentParser) -> None:
-    """Add the command's arguments."""
-    parser.add_argument("recording", type=Path, help="MCAP file or bag")
-    parser.add_argument("-o", "--output", type=Path, required=True, help="OUT.parquet")
+def _summary(df: pl.DataFrame, m: dict[str, Any], p: HeadPoseParams) -> str:
+    return (f"head-pose: {df.height} rows, face found in {m['face_found']}, "
+            f"{sum(m['dropped'].values())} frame(s) dropped")
 
 
-def run(args: argparse.Namespace) -> int:
-    """`reachcast head-pose RECORDING -o OUT.parquet` (+ OUT.metrics.json)."""
-    p = load_section(HeadPoseParams, "head_pose", args.params)
-    roles = load_section(Roles, "roles", args.params)
-    df, metrics = head_pose(args.recording, p, roles)
-    write_table(df, "head_pose", args.output)
-    write_json(metrics, metrics_path(args.output))
-    dropped = sum(metrics["dropped"].values())
-    print(
-        f"head-pose: {df.height} rows, face found in {metrics['face_found']}, "
-        f"{dropped} frame(s) dropped -> {args.output}"
-    )
-    return 0
+# `reachcast head-pose RECORDING -o OUT.parquet` (+ OUT.metrics.json); stages/runner.py
+STAGE = RecordingStage("head_pose", HeadPoseParams, "head_pose", head_pose, _summary)

@@ -18,7 +18,7 @@ import pyarrow as pa
 
 from stages.core.errors import printable
 from stages.core.outputs import replace_folder
-from stages.core.params import from_dict, load_yaml, param
+from stages.core.params import load_section, param
 from stages.core.recordings import session_name
 from stages.core.schema import empty, load_schema, write_json, write_table
 from stages.io.decode import DECODABLE_ENCODINGS
@@ -344,10 +344,9 @@ def _is_ingest_output(folder: Path) -> bool:
     return {p.name for p in folder.iterdir()} <= set(map(str, listed))
 
 
-def _load(params_path: str) -> tuple[Roles, IngestParams]:
-    data = load_yaml(params_path)
-    roles = from_dict(Roles, data.get("roles") or {}, f"{params_path}:roles")
-    return roles, from_dict(IngestParams, data.get("ingest") or {}, f"{params_path}:ingest")
+def _load(params_path: str | Path) -> tuple[Roles, IngestParams]:
+    return (load_section(Roles, "roles", params_path),
+            load_section(IngestParams, "ingest", params_path))
 
 
 def ingest_to(recording: Path, out_dir: Path, roles: Roles, p: IngestParams) -> dict:
@@ -363,12 +362,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-o", "--output", type=Path, required=True, help="output folder")
 
 
-def run(args: argparse.Namespace) -> int:
-    """Ingest one recording (the `reachcast ingest` command)."""
-    roles, p = _load(args.params)
-    manifest = ingest_to(args.recording, args.output, roles, p)
-    _warn(manifest)
-    return 0
+def run_recording(recording: Path, output: Path, params_path: str | Path) -> None:
+    """Ingest one recording (`reachcast ingest REC -o DIR`, and the DVC stage's per recording)."""
+    roles, p = _load(params_path)
+    _warn(ingest_to(recording, output, roles, p))
 
 
 def _warn(manifest: dict) -> None:

@@ -42,7 +42,7 @@ STD_FLOOR_DEG = 1e-6  # below this a joint is constant in training: std 1 instea
 
 
 @dataclass(frozen=True)
-class MotionParams:
+class MotionDatasetParams:
     """params.yaml `motion_dataset`."""
 
     normalization: str = choice("divide360", "zscore")  # divide360 | zscore
@@ -61,7 +61,7 @@ class PoseSession(NamedTuple):
     glove: pl.DataFrame  # schemas/glove.yaml
 
 
-def sequences(s: PoseSession, p: MotionParams) -> tuple[pl.DataFrame, dict[str, Any]]:
+def sequences(s: PoseSession, p: MotionDatasetParams) -> tuple[pl.DataFrame, dict[str, Any]]:
     """Cut one session's glove rows into repetitions (degrees); return them and the books."""
     windows, problems = pair_events(s.trials)
     participant = participant_of(s.session, p.participant_separator, p.participants)
@@ -134,7 +134,7 @@ def zscore_stats(deg: pl.DataFrame, keys: list[str]) -> dict[str, dict[str, floa
 
 
 def normalize(
-    deg: pl.DataFrame, p: MotionParams, split: SplitParams
+    deg: pl.DataFrame, p: MotionDatasetParams, split: SplitParams
 ) -> tuple[pl.DataFrame, dict[str, Any]]:
     """Return the normalized table (schemas/hand_motion.yaml) and hand_motion.norm.json."""
     if p.normalization == "divide360":
@@ -169,7 +169,7 @@ def normalize(
 
 
 def build_motion(
-    sessions: list[PoseSession], p: MotionParams, split: SplitParams
+    sessions: list[PoseSession], p: MotionDatasetParams, split: SplitParams
 ) -> tuple[pl.DataFrame, dict[str, Any], dict[str, Any]]:
     """Build hand_motion (normalized), its norm.json and the metrics of repetitions kept."""
     if p.min_steps < 1:
@@ -200,7 +200,8 @@ def _read(path: Path, what: str) -> pl.DataFrame:
         raise ReachcastError(f"{path}: cannot read {what} ({err})") from err
 
 
-def load_sessions(args: argparse.Namespace, p: MotionParams) -> tuple[list[PoseSession], list[str]]:
+def load_sessions(args: argparse.Namespace,
+                  p: MotionDatasetParams) -> tuple[list[PoseSession], list[str]]:
     """Read every session with a glove table and trial events that carry pose ids."""
     sessions, skipped = [], []
     for gp in sorted(Path(args.glove).glob("*.parquet")):
@@ -229,7 +230,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Build data/datasets/hand_motion.parquet, its norm.json and metrics."""
-    p = load_section(MotionParams, "motion_dataset", args.params)
+    p = load_section(MotionDatasetParams, "motion_dataset", args.params)
     split = load_section(SplitParams, "split", args.params)
     sessions, skipped = load_sessions(args, p)
     df, norm, metrics = build_motion(sessions, p, split)

@@ -15,7 +15,7 @@ import importlib
 from pathlib import Path
 from typing import Any
 
-from stages.cli import COMMANDS, guarded, run_command
+from stages.cli import COMMANDS, guarded, run_on
 from stages.code_deps import ROOT, closure
 from stages.core import executor
 from stages.core.errors import ReachcastError
@@ -101,12 +101,7 @@ def run_all(
 
 def work_one(rec: Path, out: Path, params_path: str, command: str) -> None:
     """Run one per-recording command on one recording (the CLI's checks, all-or-nothing write)."""
-    mod = importlib.import_module(COMMANDS[command])
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--params", default=params_path)
-    mod.configure(parser)
-    args = parser.parse_args([str(rec), "-o", str(out), "--params", params_path])
-    run_command(mod, args)
+    run_on(importlib.import_module(COMMANDS[command]), rec, out, params_path)
 
 
 def _without_workers(section: Any) -> Any:

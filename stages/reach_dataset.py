@@ -48,7 +48,7 @@ DROP_REASONS = (
 
 
 @dataclass(frozen=True)
-class ReachParams:
+class ReachDatasetParams:
     """params.yaml `reach_dataset`: see the comments there for units."""
 
     n_points: int = at_least(1, default=20)
@@ -164,7 +164,7 @@ def _toward_robot(move: Movement, hand: pl.DataFrame, ee: pl.DataFrame, tol_ns: 
 
 
 def cut_reaches(
-    s: SessionTables, hand: pl.DataFrame, p: ReachParams
+    s: SessionTables, hand: pl.DataFrame, p: ReachDatasetParams
 ) -> tuple[list[Reach], Counter[str], dict[str, Any]]:
     """Cut the reaches of one session; return them, the dropped trials by reason, and cut info."""
     cut = p.speed_cut()
@@ -202,7 +202,7 @@ def cut_reaches(
 
 
 def trajectory(
-    hand: pl.DataFrame, r: Reach, fraction: float, p: ReachParams
+    hand: pl.DataFrame, r: Reach, fraction: float, p: ReachDatasetParams
 ) -> tuple[np.ndarray, float] | str:
     """Return the observed trajectory (N, 3) metres and its duration (s), or why there is none.
 
@@ -229,7 +229,8 @@ def trajectory(
     return pts, t_obs_ns / NS_PER_S
 
 
-def build_session(s: SessionTables, p: ReachParams) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+def build_session(s: SessionTables,
+                  p: ReachDatasetParams) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """Build the rows of one session and its books (trials in, kept, dropped by reason)."""
     hand = valid_hand(s.hand, p.hand_max_reproj_px)
     head = valid_head(s.head, p.gaze_drop_jumps)
@@ -304,7 +305,7 @@ def build_session(s: SessionTables, p: ReachParams) -> tuple[list[dict[str, Any]
 
 
 def build_reach(
-    sessions: list[SessionTables], p: ReachParams
+    sessions: list[SessionTables], p: ReachDatasetParams
 ) -> tuple[pl.DataFrame, dict[str, Any]]:
     """Build the reach table of all sessions and the metrics of trials kept and dropped."""
     _check(p)
@@ -329,7 +330,7 @@ def build_reach(
     return df, metrics
 
 
-def _check(p: ReachParams) -> None:
+def _check(p: ReachDatasetParams) -> None:
     if p.n_points < 2:
         raise ParamsError(f"reach_dataset.n_points must be >= 2, got {p.n_points}")
     if not p.fractions or any(not 0.0 < f <= 1.0 for f in p.fractions):
@@ -362,7 +363,7 @@ def is_pose_session(trials: pl.DataFrame | None) -> bool:
 
 
 def load_sessions(
-    args: argparse.Namespace, p: ReachParams
+    args: argparse.Namespace, p: ReachDatasetParams
 ) -> tuple[list[SessionTables], list[str]]:
     """Read every reaching session that has a hand track; return them and the skipped ones."""
     sessions, skipped = [], []
@@ -399,7 +400,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Build data/datasets/reach.parquet and its metrics from every reaching session."""
-    p = load_section(ReachParams, "reach_dataset", args.params)
+    p = load_section(ReachDatasetParams, "reach_dataset", args.params)
     sessions, skipped = load_sessions(args, p)
     df, metrics = build_reach(sessions, p)
     metrics["skipped_sessions"] = skipped

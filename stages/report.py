@@ -15,7 +15,7 @@ from stages import report_forecast as rf
 from stages import report_models as rm
 from stages import report_search as rse
 from stages import report_session as rsp
-from stages.core.params import at_least, from_dict, load_yaml, param
+from stages.core.params import at_least, load_section, param
 from stages.plots.scatter3d import SCRIPT
 from stages.plots.svg import esc
 from stages.report_inputs import Inputs, gather
@@ -156,9 +156,8 @@ def write_text_atomic(text: str, path: Path) -> None:
 
 
 def load_params(path: str | Path) -> ReportParams:
-    """Load params.yaml `report` (every key optional)."""
-    data = load_yaml(path)
-    return from_dict(ReportParams, data.get("report") or {}, f"{path}:report")
+    """Load params.yaml `report` (every key optional, the section not)."""
+    return load_section(ReportParams, "report", path)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

@@ -13,7 +13,7 @@ import pytest
 from stages.core.errors import ParamsError
 from stages.core.folds import SplitParams, motion_folds
 from stages.kinematics.rokoko import SHADOW_JOINTS
-from stages.motion_dataset import MotionParams, PoseSession, build_motion, run, zscore_stats
+from stages.motion_dataset import MotionDatasetParams, PoseSession, build_motion, run, zscore_stats
 
 NS = 1_000_000_000
 STEP = NS // 10
@@ -56,7 +56,7 @@ def make_session(name: str, *, seed: int, reps: int = 5, gap_after: int | None =
 
 def test_repetitions_steps_and_divide360():
     s = make_session("p01-poses", seed=0)
-    df, norm, m = build_motion([s], MotionParams(), SplitParams())
+    df, norm, m = build_motion([s], MotionDatasetParams(), SplitParams())
     assert m["repetitions_in"] == 25 and m["kept"] == 25 and sum(m["dropped"].values()) == 0
     assert df.height == 25 * 16  # 16 samples from start to end inclusive
     one = df.filter((pl.col("pose") == 3) & (pl.col("repetition") == 2))
@@ -72,10 +72,10 @@ def test_repetitions_steps_and_divide360():
 
 def test_zscore_is_fitted_on_the_training_fold_only():
     sessions = [make_session(f"p0{i}-poses", seed=i) for i in range(1, 4)]
-    p = MotionParams(normalization="zscore")
+    p = MotionDatasetParams(normalization="zscore")
     df, norm, _ = build_motion(sessions, p, SplitParams())
     assert norm["fold"] == "seed/poses1-5" and "lpo/lpo-p02" in norm["folds"]
-    deg, _, _ = build_motion(sessions, MotionParams(), SplitParams())
+    deg, _, _ = build_motion(sessions, MotionDatasetParams(), SplitParams())
     deg = deg.with_columns(pl.col(j) * 360 for j in SHADOW_JOINTS)  # back to degrees
     (fold,) = [f for f in motion_folds(deg, SplitParams())["seed"] if f["name"] == "poses1-5"]
     key = pl.format("{}/{}/{}", "session", "pose", "repetition")
@@ -97,7 +97,7 @@ def test_windows_that_cannot_be_sequences_are_counted():
         orient="row",
     )
     s = s._replace(trials=pl.concat([s.trials, extra]))
-    _, _, m = build_motion([s], MotionParams(min_steps=2), SplitParams())
+    _, _, m = build_motion([s], MotionDatasetParams(min_steps=2), SplitParams())
     assert m["dropped"]["spans_gap"] == 1 and m["dropped"]["no_pose_ids"] == 1
     assert m["repetitions_in"] == 26 and m["kept"] == 24
 
@@ -106,7 +106,7 @@ def test_zscore_bad_fold_is_an_error():
     with pytest.raises(ParamsError, match="zscore_fold"):
         build_motion(
             [make_session("p01-poses", seed=0)],
-            MotionParams(normalization="zscore", zscore_fold="seed/nope"),
+            MotionDatasetParams(normalization="zscore", zscore_fold="seed/nope"),
             SplitParams(),
         )
     with pytest.raises(Exception, match="no glove rows"):

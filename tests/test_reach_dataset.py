@@ -14,7 +14,7 @@ from stages.core.schema import write_table
 from stages.core.trials import minimum_jerk
 from stages.reach_dataset import (
     Reach,
-    ReachParams,
+    ReachDatasetParams,
     SessionTables,
     build_reach,
     cut_reaches,
@@ -25,7 +25,7 @@ from stages.reach_dataset import (
 
 NS = 1_000_000_000
 REST = np.array([0.35, -0.30, 0.05])  # m, base_link
-P = ReachParams()
+P = ReachDatasetParams()
 
 
 def make_session(

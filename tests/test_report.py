@@ -235,7 +235,7 @@ def test_same_inputs_same_bytes(tmp_path: Path) -> None:
 
 def test_missing_inputs_are_noted(tmp_path: Path) -> None:
     """An empty folder still gives a page, with a 'not available' note for each missing piece."""
-    (tmp_path / "params.yaml").write_text("{}\n")
+    (tmp_path / "params.yaml").write_text("report: {}\n")
     text = build(tmp_path)
     for what in ("no reach model metrics", "no ingest manifests", "no forecasting model",
                  "no dvc.lock", "no loss history"):
@@ -334,7 +334,7 @@ def test_reads_what_evaluate_writes(tmp_path: Path) -> None:
                tmp_path / "reports/metrics/traj_mlp.json")
     for name, recs in plots.items():
         write_json(recs, tmp_path / "reports/plots/traj_mlp" / name)
-    (tmp_path / "params.yaml").write_text("{}\n")
+    (tmp_path / "params.yaml").write_text("report: {}\n")
     page = build(tmp_path)
     # seed test at fraction 1.0: errors 2, 4, 6, 8 cm -> mean 5, max 8; train 1..6 cm -> 3.5, 6
     t51 = page.split('id="reach-table"')[1].split("leave one participant out")[0]
@@ -365,7 +365,7 @@ def test_reads_what_motion_evaluation_writes(tmp_path: Path) -> None:
     write_json({"model": "constant_velocity", "baseline": True, "problem": "forecast",
                 "protocols": {"seed": {"settings": settings}}},
                tmp_path / "reports/metrics/constant_velocity.json")
-    (tmp_path / "params.yaml").write_text("{}\n")
+    (tmp_path / "params.yaml").write_text("report: {}\n")
     page = build(tmp_path)
     fig = page.split('data-figure="mae-seed-constant_velocity"')[1].split("</figure>")[0]
     assert fig.count('<g class="cell">') == 10 and ">n/a<" not in fig  # 2 settings x 5 horizons

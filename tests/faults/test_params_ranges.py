@@ -18,6 +18,7 @@ import yaml
 
 from stages.core.errors import ParamsError
 from stages.core.executor import ClusterParams
+from stages.core.folds import SplitParams
 from stages.core.params import Rule, load_section, rule_of
 from stages.core.tf import Extrinsics
 from stages.ee_labels import EeParams
@@ -35,12 +36,11 @@ from stages.models.motion import MotionParams as TrainMotionParams
 from stages.models.reach_run import ReachParams as TrainReachParams
 from stages.models.rnn import RNNConfig
 from stages.models.transformer import TransformerConfig
-from stages.motion_dataset import MotionParams
-from stages.reach_dataset import ReachParams
+from stages.motion_dataset import MotionDatasetParams
+from stages.reach_dataset import ReachDatasetParams
 from stages.report import ReportParams
 from stages.sample import SampleParams, SmallPreset
 from stages.sim.lab import LabParams
-from stages.core.folds import SplitParams
 from stages.train import TrainParams, load_train_params
 from stages.vision.board import BoardParams
 
@@ -59,9 +59,9 @@ SECTIONS: dict[str, type] = {
     "head_pose.extrinsics": Extrinsics,
     "ee_labels": EeParams,
     "glove": GloveParams,
-    "reach_dataset": ReachParams,
+    "reach_dataset": ReachDatasetParams,
     "split": SplitParams,
-    "motion_dataset": MotionParams,
+    "motion_dataset": MotionDatasetParams,
     "train": TrainParams,
     "train.reach": TrainReachParams,
     "train.motion": TrainMotionParams,
