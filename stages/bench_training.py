@@ -1,4 +1,4 @@
-"""Training benchmarks: one reach MLP member alone against its stack, and each model's fit time.
+"""Training benchmarks: one member alone against its stack (reach MLPs, forecasters), fit times.
 
 Runs on data/datasets when it exists (the default sample), else on a contract-shaped stand-in of
 the same size made by tests/models/model_data.py (5 participants, 330 reaches, 10 fractions).
@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -93,6 +94,60 @@ def step_times(datasets: Path, model: str, *, epochs: int = 20, stack: int = 30,
     return out
 
 
+FORECASTERS = ("var", "stable_var", "gru", "lstm", "transformer")
+
+
+def forecaster_step_times(datasets: Path, family: str, *, epochs: int = 3) -> dict[str, Any]:
+    """Time the motion settings of one forecaster trained each alone and all in one stack.
+
+    Same run, one process, one thread: `alone` is the sum over the settings trained one a stack,
+    `stacked` all of them in one stack; per step, the largest setting alone against the stack
+    (a stack steps as often as its largest member). Epoch figures are per epoch of every setting.
+    """
+    import polars as pl
+
+    from stages.models import motion as M
+    from stages.models.reach import stable_seed
+    from stages.models.registry import model_config
+    from stages.train import load_train_params
+
+    torch.set_num_threads(1)
+    tp = load_train_params("params.yaml")
+    cfg = dataclasses.replace(model_config(family, tp.models, "params.yaml"), epochs=epochs,
+                              patience=0)
+    df = pl.read_parquet(datasets / "hand_motion.parquet")
+    sts = M.settings(json.loads((datasets / "splits.json").read_text()), tp.motion.protocols)
+    jobs = [(M.sequences(df, st.train), M.sequences(df, st.val), stable_seed(0, family, st.tag),
+             st.tag) for st in sts]
+    cpu = torch.device("cpu")
+
+    def timed(group: int, which: list[int]) -> tuple[float, float]:
+        t0, c0 = time.perf_counter(), time.process_time()
+        M.train_settings(family, cfg, [jobs[i] for i in which], device=cpu, workers=1,
+                         group=group)
+        return time.perf_counter() - t0, time.process_time() - c0
+
+    big = max(range(len(jobs)), key=lambda i: len(jobs[i][0]))
+    steps = -(-len(jobs[big][0]) // cfg.batch_size) if cfg.batch_size > 0 else 1
+    timed(1, [big])  # warm-up: first-use costs
+    alone = [timed(1, [i]) for i in range(len(jobs))]
+    stacked = timed(len(jobs), list(range(len(jobs))))
+    wall_alone = sum(a[0] for a in alone)
+    out: dict[str, Any] = {
+        "settings": len(jobs), "epochs_timed": epochs, "largest_setting_steps": steps,
+        "solo_step_ms": round(alone[big][0] / (epochs * steps) * 1e3, 3),
+        "stack_step_ms": round(stacked[0] / (epochs * steps) * 1e3, 3),
+        "epoch_alone_ms": round(wall_alone / epochs * 1e3, 2),
+        "epoch_stacked_ms": round(stacked[0] / epochs * 1e3, 2),
+        "epoch_alone_cpu_ms": round(sum(a[1] for a in alone) / epochs * 1e3, 2),
+        "epoch_stacked_cpu_ms": round(stacked[1] / epochs * 1e3, 2),
+        "stacked_speedup": round(wall_alone / stacked[0], 2),
+        "trains_as": (f"stacks of {M.GROUP[family]}" if family in M.GROUP
+                      else "one stack per worker"),
+    }
+    return out
+
+
 def train_times(datasets: Path, out: Path, *, epochs_scale: float = 1.0) -> dict[str, Any]:
     """Train every model of the matrix as `python -m stages.train` does; return seconds each.
 
@@ -119,11 +174,16 @@ def train_times(datasets: Path, out: Path, *, epochs_scale: float = 1.0) -> dict
 def bench_training(work: Path, *, epochs_scale: float = 1.0) -> dict[str, Any]:
     """`make bench` entry: per-step solo vs stacked, then every model's training time."""
     datasets, which = datasets_for(work)
-    res: dict[str, Any] = {"data": which}
+    res: dict[str, Any] = {"data": which, "load_avg_1min_start": round(os.getloadavg()[0], 2)}
     for model in ("traj_mlp", "fusion_mlp"):
         res[f"step_{model}"] = step_times(datasets, model)
         print(f"bench_training: {model} step {res[f'step_{model}']}", file=sys.stderr, flush=True)
+    for family in FORECASTERS:
+        res[f"step_{family}"] = forecaster_step_times(datasets, family)
+        print(f"bench_training: {family} step {res[f'step_{family}']}", file=sys.stderr,
+              flush=True)
     res.update(train_times(datasets, work / "models", epochs_scale=epochs_scale))
+    res["load_avg_1min_end"] = round(os.getloadavg()[0], 2)  # other work on the machine
     return res
 
 
@@ -139,7 +199,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.steps_only:
         datasets, which = datasets_for(args.work)
         res = {"data": which, **{f"step_{m}": step_times(datasets, m)
-                                 for m in ("traj_mlp", "fusion_mlp")}}
+                                 for m in ("traj_mlp", "fusion_mlp")},
+               **{f"step_{f}": forecaster_step_times(datasets, f) for f in FORECASTERS}}
     else:
         res = bench_training(args.work, epochs_scale=args.epochs_scale)
     write_json(res, args.out)

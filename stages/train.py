@@ -89,7 +89,7 @@ def train_model(name: str, tp: TrainParams, datasets: Path, models_dir: Path,
     splits = read_json(datasets / "splits.json")
     meta = {"model": name, "family": s.family, "problem": s.problem, "config": config_dict(cfg),
             "seed": tp.seed, "device": str(device)}
-    seconds: dict[str, float] = {}  # motion: fit time per setting (perf only)
+    seconds: dict[str, float] = {}  # motion: fit time of the stack each setting trained in
     if s.problem == "reach":
         df = read_parquet(datasets / "reach.parquet")
         traj_cfg = traj_preds = None

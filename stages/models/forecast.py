@@ -76,16 +76,21 @@ def pad_sequences(seqs: list[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
     return x, m
 
 
-def next_step_l1(model: Forecaster, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Return the mean absolute next-step error (report eq. 3) over valid targets, shape (1,)."""
-    length = int(mask.sum(dim=1).max())
-    x, mask = x[:, :length], mask[:, :length]
-    pred = model(x[:, :-1])  # (B, T-1, F): predictions of x[:, 1:]
-    valid = mask[:, 1:].clone()
-    valid[:, : max(model.min_history - 1, 0)] = False  # targets before the model's first lag
+def next_step_l1(model: nn.Module, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Return the mean absolute next-step error (report eq. 3) over valid targets.
+
+    x (B, T, F) with mask (B, T) gives shape (1,); x (M, B, T, F) for a stack of M members
+    (stacked_forecast.StackedForecaster) gives each member's own mean, shape (M,).
+    """
+    length = int(mask.sum(dim=-1).max())
+    x, mask = x[..., :length, :], mask[..., :length]
+    pred = model(x[..., :-1, :])  # (.., B, T-1, F): predictions of x[.., 1:]
+    valid = mask[..., 1:].clone()
+    valid[..., : max(int(getattr(model, "min_history", 1)) - 1, 0)] = False  # before the 1st lag
     w = valid.unsqueeze(-1).to(pred.dtype)
-    n = (w.sum() * x.shape[-1]).clamp_min(1.0)
-    return (((pred - x[:, 1:]).abs() * w).sum() / n).reshape(1)
+    dims = (-3, -2, -1)
+    n = (w.sum(dim=dims) * x.shape[-1]).clamp_min(1.0)
+    return (((pred - x[..., 1:, :]).abs() * w).sum(dim=dims) / n).reshape(-1)
 
 
 @torch.no_grad()

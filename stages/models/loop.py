@@ -5,7 +5,7 @@ from __future__ import annotations
 import copy
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -52,6 +52,13 @@ class History:
             "best_epoch": self.best_epoch,
             "epochs_run": self.epochs_run,
         }
+
+
+def bump_versions(params: Sequence[torch.Tensor]) -> None:
+    """Mark params as changed: the fused Adam kernel writes in place without bumping their
+    version counters, which caches keyed on the version (linear.StableVAR) rely on."""
+    for p in params:
+        torch.autograd.graph.increment_version(p)
 
 
 def setup_torch(threads: int, device: str = "cpu") -> None:
@@ -104,7 +111,9 @@ def fit(
     """
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
-    opt = torch.optim.Adam(model.parameters(), lr=spec.lr, weight_decay=spec.weight_decay)
+    # fused: one kernel for every tensor, the arithmetic stacked.StackedAdam uses per member
+    params = list(model.parameters())
+    opt = torch.optim.Adam(params, lr=spec.lr, weight_decay=spec.weight_decay, fused=True)
     hist = History()
     bs = n_items if spec.batch_size <= 0 else spec.batch_size
     best = float("inf")
@@ -122,6 +131,7 @@ def fit(
             losses = loss_fn(model, idx)
             losses.sum().backward()
             opt.step()
+            bump_versions(params)
             part = losses.detach() * len(idx)
             total = part if total is None else total + part
         assert total is not None, "no training items"

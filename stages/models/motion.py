@@ -18,8 +18,17 @@ from stages.core.params import at_least, param
 from stages.kinematics.rokoko import SHADOW_JOINTS
 from stages.models.forecast import Forecaster, next_step_l1, pad_sequences, rollout
 from stages.models.loop import FitSpec, History, fit
+from stages.models.reach import stable_seed
+from stages.models.stacked import fit_stacked, member_history
+from stages.models.stacked_forecast import StackedForecaster
 
 JOINTS: tuple[str, ...] = SHADOW_JOINTS  # the 24 Shadow joints, report Table 2 order
+# Members per stack where a stack saves nothing (stages/bench_training.py measures it): the
+# LSTM's stack of one runs torch's fused LSTM (oneDNN on CPU), whose step for one member costs
+# about what the grouped cell's costs per member in a stack of five; the transformer is bound by
+# arithmetic, not per-op overhead, so five members cost five times one. A stack also runs every
+# member for as many steps as its largest needs, so these train one setting a stack.
+GROUP = {"lstm": 1, "transformer": 1}
 
 
 @dataclass(frozen=True)
@@ -92,7 +101,7 @@ def train_forecaster(model: Forecaster, cfg: Any, train: list[np.ndarray], val: 
 
     def loss_fn(mod: torch.nn.Module, idx: torch.Tensor) -> torch.Tensor:
         idx = idx.to(device)
-        return next_step_l1(mod, x[idx], m[idx])  # type: ignore[arg-type]
+        return next_step_l1(mod, x[idx], m[idx])
 
     val_fn = None
     if val:
@@ -117,31 +126,101 @@ def forecast(model: Forecaster, seqs: list[np.ndarray], horizon: int, first_orig
     return np.concatenate(preds), np.concatenate(truths)
 
 
-def _fit_job(job: tuple[Any, ...]) -> tuple[dict[str, torch.Tensor], History]:
-    """Build and train one setting's forecaster (runs in a worker process when workers > 1)."""
+def _fit_stack(job: tuple[Any, ...]) -> list[tuple[dict[str, torch.Tensor], History]]:
+    """Build every member's forecaster (its own seed) and train them as one stack.
+
+    Runs in a worker process when workers > 1. Member i keeps its own init, shuffling, dropout
+    masks, Adam steps and early stop (stacked.fit_stacked), so its weights do not depend on
+    which members share its stack.
+    """
     from stages.models.registry import build_forecaster, config_dict
 
-    family, cfg, train, val, seed, device_name, label = job
+    family, cfg, members, device_name, label = job
     if mp.parent_process() is not None:  # a CPU worker process: set it up as setup_torch does
         torch.use_deterministic_algorithms(True)
         torch.set_num_threads(1)
-    torch.manual_seed(seed)
-    model = build_forecaster(family, config_dict(cfg), len(JOINTS))
-    hist = train_forecaster(model, cfg, train, val, seed=seed, device=torch.device(device_name),
-                            label=label)
-    return model.state_dict(), hist
+    device = torch.device(device_name)
+    models = []
+    for _, _, seed, _ in members:
+        torch.manual_seed(seed)  # the initial weights a single fit of this seed starts from
+        models.append(build_forecaster(family, config_dict(cfg), len(JOINTS)))
+    seeds = [seed for _, _, seed, _ in members]
+    stack = StackedForecaster(models, [stable_seed(s, "dropout") for s in seeds]).to(device)
+    x, m = _pad_members([tr for tr, _, _, _ in members], device)
+    n_rows = [len(tr) for tr, _, _, _ in members]
+    rows = torch.arange(len(members), device=device)[:, None]
+
+    def loss_fn(idx: torch.Tensor | None, ok: torch.Tensor | None) -> torch.Tensor:
+        if idx is None or ok is None:  # one full batch: every member's own rows
+            xb, mb, counts = x, m, n_rows
+        else:
+            idx, ok = idx.to(device), ok.to(device)
+            xb, mb = x[rows, idx], m[rows, idx] & ok[..., None]
+            counts = ok.sum(dim=1).tolist()
+        own = (mb.sum(dim=-1).amax(dim=1) - 1).clamp_min(0).tolist()  # each one's own trim
+        stack.drop.set_batch(counts, own)
+        return next_step_l1(stack, xb, mb)
+
+    val_fn = None
+    if members[0][1]:  # stacks hold members that all have, or all lack, validation data
+        vx, vm = _pad_members([va for _, va, _, _ in members], device)
+        val_fn = lambda: next_step_l1(stack, vx, vm)  # noqa: E731
+    spec = FitSpec(cfg.epochs, cfg.lr, cfg.batch_size, cfg.patience)
+    hist = fit_stacked(stack, n_rows, loss_fn, spec, seeds=seeds, val_fn=val_fn, label=label)
+    stack.cpu()
+    return [(stack.export(i), member_history(hist, i)) for i in range(len(members))]
+
+
+def _pad_members(seqs: list[list[np.ndarray]], device: torch.device
+                 ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Pad each member's sequences and the members to (M, N_max, T_max, F) with masks."""
+    x, m = pad_sequences([s for member in seqs for s in member])
+    out_x = x.new_zeros(len(seqs), max(len(s) for s in seqs), *x.shape[1:])
+    out_m = m.new_zeros(out_x.shape[:3])
+    start = 0
+    for i, member in enumerate(seqs):
+        out_x[i, : len(member)] = x[start: start + len(member)]
+        out_m[i, : len(member)] = m[start: start + len(member)]
+        start += len(member)
+    return out_x.to(device), out_m.to(device)
+
+
+def stack_groups(jobs: list[tuple[list[np.ndarray], list[np.ndarray], int, str]], stacks: int,
+                 group: int = 0) -> list[list[int]]:
+    """Return which jobs train together: members with and without validation apart, then
+    `group` members a stack (0: `stacks` stacks balanced by size, largest first)."""
+    out = []
+    for has_val in (True, False):
+        ids = sorted((i for i, j in enumerate(jobs) if bool(j[1]) == has_val),
+                     key=lambda i: (-sum(len(s) for s in jobs[i][0]), i))
+        if not ids:
+            continue
+        if group > 0:
+            out += [ids[k: k + group] for k in range(0, len(ids), group)]
+        else:
+            n = max(1, min(stacks, len(ids)))
+            out += [ids[k::n] for k in range(n)]
+    return out
 
 
 def train_settings(family: str, cfg: Any, jobs: list[tuple[list[np.ndarray], list[np.ndarray],
                                                             int, str]], *, device: torch.device,
-                   workers: int) -> list[tuple[dict[str, torch.Tensor], History]]:
-    """Train one forecaster per (train, val, seed, label) job, over `workers` processes on CPU."""
-    full = [(family, cfg, tr, va, seed, str(device), label) for tr, va, seed, label in jobs]
-    n = max(1, min(workers if device.type == "cpu" else 1, len(full)))
-    if n == 1:
-        return [_fit_job(j) for j in full]
-    # the longest settings first, so two workers finish together
-    order = sorted(range(len(full)), key=lambda i: -sum(len(s) for s in full[i][2]))
-    done = dict(zip(order, parallel_map(_fit_job, [full[i] for i in order], workers=n),
-                    strict=True))
-    return [done[i] for i in range(len(full))]
+                   workers: int, group: int = 0
+                   ) -> list[tuple[dict[str, torch.Tensor], History]]:
+    """Train one forecaster per (train, val, seed, label) job, stacked across jobs.
+
+    The jobs train as `workers` stacks (processes on CPU; one stack on other devices), or as
+    stacks of `group` members when group > 0 (default: GROUP's for the family); each member's
+    result is the same either way.
+    """
+    n = max(1, workers if device.type == "cpu" else 1)
+    groups = stack_groups(jobs, n, group or GROUP.get(family, 0))
+    full = [(family, cfg, [jobs[i] for i in g], str(device),
+             f"{family}[{','.join(jobs[i][3].split(':')[-1] for i in g)}]") for g in groups]
+    if len(full) == 1 or n == 1:
+        results = [_fit_stack(j) for j in full]
+    else:
+        results = list(parallel_map(_fit_stack, full, workers=min(n, len(full))))
+    done = {i: r for g, res in zip(groups, results, strict=True)
+            for i, r in zip(g, res, strict=True)}
+    return [done[i] for i in range(len(jobs))]

@@ -18,7 +18,7 @@ from collections.abc import Callable
 import torch
 from torch import nn
 
-from stages.models.loop import FitSpec, History
+from stages.models.loop import FitSpec, History, bump_versions
 
 # loss_fn(idx, valid) -> per-member mean losses (M,) over the rows idx (M, b) where valid (M, b);
 # idx None: every (padded) row of every member, valid None: the members' own row masks.
@@ -28,7 +28,12 @@ StackedEvalFn = Callable[[], torch.Tensor]
 
 
 class StackedAdam:
-    """Adam (torch.optim.Adam arithmetic, L2 weight decay) over (M, ...) params, step per member."""
+    """Adam (torch.optim.Adam(fused=True) arithmetic, L2 weight decay) over (M, ...) params.
+
+    One fused kernel call steps every active member's slices (M x params tensors in its lists),
+    each slice with its own step count: a member's update is the same bits whether it is stepped
+    alone or in a stack, and an inactive member's params, moments and step are not touched.
+    """
 
     def __init__(self, params: list[nn.Parameter], members: int, lr: float,
                  betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8,
@@ -38,6 +43,12 @@ class StackedAdam:
         self.steps = [0] * members  # Adam steps taken by each member
         self.exp_avg = [torch.zeros_like(p) for p in params]
         self.exp_avg_sq = [torch.zeros_like(p) for p in params]
+        # the fused kernel reads each slice's step from a float tensor on the params' device
+        dev = params[0].device if params else torch.device("cpu")
+        self._step_t = [torch.zeros((), device=dev) for _ in range(members)]
+        with torch.no_grad():  # per-member views into the stacked storage, made once
+            self._views = [(p.unbind(0), m.unbind(0), v.unbind(0))
+                           for p, m, v in zip(params, self.exp_avg, self.exp_avg_sq, strict=True)]
 
     @torch.no_grad()
     def step(self, active: list[bool]) -> None:
@@ -47,34 +58,27 @@ class StackedAdam:
             return
         for i in on:
             self.steps[i] += 1
-        off = [i for i, a in enumerate(active) if not a]
-        keep = torch.tensor(off, dtype=torch.long)
-        counts = {self.steps[i] for i in on}
-        b1, b2 = self.betas
-        for p, m, v in zip(self.params, self.exp_avg, self.exp_avg_sq, strict=True):
+            self._step_t[i].fill_(self.steps[i])
+        ps: list[torch.Tensor] = []
+        gs: list[torch.Tensor] = []
+        ms: list[torch.Tensor] = []
+        vs: list[torch.Tensor] = []
+        ss: list[torch.Tensor] = []
+        for p, (pv, mv, vv) in zip(self.params, self._views, strict=True):
             if p.grad is None:
                 continue
-            saved = (p[keep].clone(), m[keep].clone(), v[keep].clone()) if off else None
-            grad = p.grad if self.weight_decay == 0 else p.grad.add(p, alpha=self.weight_decay)
-            m.lerp_(grad, 1 - b1)
-            v.mul_(b2).addcmul_(grad, grad, value=1 - b2)
-            if len(counts) == 1:  # the usual case: every active member at the same step
-                self._apply(p, m, v, next(iter(counts)))
-            else:  # uneven minibatches: each step count on its own members, same arithmetic
-                for n in sorted(counts):
-                    sel = torch.tensor([i for i in on if self.steps[i] == n], dtype=torch.long)
-                    part = p[sel]
-                    self._apply(part, m[sel], v[sel], n)
-                    p[sel] = part
-            if saved is not None:
-                p[keep], m[keep], v[keep] = saved
-
-
-    def _apply(self, p: torch.Tensor, m: torch.Tensor, v: torch.Tensor, n: int) -> None:
-        """Apply Adam's bias-corrected update at step n to p in place (torch's scalar path)."""
-        b1, b2 = self.betas
-        denom = (v.sqrt() / (1 - b2**n) ** 0.5).add_(self.eps)
-        p.addcdiv_(m, denom, value=-self.lr / (1 - b1**n))
+            gv = p.grad.unbind(0)
+            for i in on:
+                ps.append(pv[i])
+                gs.append(gv[i])
+                ms.append(mv[i])
+                vs.append(vv[i])
+                ss.append(self._step_t[i])
+        if ps:
+            torch._fused_adam_(ps, gs, ms, vs, [], ss, lr=self.lr, beta1=self.betas[0],
+                               beta2=self.betas[1], weight_decay=self.weight_decay, eps=self.eps,
+                               amsgrad=False, maximize=False)
+            bump_versions(self.params)
 
 
 def _batches(n_rows: list[int], bs: int, gens: list[torch.Generator]
@@ -207,3 +211,12 @@ def _progress(label: str, epoch: int, epochs: int, hist: History, live: list[boo
     print(f"[{label}] epoch {epoch + 1}/{epochs} train {sum(hist.train[-1]):.5g}{va} "
           f"members training {sum(live)}/{len(live)} ({time.perf_counter() - t0:.0f} s)",
           file=sys.stderr, flush=True)
+
+
+def member_history(h: History, i: int) -> History:
+    """Return member i's own History from a stacked one: its columns, cut where it stopped."""
+    ran = h.epochs_each[i] if h.epochs_each else h.epochs_run
+    best = h.best_each[i] if h.best_each else h.best_epoch
+    return History(train=[[r[i]] for r in h.train[:ran]], val=[[r[i]] for r in h.val[:ran]],
+                   monitor=[[r[i]] for r in h.monitor[:ran]], best_epoch=best, epochs_run=ran,
+                   seconds=h.seconds)

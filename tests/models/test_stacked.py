@@ -138,7 +138,7 @@ def test_an_inactive_member_is_not_stepped() -> None:
     assert not torch.equal(p[0], p[1])
     # the lagging member's next step is its second: the same update member 0 got at step 2
     ref = torch.nn.Parameter(torch.ones(3))
-    adam = torch.optim.Adam([ref], lr=0.1)
+    adam = torch.optim.Adam([ref], lr=0.1, fused=True)
     for g in (1.0, 5.0):
         ref.grad = torch.full((3,), g)
         adam.step()
@@ -179,11 +179,11 @@ def test_stacked_adam_is_torch_adam_per_member_with_weight_decay() -> None:
         opt.step([True, True, True])
     for i in range(3):
         ref = torch.nn.Parameter(start[i].clone())
-        adam = torch.optim.Adam([ref], lr=0.05, weight_decay=0.1)
+        adam = torch.optim.Adam([ref], lr=0.05, weight_decay=0.1, fused=True)
         for g in grads:
             ref.grad = g[i].clone()
             adam.step()
-        assert torch.equal(p[i], ref), i  # elementwise arithmetic: bit for bit
+        assert torch.equal(p[i], ref), i  # the same fused kernel per member: bit for bit
 
 
 def test_a_fold_without_test_trials_gives_train_rows_only() -> None:
