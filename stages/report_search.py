@@ -73,12 +73,27 @@ def _rows(search: dict[str, Any], keys: list[str], hs: list[str]) -> list[list[A
     return rows
 
 
+def _against_base(search: dict[str, Any], best: Any) -> str:
+    """Say whether the best trial beats the committed params on validation L1."""
+    setting = dig(search, "selection", "setting")
+    base, ours = dig(search, "baseline", "settings", setting, "val_l1_best"), \
+        dig(best, "val_l1_best")
+    if not (finite(base) and finite(ours)):
+        return ""
+    verdict = "lower than" if ours < base else "not lower than"
+    return (f" That is {verdict} the committed params' {base:.3g} (the last row): "
+            + ("the search found a better configuration." if ours < base else
+               "the committed configuration stays the best found."))
+
+
 def _search(model: str, search: dict[str, Any]) -> str:
     sel = search.get("selection") or {}
     setting = str(sel.get("setting"))
     trials = search["trials"]
     best = next((t for t in trials if t["name"] == search.get("best")), None)
-    keys = sorted({k for t in trials for k in t.get("searched") or {}})
+    found = {k for t in trials for k in t.get("searched") or {}}
+    order = [k for k in search.get("searched") or [] if k in found]
+    keys = order + sorted(found - set(order))
     hs = horizons({t["name"]: dig(t, "settings", setting) for t in trials
                    if isinstance(dig(t, "settings", setting), dict)})
     done = sum(t.get("state") == "done" for t in trials)
@@ -90,12 +105,13 @@ def _search(model: str, search: dict[str, Any]) -> str:
            "and plays no part in the choice.</p>"]
     if best is not None:
         entry = dig(best, "settings", setting)
-        params = ", ".join(f"{esc(k)} {_value(v)}" for k, v in sorted(best["searched"].items()))
+        params = ", ".join(f"{esc(k)} {_value(best['searched'][k])}" for k in keys
+                           if k in best["searched"])
         mae = dig(entry, "mae_deg") or {}
         longest = f"; test MAE at {esc(hs[-1])} ms {num(mae[hs[-1]], 2)} degrees" \
             if hs and finite(mae.get(hs[-1])) else ""
         out.append(f"<p>Best: <strong>{esc(best['name'])}</strong>, {params}: validation L1 "
-                   f"{dig(entry, 'val_l1_best'):.3g}{longest}.</p>")
+                   f"{dig(entry, 'val_l1_best'):.3g}{longest}.{_against_base(search, entry)}</p>")
     head = ["trial", *keys, "validation L1", *(f"test MAE {h} ms" for h in hs), "state"]
     out.append(table(head, _rows(search, keys, hs), cls="num"))
     return "".join(out)

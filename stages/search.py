@@ -120,7 +120,8 @@ def collect(shown: list[dict[str, Any]], model: str, trials: int, seed: int,
     """
     base, exps = _revs(shown)
     out: list[dict[str, Any]] = []
-    for name, sets in trial_sets(model, trials, seed, prefix):
+    queued = trial_sets(model, trials, seed, prefix)
+    for name, sets in queued:
         entry = exps.get(name)
         params = _params(entry, model) if entry else {}
         wrong = {k: v for k, v in sets.items() if k in params and params[k] != v}
@@ -138,7 +139,7 @@ def collect(shown: list[dict[str, Any]], model: str, trials: int, seed: int,
         raise ReachcastError(f"no {prefix}-{model}-NN experiment with metrics in `dvc exp show`: "
                              "queue the trials (--queue) and run them (`dvc queue start`) first")
     best = min(done_trials, key=lambda t: (t["settings"][SELECT[1]]["val_l1_best"], t["name"]))
-    return {"model": model, "seed": seed, "prefix": prefix,
+    return {"model": model, "seed": seed, "prefix": prefix, "searched": list(queued[0][1]),
             "selection": {"protocol": SELECT[0], "setting": SELECT[1], "metric": "val_l1_best"},
             "baseline": {"params": _params(base, model), "settings": _settings(base, model)},
             "trials": out, "best": best["name"]}

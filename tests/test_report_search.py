@@ -22,6 +22,7 @@ def _trial(name: str, state: str, hidden: int, lr: float, val: float | None,
 
 SEARCH = {
     "model": "gru", "seed": 0, "prefix": "search", "best": "search-gru-01",
+    "searched": ["lr", "hidden"],
     "selection": {"protocol": "seed", "setting": "poses1-5", "metric": "val_l1_best"},
     "baseline": {"params": {"hidden": 32, "lr": 0.00078, "epochs": 500},
                  "settings": {"poses1-5": {"val_l1_best": 0.0037, "mae_deg": {"100": 1.3,
@@ -50,20 +51,29 @@ def test_trials_best_first_with_the_best_ones_settings(tmp_path: Path) -> None:
     assert '<a href="#search">Hyperparameter search (report 5.1.1)</a>' in page
     sec = _section(page)
     assert "2 of 3 trials done" in sec and "seed protocol, poses 1,2,3,4,5" in sec
-    assert ("Best: <strong>search-gru-01</strong>, hidden 16, lr 0.000815: validation L1 "
-            "0.00355; test MAE at 500 ms 5.12 degrees.") in sec
+    assert ("Best: <strong>search-gru-01</strong>, lr 0.000815, hidden 16: validation L1 "
+            "0.00355; test MAE at 500 ms 5.12 degrees. That is lower than the committed params' "
+            "0.0037 (the last row): the search found a better configuration.") in sec
     head = re.findall(r"<th>(.*?)</th>", sec)
-    assert head == ["trial", "hidden", "lr", "validation L1", "test MAE 100 ms",
-                    "test MAE 500 ms", "state"]
+    assert head == ["trial", "lr", "hidden", "validation L1", "test MAE 100 ms",
+                    "test MAE 500 ms", "state"]  # the searched params in the search's order
     rows = [re.findall(r"<td[^>]*>(.*?)</td>", r) for r in re.findall(r"<tr>(.*?)</tr>", sec)[1:]]
     assert rows == [
-        ["<strong>search-gru-01</strong>", "16", "0.000815", "0.00355", "1.25", "5.12", "done"],
-        ["search-gru-00", "48", "0.000277", "0.00412", "1.25", "6.25", "done"],
-        ["search-gru-02&lt;script&gt;alert(1)&lt;/script&gt;", "32", "4.32e-05", "–", "–", "–",
+        ["<strong>search-gru-01</strong>", "0.000815", "16", "0.00355", "1.25", "5.12", "done"],
+        ["search-gru-00", "0.000277", "48", "0.00412", "1.25", "6.25", "done"],
+        ["search-gru-02&lt;script&gt;alert(1)&lt;/script&gt;", "4.32e-05", "32", "–", "–", "–",
          "failed"],
-        ["<em>committed params</em>", "32", "0.00078", "0.0037", "1.3", "5.5", "baseline"],
+        ["<em>committed params</em>", "0.00078", "32", "0.0037", "1.3", "5.5", "baseline"],
     ]  # validation L1 of poses1-5 picks and orders; the poses1 figures (x2, 99) are not shown
     assert EVIL not in page
+
+
+def test_a_search_that_beats_nothing_says_the_committed_params_stay(tmp_path: Path) -> None:
+    worse = {**SEARCH, "baseline": {**SEARCH["baseline"], "settings": {
+        "poses1-5": {"val_l1_best": 0.0031, "mae_deg": {"500": 5.0}}}}}
+    sec = _section(build(_root(tmp_path, worse)))
+    assert ("not lower than the committed params' 0.0031 (the last row): the committed "
+            "configuration stays the best found.") in sec
 
 
 def test_without_a_search_the_section_says_so(tmp_path: Path) -> None:

@@ -145,6 +145,7 @@ def test_queued_trials_run_two_at_a_time_show_and_collect(tmp_path: Path) -> Non
     assert res["baseline"]["params"] == params["train"]["models"]["gru"]
     assert res["baseline"]["settings"]["poses1-5"]["val_l1_best"] == pytest.approx(base)
     assert res["selection"] == {"protocol": "seed", "setting": "poses1-5", "metric": "val_l1_best"}
+    assert res["searched"] == ["hidden", "layers", "lr", "dropout"]  # the report's order
     with pytest.raises(ReachcastError, match="another search"):
         collect(raw, "gru", 3, seed=1)  # seed 1 queues other params under the same names
 
