@@ -20,8 +20,8 @@ from stages.code_deps import ROOT, closure
 from stages.core import executor
 from stages.core.errors import ReachcastError
 from stages.core.incremental import prune
-from stages.core.params import load_yaml
-from stages.core.recordings import find_recordings, ignored_entries, session_name
+from stages.core.params import load_section, load_yaml
+from stages.core.recordings import DatasetParams, find_recordings, ignored_entries, session_name
 from stages.core.schema import write_json
 
 
@@ -62,7 +62,7 @@ def run_all(
     go to perf_dir/<command>.json (None: nowhere), never into out_dir.
     """
     params = load_yaml(params_path)
-    raw_dir = params["dataset"]["raw_dir"]
+    raw_dir = load_section(DatasetParams, "dataset", params_path).raw_dir
     index, count = shard
     recs = [r for i, r in enumerate(find_recordings(raw_dir)) if i % count == index]
     # `workers` changes how fast, not what: it stays out of the stamp (outputs do not depend on it)

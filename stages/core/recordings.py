@@ -3,12 +3,20 @@
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass
 from pathlib import Path
 
 from stages.core.errors import ReachcastError
 
 _SAFE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
 RECORDING_SUFFIXES = (".mcap", ".bag", ".db3")
+
+
+@dataclass(frozen=True)
+class DatasetParams:
+    """params.yaml `dataset`: which recordings the per-recording stages process."""
+
+    raw_dir: str  # a folder of recordings (.mcap, .bag, .db3 or a ROS 2 bag folder each)
 
 
 def session_name(recording: str | Path) -> str:
