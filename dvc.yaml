@@ -375,7 +375,6 @@ stages:
       - stages/evaluate.py
       - stages/models
       - stages/kinematics/shadow.py
-      - stages/bench_models.py
       - stages/cli.py
       - stages/core/errors.py
       - stages/core/geometry.py
@@ -387,9 +386,9 @@ stages:
       - stages/io/decode.py
       - stages/io/records.py
       - stages/kinematics/rokoko.py
-      - stages/train.py
       - stages/io/roles.py
       - stages/runner.py
+      - stages/core/perf.py
     params:
       - evaluate
     metrics:

@@ -21,12 +21,12 @@ import polars as pl
 import torch
 
 from stages.core.errors import ReachcastError
+from stages.core.schema import read_json
 from stages.kinematics.rokoko import SHADOW_JOINTS
 from stages.models import motion as M
 from stages.models.forecast import Forecaster, rollout
 from stages.models.loop import load_checkpoint
 from stages.models.registry import build_forecaster, spec
-from stages.train import read_json
 
 DEFAULT_ORDER = ("gru", "lstm", "stable_var", "var", "transformer")  # --forecaster default
 HORIZON = 5  # steps: 500 ms at 10 fps

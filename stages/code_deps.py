@@ -129,3 +129,18 @@ def uncovered(stages: dict[str, Any], root: Path = ROOT) -> dict[str, list[str]]
         if missing:
             out[name] = missing
     return out
+
+
+def unneeded(stages: dict[str, Any], root: Path = ROOT) -> dict[str, list[str]]:
+    """Return {stage: [listed .py deps its code never imports]}: each one re-runs it for nothing.
+
+    Only single Python files count; a folder dep (stages/models) may hold modules not reached.
+    """
+    out: dict[str, list[str]] = {}
+    for name, st in expand(stages).items():
+        reached = {f.as_posix() for f in closure(cmd_modules(str(st.get("cmd", ""))), root)}
+        extra = [d for d in _dep_paths(st.get("deps") or [])
+                 if d.startswith("stages/") and d.endswith(".py") and d not in reached]
+        if extra:
+            out[name] = extra
+    return out

@@ -10,13 +10,13 @@ from typing import Any
 
 from stages.core.errors import ReachcastError
 from stages.core.params import at_least, load_section, param
-from stages.core.schema import write_json
+from stages.core.perf import PERF_DIR, write_perf
+from stages.core.schema import read_json, read_parquet, write_json
 from stages.models import motion as M
 from stages.models.loop import load_checkpoint, setup_torch
 from stages.models.motion_eval import example_records, setting_metrics
 from stages.models.reach_eval import reach_metrics
 from stages.models.registry import build_forecaster, spec
-from stages.train import PERF_DIR, read_json, read_parquet, write_perf
 
 
 @dataclass(frozen=True)
@@ -74,7 +74,7 @@ def evaluate_motion(name: str, model_dir: Path, datasets: Path, ep: EvalParams,
 
     The step latency (wall clock) goes to perf_dir/<name>.latency.json, never into the metrics.
     """
-    from stages.bench_models import step_latency_ms
+    from stages.models.latency import step_latency_ms
 
     df = read_parquet(datasets / "hand_motion.parquet")
     splits = read_json(datasets / "splits.json")

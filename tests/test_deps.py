@@ -10,7 +10,7 @@ from pathlib import Path
 
 import yaml
 
-from stages.code_deps import closure, cmd_modules, expand, uncovered
+from stages.code_deps import closure, cmd_modules, expand, uncovered, unneeded
 from stages.per_recording import code_version
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -25,9 +25,16 @@ def test_every_stage_lists_the_code_it_imports() -> None:
     assert len(expand(_stages())) == 36
 
 
+def test_no_stage_lists_a_module_it_does_not_import() -> None:
+    assert unneeded(_stages()) == {}  # such a dep would re-run the stage for nothing
+    stages = copy.deepcopy(_stages())
+    stages["split"]["deps"].append("stages/train.py")
+    assert unneeded(stages) == {"split": ["stages/train.py"]}
+
+
 def test_the_check_fails_when_a_dep_is_removed() -> None:
     stages = copy.deepcopy(_stages())
-    stages["evaluate"]["deps"].remove("stages/train.py")  # imported at the top of evaluate
+    stages["evaluate"]["deps"].remove("stages/core/perf.py")  # imported at the top of evaluate
     stages["report"]["deps"].remove("stages/cli.py")  # imported inside report.main only
     stages["train_motion"]["deps"].remove("stages/models")
     got = uncovered(stages)
@@ -35,7 +42,7 @@ def test_the_check_fails_when_a_dep_is_removed() -> None:
                                               stages["evaluate"]["matrix"]["model"]),
                                   *(f"train_motion@{m}" for m in
                                     stages["train_motion"]["matrix"]["model"])])
-    assert got["evaluate@gru"] == ["stages/train.py"]
+    assert got["evaluate@gru"] == ["stages/core/perf.py"]
     assert got["report"] == ["stages/cli.py"]
     assert {"stages/models/loop.py", "stages/models/rnn.py", "stages/models/motion.py"} <= set(
         got["train_motion@lstm"])

@@ -13,7 +13,7 @@ import polars as pl
 import yaml
 
 from stages.core import outputs
-from stages.core.errors import SchemaError
+from stages.core.errors import ReachcastError, SchemaError
 
 SCHEMA_DIR = Path(__file__).resolve().parents[2] / "schemas"
 
@@ -122,6 +122,22 @@ def write_table(df: pl.DataFrame, table: str, path: str | Path) -> Path:
     p = Path(path)
     _atomic(p, lambda tmp: _parquet(out, tmp))
     return p
+
+
+def read_json(path: Path) -> Any:
+    """Read a JSON input, or raise a ReachcastError naming it."""
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise ReachcastError(f"{path}: cannot read JSON ({err})") from err
+
+
+def read_parquet(path: Path) -> pl.DataFrame:
+    """Read a Parquet input, or raise a ReachcastError naming it."""
+    try:
+        return pl.read_parquet(path)
+    except (OSError, pl.exceptions.PolarsError) as err:
+        raise ReachcastError(f"{path}: cannot read Parquet ({err})") from err
 
 
 def write_json(obj: Any, path: str | Path) -> Path:
