@@ -29,6 +29,12 @@ stages:
     outs:
       - data/raw/sample
 
+  # data/interim is an index and audit of each recording (per role: times, sizes, gaps, drops;
+  # the trials; a manifest), not the feature stages' input: head_pose, hand_track, ee_labels and
+  # glove read the recording itself (images and glove JSON are not in interim; for ee_labels,
+  # re-reading costs 1.5 CPU-s per 446 MB session against 0.03 from joints.parquet, under 1 % of
+  # a first run, and keeps `reachcast ee-labels REC` working on a bare recording). The datasets
+  # read interim's trials and manifests.
   ingest:
     cmd: >-
       python -m stages.per_recording ingest --out data/interim --suffix ''
