@@ -158,8 +158,122 @@ def bench_ingest(work: Path, target_mb: int = 1000) -> dict[str, Any]:
     }
 
 
-def bench_simulate(work: Path) -> dict[str, Any]:
-    """Time the simulator on the default sample (params.yaml `sample`)."""
+SIM_TRIALS = 8  # the short run: one reach session of this many trials (about 30 s of recording)
+FULL_SAMPLE_ENV = "REACHCAST_BENCH_FULL_SAMPLE"  # =1: also time `reachcast simulate` of the sample
+
+
+def _cpu_wall() -> tuple[float, float]:
+    return time.process_time(), time.perf_counter()
+
+
+def _since(start: tuple[float, float]) -> dict[str, float]:
+    """Return the CPU and wall seconds since start (a _cpu_wall())."""
+    cpu, wall = _cpu_wall()
+    return {"cpu_ms": 1e3 * (cpu - start[0]), "wall_ms": 1e3 * (wall - start[1])}
+
+
+def bench_simulate(work: Path, trials: int = SIM_TRIALS) -> dict[str, Any]:
+    """The simulator's time per camera image against its floor, cv2.imencode, in the same run.
+
+    One reach session of `trials` trials with params.yaml `sample` (its preset), in this process
+    with OpenCV on one thread, so every figure is one core's. The session writes two camera
+    images per frame step (camera-a and camera-b), so the floor counts per image: the mean time
+    of cv2.imencode at sample.jpeg_quality over the session's own images (decoded from its JPEGs,
+    re-encoded; timed before and after the simulator). ratio = floor / simulator per image (the
+    issue's target: >= 0.5), for the whole session (render, effects, encode, the glove and joint
+    streams, MCAP writing) and for the camera streams alone (render, effects, encode). CPU time is
+    the headline (robust to other processes on a shared machine); wall time is beside it.
+    With REACHCAST_BENCH_FULL_SAMPLE=1 it also runs `reachcast simulate` of the default sample.
+    """
+    import os
+
+    import cv2
+
+    from stages.core.params import from_dict, load_section, load_yaml
+    from stages.io.records import CompressedImage
+    from stages.io.roles import Roles
+    from stages.sample import SampleParams, config
+    from stages.sim.session import SessionSpec, session_streams, simulate_session
+
+    params = Path("params.yaml")
+    p = load_section(SampleParams, "sample", params)
+    raw_roles = load_yaml(params).get("roles")
+    cfg = config(p, from_dict(Roles, raw_roles, "params.yaml:roles") if raw_roles else Roles())
+    spec = SessionSpec("p01-reach", "reach", 1, trials=trials)
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        simulate_session(SessionSpec("p02-reach", "reach", 2, trials=1), cfg, work / "warm-up")
+        ss = session_streams(spec, cfg)
+        streams: dict[str, dict[str, float]] = {}  # each stream's messages made alone
+        jpegs: list[bytes] = []
+        for name, items in ss.streams.items():
+            start = _cpu_wall()
+            for _log, _topic, rec in items:
+                if isinstance(rec, CompressedImage):
+                    jpegs.append(rec.data)
+            streams[name] = _since(start)
+        frames = []  # the session's own images, as the floor's input
+        for j in jpegs:
+            img = cv2.imdecode(np.frombuffer(j, np.uint8), cv2.IMREAD_COLOR)
+            if img is None:
+                raise RuntimeError("the simulator wrote an image cv2.imdecode cannot read")
+            frames.append(img)
+        flag = [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality]
+
+        def floor() -> dict[str, float]:
+            start = _cpu_wall()
+            for f in frames:
+                cv2.imencode(".jpg", f, flag)
+            return _since(start)
+
+        before = floor()
+        start = _cpu_wall()
+        summary = simulate_session(spec, cfg, work / "short")
+        cameras = (cfg.roles.face_image, cfg.roles.hand_image)
+        images = sum(c for t, c in summary["messages"].items() if t in cameras)
+        session = _since(start)
+        after = floor()
+    finally:
+        cv2.setNumThreads(threads)
+    n = len(frames)
+    if images != n:
+        raise RuntimeError(f"the session wrote {images} images, its camera streams {n}")
+
+    def per_image(x: dict[str, float], key: str = "cpu_ms") -> float:
+        return round(x[key] / n, 3)
+
+    fl = {k: (before[k] + after[k]) / 2 for k in before}
+    cam = {k: streams["face"][k] + streams["hand"][k] for k in fl}
+    out: dict[str, Any] = {
+        "what": "simulator CPU ms per camera image vs cv2.imencode of the same images, one core",
+        "session": f"{spec.name}, {trials} trials, preset {p.preset}, {summary['duration_s']} s",
+        "images": n,
+        "jpeg_quality": cfg.jpeg_quality,
+        "floor_imencode_ms_per_image": per_image(fl),
+        "floor_before_after_ms": [per_image(before), per_image(after)],
+        "session_ms_per_image": per_image(session),
+        "camera_streams_ms_per_image": per_image(cam),
+        "stream_ms_per_image": {k: per_image(v) for k, v in streams.items()},
+        # the rest of the session: planning, truth rows and table, merging, MCAP writing
+        "rest_ms_per_image": per_image(
+            {"cpu_ms": session["cpu_ms"] - sum(v["cpu_ms"] for v in streams.values())}
+        ),
+        "ratio": round(fl["cpu_ms"] / session["cpu_ms"], 3),
+        "ratio_camera_streams": round(fl["cpu_ms"] / cam["cpu_ms"], 3),
+        "ratio_target": 0.5,
+        "ratio_wall": round(fl["wall_ms"] / session["wall_ms"], 3),
+        "session_wall_ms_per_image": per_image(session, "wall_ms"),
+        "floor_wall_ms_per_image": per_image(fl, "wall_ms"),
+        "load_1min": round(os.getloadavg()[0], 2),
+    }
+    if os.environ.get(FULL_SAMPLE_ENV) == "1":
+        out["full_sample"] = _time_full_sample(work)
+    return out
+
+
+def _time_full_sample(work: Path) -> dict[str, Any]:
+    """Time `reachcast simulate` of the default sample (params.yaml `sample`, every core)."""
     t0 = time.perf_counter()
     res = subprocess.run(
         [sys.executable, "-m", "stages.cli", "simulate", str(work / "raw")],

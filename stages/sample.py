@@ -17,9 +17,7 @@ from stages.core.params import (
     at_least,
     choice,
     fraction,
-    from_dict,
     load_section,
-    load_yaml,
     param,
     positive,
 )
@@ -116,9 +114,17 @@ def simulate(p: SampleParams, roles: Roles, out_dir: Path) -> list[dict[str, Any
     order = sorted(range(len(specs)), key=lambda i: (specs[i].kind != "reach", -specs[i].trials, i))
     if workers <= 1:
         return [simulate_session(specs[i], cfg, out_dir) for i in order]
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+    ctx = get_context("spawn")
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_one_thread) as pool:
         futures = {i: pool.submit(simulate_session, specs[i], cfg, out_dir) for i in order}
         return [futures[i].result() for i in range(len(specs))]
+
+
+def _one_thread() -> None:
+    """Keep a worker's OpenCV on one thread: the workers already use every core."""
+    import cv2
+
+    cv2.setNumThreads(1)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -137,8 +143,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Simulate the sample into args.out_dir."""
     p = load_section(SampleParams, "sample", args.params)
-    raw_roles = load_yaml(args.params).get("roles")
-    roles = from_dict(Roles, raw_roles, f"{args.params}:roles") if raw_roles else Roles()
+    roles = load_section(Roles, "roles", args.params)
     if args.small:
         small = p.small
         p = replace(

@@ -200,8 +200,10 @@ def test_bad_params_give_one_error_line(tmp_path: Path, capsys: pytest.CaptureFi
     assert len(err) == 1 and err[0].startswith("error: sample: need participants >= 1")
 
 
-# sha256 of p03-reach.mcap (2 trials) from the simulator before the lab preset (commit 6be7f1f)
-CLEAN_P03_SHA256 = "d3ec0c80e2236ffee27691683495c62bcbfe35cf9753f13ea8e6e5d5026f9962"
+# sha256 of p03-reach.mcap (2 trials), clean preset: the bytes of the simulator before the lab
+# preset (commit 6be7f1f) until issue 13's faster rendering (one light-and-noise pass, the face
+# mesh re-rendered only when a warp of the last render is off by 0.5 px) changed them
+CLEAN_P03_SHA256 = "cafd08b35021cb4c66ed2c990cf74be81e6ec57edbb4c282293921d7887aae61"
 
 
 def test_clean_preset_gives_the_bytes_of_before_the_lab_preset(tmp_path: Path) -> None:

@@ -99,11 +99,6 @@ class Lighting:
         return np.asarray(self._offset.at(np.asarray(t, dtype=np.float64))[:, 0])
 
 
-def relight(frame: np.ndarray, gain: float, offset: float) -> np.ndarray:
-    """Return frame * gain + offset, saturated to uint8."""
-    return cv2.convertScaleAbs(frame, alpha=float(gain), beta=float(offset))
-
-
 def band(
     centre: np.ndarray, angle: float, half_width: float, phase: float, reach: float
 ) -> np.ndarray:

@@ -22,6 +22,7 @@ import numpy as np
 from stages.core.assets import FACE_LANDMARKER, canonical_face
 from stages.core.assets import path as asset_path
 from stages.core.geometry import FRONTAL
+from stages.sim.composite import over
 
 LANDMARK_CSV = Path(__file__).with_name("astronaut_landmarks.csv")
 HAIR_BGR = (38, 62, 92)  # dark brown
@@ -74,6 +75,8 @@ class FaceModel:
     front_sign: float  # sign of a front-facing triangle's screen area
     skin_bgr: tuple[int, int, int]
     skull_m: np.ndarray  # (S, 3) points on the skull ellipsoid, metres, camera axes
+    tex_tri: np.ndarray  # (T, 3, 2) float64 photo pixels of each triangle's corners
+    normals_m: np.ndarray  # (T, 3) unit triangle normals, camera axes (as vertices_m)
 
 
 @cache
@@ -105,7 +108,15 @@ def face_model() -> FaceModel:
         front_sign=float(np.sign(np.median(area))),
         skin_bgr=(int(skin[0]), int(skin[1]), int(skin[2])),
         skull_m=skull,
+        tex_tri=xy[tri],
+        normals_m=_unit_normals(verts[tri]),
     )
+
+
+def _unit_normals(v: np.ndarray) -> np.ndarray:
+    """Return the unit normals (T, 3) of triangles (T, 3, 3)."""
+    n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+    return np.asarray(n / (np.linalg.norm(n, axis=1, keepdims=True) + 1e-12))
 
 
 def _signed_area(t: np.ndarray) -> np.ndarray:
@@ -164,6 +175,104 @@ def draw_body(
     cv2.fillConvexPoly(frame, _fixed(neck), tuple(int(0.85 * c) for c in skin), cv2.LINE_AA, _SHIFT)
 
 
+_LIGHT = np.array([-0.35, -0.45, -0.82])  # toward the light: above-left of the camera
+
+
+def _texture_table(p: np.ndarray, tex: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """Return (T + 1, 7) float32: each triangle's affine map ROI pixel -> photo pixel and shade.
+
+    p: (T, 3, 2) screen corners in ROI pixels, tex: (T, 3, 2) their photo pixels, normals:
+    (T, 3) unit normals in the camera frame. Row i: a00 a01 a02 a10 a11 a12 (photo = A @
+    (x, y, 1)) and a Lambert factor for the normal turned toward the camera; the last row, for
+    pixels of no triangle, is zeros. Degenerate triangles get a meaningless row (never drawn).
+    """
+    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    det[det == 0] = 1.0
+    adj = np.stack([np.stack([e2[:, 1], -e2[:, 0]], 1), np.stack([-e1[:, 1], e1[:, 0]], 1)], 1)
+    d = np.stack([tex[:, 1] - tex[:, 0], tex[:, 2] - tex[:, 0]], 2)  # (T, 2, 2) columns
+    lin = d @ adj / det[:, None, None]  # photo = lin @ (x, y) + off
+    off = tex[:, 0] - (lin @ p[:, 0, :, None])[..., 0]
+    n = normals * -np.sign(normals[:, 2:3] + 1e-12)  # toward the camera
+    out = np.zeros((p.shape[0] + 1, 7), dtype=np.float32)
+    out[:-1, 0:2], out[:-1, 2] = lin[:, 0], off[:, 0]
+    out[:-1, 3:5], out[:-1, 5] = lin[:, 1], off[:, 1]
+    out[:-1, 6] = 0.72 + 0.33 * np.clip(n @ _LIGHT, 0.0, 1.0)
+    return out
+
+
+@dataclass(frozen=True)
+class FaceSprite:
+    """The textured mesh rendered at one pose, as a patch to lay over a frame."""
+
+    x0: int  # the patch's top-left pixel in the frame
+    y0: int
+    bgra: np.ndarray  # (h, w, 4) uint8, premultiplied: alpha 255 on the face, 0 elsewhere
+    uv: np.ndarray  # (468, 2) the vertices' pixels at this pose
+    r_head: np.ndarray  # (3, 3) the head rotation of this pose
+    whole: bool  # the patch is not cut by the frame's border
+
+
+def render_face(
+    r_head: np.ndarray, t_m: np.ndarray, k: np.ndarray, shape: tuple[int, int]
+) -> FaceSprite | None:
+    """Render the textured face mesh at a pose for a frame of `shape` (h, w); None if unseen."""
+    m = face_model()
+    h, w = shape
+    rt = np.asarray(r_head, dtype=np.float64)
+    vc = m.vertices_m @ rt.T + np.asarray(t_m, dtype=np.float64)  # (468, 3) camera frame
+    uv = _project(vc, k)
+    tri = m.triangles
+    pt = uv[tri]  # (T, 3, 2)
+    area = _signed_area(pt) * m.front_sign
+    vis = np.nonzero(area > 1e-3)[0]
+    if vis.size == 0:
+        return None
+    lo, hi = np.floor(uv.min(0)) - 1, np.ceil(uv.max(0)) + 2
+    x0, y0 = int(max(lo[0], 0)), int(max(lo[1], 0))
+    x1, y1 = int(min(hi[0], w)), int(min(hi[1], h))
+    if x1 <= x0 or y1 <= y0:
+        return None
+    depth = vc[tri[vis], 2].mean(axis=1)
+    order = vis[np.argsort(-depth, kind="stable")]  # painter's order: far first
+    none = tri.shape[0]  # the id of "no triangle": the table's last row, all zeros
+    ids = np.full((y1 - y0, x1 - x0), none, dtype=np.int32)
+    roi_px = pt - np.array([x0, y0])
+    fill = cv2.fillConvexPoly
+    for poly, i in zip(_fixed(roi_px[order]), order.tolist(), strict=True):
+        fill(ids, poly, i, cv2.LINE_8, _SHIFT)
+    table = _texture_table(roi_px, m.tex_tri, m.normals_m @ rt.T)
+    coef = np.take(table, ids, axis=0)  # (H, W, 7): each pixel's triangle's row
+    xs = np.arange(x1 - x0, dtype=np.float32)[None, :]
+    ys = np.arange(y1 - y0, dtype=np.float32)[:, None]
+    mapx = coef[..., 0] * xs + coef[..., 1] * ys + coef[..., 2]
+    mapy = coef[..., 3] * xs + coef[..., 4] * ys + coef[..., 5]
+    tex = cv2.remap(m.texture, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    lit = cv2.multiply(tex, cv2.merge([coef[..., 6]] * 3), dtype=cv2.CV_8U)
+    alpha = (ids != none).view(np.uint8) * np.uint8(255)
+    lit = cv2.bitwise_and(lit, lit, mask=alpha)
+    whole = bool(lo[0] >= 0 and lo[1] >= 0 and hi[0] <= w and hi[1] <= h)
+    return FaceSprite(x0, y0, np.dstack([lit, alpha]), uv, rt, whole)
+
+
+def draw_head(
+    frame: np.ndarray,
+    r_head: np.ndarray,
+    t_m: np.ndarray,
+    k: np.ndarray,
+    torso_m: np.ndarray | None,
+) -> None:
+    """Draw the body (if torso_m, the shoulders' top centre, metres) and the hair, in place."""
+    m = face_model()
+    rt = np.asarray(r_head, dtype=np.float64)
+    t = np.asarray(t_m, dtype=np.float64)
+    if torso_m is not None:
+        neck_top = rt @ (FRONTAL @ _SKULL_CENTER_CM) / 100.0 + t
+        draw_body(frame, neck_top, np.asarray(torso_m, dtype=np.float64), k, m.skin_bgr)
+    skull = _project(m.skull_m @ rt.T + t, k)
+    cv2.fillConvexPoly(frame, cv2.convexHull(_fixed(skull)), HAIR_BGR, cv2.LINE_AA, _SHIFT)
+
+
 def draw_face(
     frame: np.ndarray,
     r_head: np.ndarray,
@@ -178,59 +287,87 @@ def draw_face(
     the camera frame (metres; None draws no body). The return value is the fraction of the 468
     vertices that project inside the image in front of the camera.
     """
-    m = face_model()
     h, w = frame.shape[:2]
-    rt = np.asarray(r_head, dtype=np.float64)
-    t = np.asarray(t_m, dtype=np.float64)
-    vc = m.vertices_m @ rt.T + t  # (468, 3) camera frame
+    draw_head(frame, r_head, t_m, k, torso_m)
+    sprite = render_face(r_head, t_m, k, (h, w))
+    if sprite is not None:
+        sh, sw = sprite.bgra.shape[:2]
+        over(frame[sprite.y0 : sprite.y0 + sh, sprite.x0 : sprite.x0 + sw], sprite.bgra)
+    vc = face_points(r_head, t_m)
     uv = _project(vc, k)
     inside = (vc[:, 2] > 0.05) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
-    if torso_m is not None:
-        neck_top = (rt @ (FRONTAL @ _SKULL_CENTER_CM) / 100.0 + t)[None]
-        draw_body(frame, neck_top[0], np.asarray(torso_m, dtype=np.float64), k, m.skin_bgr)
-    skull = _project(m.skull_m @ rt.T + t, k)
-    hull = cv2.convexHull(_fixed(skull))
-    cv2.fillConvexPoly(frame, hull, HAIR_BGR, cv2.LINE_AA, _SHIFT)
-
-    tri = m.triangles
-    pt = uv[tri]  # (T, 3, 2)
-    area = _signed_area(pt) * m.front_sign
-    vis = np.nonzero(area > 1e-3)[0]
-    if vis.size == 0:
-        return float(inside.mean())
-    x0 = int(max(np.floor(uv[:, 0].min()) - 1, 0))
-    y0 = int(max(np.floor(uv[:, 1].min()) - 1, 0))
-    x1 = int(min(np.ceil(uv[:, 0].max()) + 2, w))
-    y1 = int(min(np.ceil(uv[:, 1].max()) + 2, h))
-    if x1 <= x0 or y1 <= y0:
-        return float(inside.mean())
-    depth = vc[tri[vis], 2].mean(axis=1)
-    order = vis[np.argsort(-depth, kind="stable")]  # painter's order: far first
-    ids = np.full((y1 - y0, x1 - x0), -1, dtype=np.int32)
-    local = _fixed(pt - np.array([x0, y0]))
-    for i in order.tolist():
-        cv2.fillConvexPoly(ids, local[i], i, cv2.LINE_8, _SHIFT)
-    # per-triangle affine map ROI pixel (x, y, 1) -> photo pixel, and a Lambert shade factor
-    src = np.concatenate([pt[order] - np.array([x0, y0]), np.ones((order.size, 3, 1))], axis=2)
-    dst = m.tex_xy[tri[order]]  # (n, 3, 2)
-    table = np.zeros((tri.shape[0], 7), dtype=np.float32)
-    table[order, :6] = np.transpose(np.linalg.solve(src, dst), (0, 2, 1)).reshape(-1, 6)
-    e1 = vc[tri[order, 1]] - vc[tri[order, 0]]
-    e2 = vc[tri[order, 2]] - vc[tri[order, 0]]
-    nrm = np.cross(e1, e2)
-    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True) + 1e-12
-    nrm *= -np.sign(nrm[:, 2:3] + 1e-12)  # toward the camera
-    light = np.array([-0.35, -0.45, -0.82])  # from above-left of the camera
-    table[order, 6] = 0.72 + 0.33 * np.clip(nrm @ light, 0.0, 1.0)
-    coef = table[np.maximum(ids, 0)]  # (H, W, 7)
-    xs = np.arange(x1 - x0, dtype=np.float32)[None, :]
-    ys = np.arange(y1 - y0, dtype=np.float32)[:, None]
-    mapx = coef[..., 0] * xs + coef[..., 1] * ys + coef[..., 2]
-    mapy = coef[..., 3] * xs + coef[..., 4] * ys + coef[..., 5]
-    tex = cv2.remap(m.texture, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    lit = (tex * coef[..., 6:7]).clip(0, 255).astype(np.uint8)
-    np.copyto(frame[y0:y1, x0:x1], lit, where=(ids >= 0)[..., None])
     return float(inside.mean())
+
+
+class FaceCache:
+    """Draw a session's faces, re-rendering the mesh only when a warp of the last render is off.
+
+    Between renders the last render (a FaceSprite) is laid down warped by the 2D affine map that
+    best takes its vertices' pixels to the current pose's: a new render is made when any vertex
+    would then be more than `tol_px` from its true pixel (depth parallax: the nose against the
+    cheeks), when the head has turned more than `max_turn_deg` since (shading, which triangles
+    show), or when the last render was cut by the frame's border. Body and hair are drawn every
+    frame. So every face lies within tol_px of its exact render.
+    """
+
+    def __init__(self, tol_px: float = 0.5, max_turn_deg: float = 1.5) -> None:
+        self.tol_px = tol_px
+        self.cos_turn = float(np.cos(np.radians(max_turn_deg)))
+        self.sprite: FaceSprite | None = None
+        self._fit: tuple[np.ndarray, np.ndarray] | None = None  # the sprite's [uv 1], its pinv
+        self.renders = 0  # mesh renders so far (the rest were warps)
+
+    def _warp(self, uv: np.ndarray, r_head: np.ndarray) -> np.ndarray | None:
+        """Return the 2x3 affine map last render -> now, or None if it is not close enough."""
+        s = self.sprite
+        if s is None or not s.whole:
+            return None
+        if (np.trace(s.r_head.T @ r_head) - 1.0) / 2.0 < self.cos_turn:
+            return None
+        if self._fit is None:  # least squares: a = pinv([uv 1]) @ uv_now, (3, 2)
+            src = np.column_stack([s.uv, np.ones(len(s.uv))])
+            self._fit = (src, np.linalg.pinv(src))
+        src, pinv = self._fit
+        a = pinv @ uv
+        if np.abs(src @ a - uv).max() > self.tol_px:
+            return None
+        return np.asarray(a.T)
+
+    def draw(
+        self,
+        frame: np.ndarray,
+        r_head: np.ndarray,
+        t_m: np.ndarray,
+        k: np.ndarray,
+        torso_m: np.ndarray | None = None,
+    ) -> None:
+        """Draw body, hair and the face at this pose into frame (in place)."""
+        h, w = frame.shape[:2]
+        rt = np.asarray(r_head, dtype=np.float64)
+        draw_head(frame, rt, t_m, k, torso_m)
+        uv = _project(face_points(rt, t_m), k)
+        a = self._warp(uv, rt)
+        if a is None:
+            self.sprite, self._fit = render_face(rt, t_m, k, (h, w)), None
+            self.renders += 1
+            a = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+        s = self.sprite
+        if s is None:
+            return
+        sh, sw = s.bgra.shape[:2]
+        corners = np.array([[0, 0], [sw, 0], [0, sh], [sw, sh]], dtype=np.float64)
+        corners += np.array([s.x0, s.y0], dtype=np.float64)
+        moved = corners @ a[:, :2].T + a[:, 2]
+        lo, hi = np.floor(moved.min(0)).astype(int), np.ceil(moved.max(0)).astype(int) + 1
+        x0, y0, x1, y1 = max(lo[0], 0), max(lo[1], 0), min(hi[0], w), min(hi[1], h)
+        if x1 <= x0 or y1 <= y0:
+            return
+        m = a.copy()  # sprite pixel -> destination patch pixel
+        m[:, 2] = a[:, :2] @ (s.x0, s.y0) + a[:, 2] - (x0, y0)
+        patch = cv2.warpAffine(
+            s.bgra, m, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
+        )
+        over(frame[y0:y1, x0:x1], patch)
 
 
 def main() -> int:

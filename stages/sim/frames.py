@@ -74,9 +74,7 @@ class _Faults:
         self.lit = lab is not None
         if lab is not None:
             self.jitter = effects.jitter_ns(rng, n, lab.stamp_jitter_ms)
-            self.dropped = effects.drop_mask(
-                rng, n, lab.frame_drop_fraction, lab.frame_drop_burst
-            )
+            self.dropped = effects.drop_mask(rng, n, lab.frame_drop_fraction, lab.frame_drop_burst)
             light: effects.Lighting = plan.extras["lighting"]
             self.gain, self.offset = light.gain(t + offset_s), light.offset(t + offset_s)
 
@@ -84,9 +82,9 @@ class _Faults:
         """Return the truth columns of the faults."""
         return {"dropped": self.dropped, "stamp_error_ns": self.jitter, "light_gain": self.gain}
 
-    def relight(self, frame: np.ndarray, i: int) -> np.ndarray:
-        """Return frame i under the room light."""
-        return effects.relight(frame, self.gain[i], self.offset[i]) if self.lit else frame
+    def light(self, i: int) -> dict[str, float]:
+        """Return frame i's room light as render.finish's gain and offset."""
+        return {"gain": float(self.gain[i]), "offset": float(self.offset[i])} if self.lit else {}
 
 
 def _box(uv: np.ndarray, w: int, h: int) -> tuple[int, int, int, int]:
@@ -151,15 +149,20 @@ def face_stream(
     def messages() -> Messages:
         bg = render.wall_background(rng)
         bank = render.NoiseBank(rng, cfg.noise_sigma)
+        faces = face.FaceCache()
         for i in range(t.size):
             if faults.dropped[i]:
                 continue
             frame = bg.copy()
-            face.draw_face(frame, r_head[i], t_cam[i], cam.k, torso_m=torso)
+            faces.draw(frame, r_head[i], t_cam[i], cam.k, torso_m=torso)
             render.blur_region(frame, boxes[i], render.line_kernel(*blur[i]))
-            frame = faults.relight(frame, i)
             frame = render.finish(
-                frame, rng=rng, noise=bank, noise_sigma=cfg.noise_sigma, box=boxes[i]
+                frame,
+                rng=rng,
+                noise=bank,
+                noise_sigma=cfg.noise_sigma,
+                box=boxes[i],
+                **faults.light(i),
             )
             s, lg = int(stamps[i]), int(logs[i])
             data = render.encode_jpeg(frame, cfg.jpeg_quality)
@@ -244,9 +247,13 @@ def hand_stream(
                 effects.draw_band(frame, bands[i])
             if box is not None:
                 render.blur_region(frame, box, render.line_kernel(*blur[i]))
-            frame = faults.relight(frame, i)
             frame = render.finish(
-                frame, rng=rng, noise=bank, noise_sigma=cfg.noise_sigma, box=box or (0, 0, 0, 0)
+                frame,
+                rng=rng,
+                noise=bank,
+                noise_sigma=cfg.noise_sigma,
+                box=box or (0, 0, 0, 0),
+                **faults.light(i),
             )
             s, lg = int(stamps[i]), int(logs[i])
             data = render.encode_jpeg(frame, cfg.jpeg_quality)

@@ -13,6 +13,8 @@ from functools import cache
 import cv2
 import numpy as np
 
+from stages.sim.composite import over
+
 SUPERSAMPLE = 2
 QUIET_M = 0.010  # white border around the black square, each side
 GLOVE_BGR = (48, 46, 44)
@@ -151,14 +153,8 @@ def draw_hand(
             big = cv2.warpPerspective(
                 tex, hom, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
             )
-            small = cv2.resize(big, (bx1 - bx0, by1 - by0), interpolation=cv2.INTER_AREA).astype(
-                np.float32
-            )
-            alpha = small[..., 3:4] / 255.0
-            roi = frame[by0:by1, bx0:bx1].astype(np.float32)
-            frame[by0:by1, bx0:bx1] = (
-                (roi * (1.0 - alpha) + small[..., :3]).clip(0, 255).astype(np.uint8)
-            )
+            small = cv2.resize(big, (bx1 - bx0, by1 - by0), interpolation=cv2.INTER_AREA)
+            over(frame[by0:by1, bx0:bx1], small)
             boxes.append((int(bx0), int(by0), int(bx1), int(by1)))
     if not boxes:
         return None

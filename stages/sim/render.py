@@ -73,7 +73,11 @@ def blur_region(
 
 
 class NoiseBank:
-    """Pre-drawn Gaussian sensor noise; each frame takes a random crop (fast, seeded)."""
+    """Pre-drawn Gaussian sensor noise; each frame takes a random crop (fast, seeded).
+
+    The noise is kept as uint8 with 128 added, so that one saturating cv2.addWeighted pass
+    gives frame * gain + offset + noise (the room light and the sensor noise) for a whole frame.
+    """
 
     def __init__(
         self, rng: np.random.Generator, sigma: float, shape: tuple[int, int] = (HEIGHT, WIDTH)
@@ -83,14 +87,16 @@ class NoiseBank:
         h, w = shape[0] + self.margin, shape[1] + self.margin
         luma = rng.standard_normal((h, w, 1), dtype=np.float32) * sigma
         chroma = rng.standard_normal((h, w, 3), dtype=np.float32) * (0.35 * sigma)
-        self.noise = np.round(luma + chroma).astype(np.int16)
+        self.noise = (np.round(luma + chroma).clip(-128, 127) + 128).astype(np.uint8)
 
-    def apply(self, frame: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Return frame + a random crop of the noise, saturated to uint8."""
+    def apply(
+        self, frame: np.ndarray, rng: np.random.Generator, gain: float = 1.0, offset: float = 0.0
+    ) -> np.ndarray:
+        """Return frame * gain + offset + a random crop of the noise, saturated to uint8."""
         dy, dx = (int(v) for v in rng.integers(0, self.margin, size=2))
         h, w = self.shape
         crop = self.noise[dy : dy + h, dx : dx + w]
-        return cv2.add(frame.astype(np.int16), crop, dtype=cv2.CV_16S).clip(0, 255).astype(np.uint8)
+        return cv2.addWeighted(frame, float(gain), crop, 1.0, float(offset) - 128.0)
 
 
 def finish(
@@ -101,12 +107,21 @@ def finish(
     noise_sigma: float,
     defocus_sigma: float = 0.6,
     box: tuple[int, int, int, int] | None = None,
+    gain: float = 1.0,
+    offset: float = 0.0,
 ) -> np.ndarray:
-    """Apply lens defocus (Gaussian sigma, px) and sensor noise; return the degraded frame.
+    """Apply lens defocus (Gaussian sigma, px), the light and sensor noise; return the frame.
 
     With `box` (x0, y0, x1, y1) only that region is defocused (the rest, a pre-blurred
-    background, already is).
+    background, already is). The light scales the frame by `gain` and adds `offset` grey levels
+    (the lab preset's room light; 1 and 0: as rendered). What the light saturates is clipped
+    first, so the defocus spreads saturated white (as if lit, then blurred) and the noise shows on
+    it, then light and noise go on in one pass.
     """
+    if gain != 1.0 or offset != 0.0:
+        top = math.ceil((255.0 - offset) / gain)  # grey levels from here on saturate when lit
+        if top < 255:
+            cv2.min(frame, (float(max(top, 0)),) * 4, dst=frame)  # a scalar per channel
     if defocus_sigma > 0:
         if box is None:
             frame = cv2.GaussianBlur(frame, (0, 0), defocus_sigma)
@@ -118,7 +133,11 @@ def finish(
                 frame[y0:y1, x0:x1] = cv2.GaussianBlur(frame[y0:y1, x0:x1], (0, 0), defocus_sigma)
     if noise is None and noise_sigma > 0:
         noise = NoiseBank(rng, noise_sigma, frame.shape[:2])
-    return noise.apply(frame, rng) if noise is not None else frame
+    if noise is not None:
+        return noise.apply(frame, rng, gain, offset)
+    if gain == 1.0 and offset == 0.0:
+        return frame
+    return cv2.addWeighted(frame, float(gain), frame, 0.0, float(offset))
 
 
 def encode_jpeg(frame: np.ndarray, quality: int) -> bytes:

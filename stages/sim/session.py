@@ -223,8 +223,19 @@ def plan_of(
     return plan
 
 
-def simulate_session(spec: SessionSpec, cfg: SimConfig, out_dir: Path) -> dict[str, Any]:
-    """Write out_dir/<name>.mcap and out_dir/truth/<name>.parquet; return a summary."""
+@dataclass
+class SessionStreams:
+    """A session's plan and its message streams (lazy), each with its truth rows."""
+
+    plan: SessionPlan
+    t0: int  # session start, int ns since the Unix epoch
+    events: list[tuple[int, Text]]  # the /trial events
+    streams: dict[str, Iterator[tuple[int, str, Record]]]  # name -> (log ns, topic, record)
+    truth: list[pl.DataFrame]
+
+
+def session_streams(spec: SessionSpec, cfg: SimConfig) -> SessionStreams:
+    """Plan a session and return its streams: tf_static, trial, glove (+ joints, face, hand)."""
     rngs = session_rngs(cfg.seed, spec.name, 6 if cfg.lab is None else 8)
     _, rng_events, rng_a, rng_b, rng_j, rng_g = rngs[:6]
     plan = plan_of(spec, cfg, rngs)
@@ -232,8 +243,23 @@ def simulate_session(spec: SessionSpec, cfg: SimConfig, out_dir: Path) -> dict[s
         cfg.start_unix_s + 86_400 * spec.participant + (0 if spec.kind == "reach" else 7_200)
     ) * NS
     events = _trial_events(plan, t0, rng_events)
-    truth: list[pl.DataFrame] = []
-    streams: list[Iterator[tuple[int, int, int, str, Record]]] = []
+    out = SessionStreams(plan, t0, events, {}, [])
+    out.streams["tf_static"] = iter([(t0, "/tf_static", tf_static(t0))])
+    out.streams["trial"] = iter([(log, "/trial", rec) for log, rec in events])
+    out.streams["glove"], glove_truth = glove_stream(plan, t0, cfg, rng_g)
+    out.truth.append(glove_truth)
+    if spec.kind == "reach":
+        out.streams["joints"], j_truth = joint_stream(plan, t0, cfg, rng_j)
+        out.streams["face"], a_truth = face_stream(plan, t0, cfg, rng_a)
+        out.streams["hand"], b_truth = hand_stream(plan, t0, cfg, rng_b)
+        out.truth += [j_truth, a_truth, b_truth]
+    return out
+
+
+def simulate_session(spec: SessionSpec, cfg: SimConfig, out_dir: Path) -> dict[str, Any]:
+    """Write out_dir/<name>.mcap and out_dir/truth/<name>.parquet; return a summary."""
+    ss = session_streams(spec, cfg)
+    plan, t0, events, truth = ss.plan, ss.t0, ss.events, ss.truth
 
     def keyed(
         rank: int, items: Iterator[tuple[int, str, Record]]
@@ -241,20 +267,8 @@ def simulate_session(spec: SessionSpec, cfg: SimConfig, out_dir: Path) -> dict[s
         for seq, (log, topic, rec) in enumerate(items):
             yield log, rank, seq, topic, rec
 
-    streams.append(keyed(0, iter([(t0, "/tf_static", tf_static(t0))])))
-    streams.append(keyed(1, iter([(log, "/trial", rec) for log, rec in events])))
-    glove_items, glove_truth = glove_stream(plan, t0, cfg, rng_g)
-    streams.append(keyed(2, glove_items))
-    truth.append(glove_truth)
-    if spec.kind == "reach":
-        j_items, j_truth = joint_stream(plan, t0, cfg, rng_j)
-        streams.append(keyed(3, j_items))
-        truth.append(j_truth)
-        a_items, a_truth = face_stream(plan, t0, cfg, rng_a)
-        b_items, b_truth = hand_stream(plan, t0, cfg, rng_b)
-        streams.append(keyed(4, a_items))
-        streams.append(keyed(5, b_items))
-        truth += [a_truth, b_truth]
+    # ties in log time go in this order (the rank), then in each stream's own order
+    streams = [keyed(rank, items) for rank, items in enumerate(ss.streams.values())]
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / f"{spec.name}.mcap"
     tmp = path.with_suffix(".mcap.tmp")
