@@ -6,9 +6,13 @@ runs `bench_vision` in its own process and writes it to reports/bench.json.
 
 from __future__ import annotations
 
+import cProfile
 import os
+import pickle
+import pstats
 import resource
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -19,12 +23,13 @@ import polars as pl
 from stages import hand_track as ht
 from stages import head_pose as hp
 from stages.core import geometry
+from stages.core.parallel import chunked
 from stages.io.reader import open_recording
 from stages.io.records import CameraInfo, CompressedImage, TFMessage, Transform
 from stages.io.roles import Roles
 from stages.io.writer import RecordingWriter
 from stages.sim import render
-from stages.vision import face, frames, marker
+from stages.vision import face, frames, marker, stream
 
 T0 = 1_700_000_000_000_000_000
 FRAME_NS = 33_333_333
@@ -107,6 +112,13 @@ def _best(fns: list[Any], repeats: int, clock: Any = time.perf_counter) -> list[
     return best
 
 
+def _timed(fn: Any) -> tuple[float, float]:
+    """Return (wall s, CPU s of this process) of fn() (in-process work only)."""
+    c0, t0 = time.process_time(), time.perf_counter()
+    fn()
+    return time.perf_counter() - t0, time.process_time() - c0
+
+
 def bench_hand_track(work: Path, n: int = 600, repeats: int = 3) -> dict[str, Any]:
     """hand_track (1 and 2 workers) beside a bare loop of imdecode (grey) + detectMarkers."""
     jpegs = marker_frames(n)
@@ -146,7 +158,7 @@ def bench_hand_track(work: Path, n: int = 600, repeats: int = 3) -> dict[str, An
 
 
 def bench_face_runtimes(
-    pairs: list[tuple[np.ndarray, face.Roi]], repeats: int = 3
+    pairs: list[tuple[np.ndarray, face.Roi]], repeats: int = 2
 ) -> dict[str, Any]:
     """The landmark model on cv2.dnn and on LiteRT, same (image, tracked crop) pairs.
 
@@ -159,8 +171,11 @@ def bench_face_runtimes(
     def loop(rt: str) -> Any:
         return lambda: [trackers[rt].landmarks_in(img, roi) for img, roi in pairs]
 
-    wall = _best([loop("cv2"), loop("litert")], repeats)
-    cpu = _best([loop("cv2"), loop("litert")], repeats, time.process_time)
+    wall, cpu = [float("inf")] * 2, [float("inf")] * 2
+    for _ in range(repeats):
+        for j, rt in enumerate(("cv2", "litert")):
+            w, c = _timed(loop(rt))
+            wall[j], cpu[j] = min(wall[j], w), min(cpu[j], c)
     px, score = 0.0, 0.0
     for img, roi in pairs:
         (a, sa), (b, sb) = (trackers[rt].landmarks_in(img, roi) for rt in ("cv2", "litert"))
@@ -207,27 +222,33 @@ def excerpt(src: Path, dst: Path, frames: int, roles: Roles) -> int:
     return n
 
 
-def face_recordings(work: Path, frames: int, per: int = 1024) -> tuple[list[Path], str]:
-    """Return excerpts of the sample's face recordings (`per` frames each, `frames` in all).
-
-    Without the sample, one recording of rendered frames (face_frames) stands in; the second
-    value says which.
-    """
-    roles = Roles()
-    srcs = []
+def sample_face_sources() -> list[tuple[Path, int]]:
+    """Return (recording, face frames) for each of the default sample's face recordings."""
+    roles, out = Roles(), []
     for src in sorted(SAMPLE.glob("*.mcap")) if SAMPLE.is_dir() else []:
         with open_recording(src) as rec:
-            if any(c.topic == roles.face_image and c.count for c in rec.channels()):
-                srcs.append(src)
-    if not srcs:
+            n = sum(c.count or 0 for c in rec.channels() if c.topic == roles.face_image)
+        if n:
+            out.append((src, n))
+    return out
+
+
+def face_recordings(
+    work: Path, frames: int, sources: list[tuple[Path, int]], per: int = 1024
+) -> tuple[list[Path], str]:
+    """Return excerpts of the sources (`per` face frames each, `frames` in all), and what they are.
+
+    Without sources, one recording of rendered frames (face_frames) stands in.
+    """
+    if not sources:
         path = write_recording(work / "bench_face.mcap", hand=[], face_jpegs=face_frames(frames))
         return [path], "rendered (no default sample in data/raw/sample)"
     out, left = [], frames
-    for src in srcs:
+    for src, _n in sources:
         if left <= 0:
             break
         dst = work / f"excerpt_{src.stem}.mcap"
-        left -= excerpt(src, dst, min(per, left), roles)
+        left -= excerpt(src, dst, min(per, left), Roles())
         out.append(dst)
     names = ", ".join(f"{p.stem.removeprefix('excerpt_')}" for p in out)
     return out, f"{SAMPLE} ({names}: the first {per} face frames of each)"
@@ -252,20 +273,35 @@ def _stop_forkserver() -> None:
     forkserver._forkserver._stop()  # type: ignore[attr-defined]  # the stdlib has no public stop
 
 
-def _stage_runs(
-    recs: list[Path], workers: int, repeats: int
-) -> tuple[float, float, list[pl.DataFrame]]:
-    """Run head_pose on recs `repeats` times: (best wall s, best CPU s of all processes, tables)."""
+def _stage_run(recs: list[Path], workers: int) -> tuple[float, float, list[pl.DataFrame]]:
+    """Run head_pose on recs once: (wall s, CPU s of every process, tables)."""
     p, roles = hp.HeadPoseParams(workers=workers), Roles()
-    wall, cpu, tables = float("inf"), float("inf"), []
+    _stop_forkserver()
+    c0, t0 = _tree_cpu_s(), time.perf_counter()
+    tables = [hp.head_pose(rec, p, roles)[0] for rec in recs]
+    wall = time.perf_counter() - t0
+    _stop_forkserver()
+    return wall, _tree_cpu_s() - c0, tables
+
+
+def _start_cost(work: Path, src: Path, repeats: int) -> tuple[float, float]:
+    """Return (best wall s, best CPU s) of a 2-worker run on 2 frames of src, one task each.
+
+    What every recording's run pays before its frames: the fork server's start and imports,
+    two workers, their model loads (and 2 detections).
+    """
+    rec = work / "start_cost.mcap"
+    excerpt(src, rec, 2, Roles())
+    p, roles = hp.HeadPoseParams(workers=2, chunk_frames=1), Roles()
+    wall, cpu = float("inf"), float("inf")
     for _ in range(repeats):
         _stop_forkserver()
         c0, t0 = _tree_cpu_s(), time.perf_counter()
-        tables = [hp.head_pose(rec, p, roles)[0] for rec in recs]
+        hp.head_pose(rec, p, roles)
         t = time.perf_counter() - t0
         _stop_forkserver()
         wall, cpu = min(wall, t), min(cpu, _tree_cpu_s() - c0)
-    return wall, cpu, tables
+    return wall, cpu
 
 
 def _tracked_crops(recs: list[Path]) -> tuple[list[bytes], list[face.Roi | None]]:
@@ -291,6 +327,60 @@ def _tracked_crops(recs: list[Path]) -> tuple[list[bytes], list[face.Roi | None]
     return jpegs, rois
 
 
+# profile parts: (label, module file suffix or "" for a builtin, function name as cProfile has it)
+_PARTS = (
+    ("read MCAP: chunks, zstd, CDR", "vision/stream.py", "image_frames"),
+    ("JPEG decode", "vision/frames.py", "decode"),
+    ("landmarks: crop + model", "vision/face.py", "landmarks_in"),
+    ("detector (chunk starts, lost faces)", "vision/face.py", "detect"),
+    ("PnP: SQPnP + LM + reprojection", "vision/face.py", "solve_head_pose"),
+    ("table: sort, jumps, neutral", "stages/head_pose.py", "head_pose_table"),
+)
+
+
+def profile_head_pose(recs: list[Path], stage_cpu_s: float, rows: int) -> dict[str, Any]:
+    """CPU ms per frame of each part of the stage (1 worker, inline), under cProfile.
+
+    Parts are cumulative times of the functions named in _PARTS (a detection's landmark passes
+    count under landmarks); `other` is the profiled run's CPU time less those parts: tracking
+    logic, rows, Python, and the profiler's own cost, which `profiler_ms_per_frame` gives (the
+    profiled run less `stage_cpu_s`, the same run without it). Pickling: one round trip of the
+    stage's tasks (what 2 workers add per frame).
+    """
+    prof = cProfile.Profile(time.process_time)
+    p, roles = hp.HeadPoseParams(workers=1), Roles()
+    c0 = time.process_time()
+    prof.enable()
+    for rec in recs:
+        hp.head_pose(rec, p, roles)
+    prof.disable()
+    profiled = time.process_time() - c0
+    stats: dict[tuple[str, int, str], tuple[Any, ...]] = pstats.Stats(prof).stats  # type: ignore[attr-defined]
+    out: dict[str, float] = {}
+    for label, where, name in _PARTS:
+        ct = sum(v[3] for (f, _l, fn), v in stats.items() if fn == name and f.endswith(where))
+        out[label] = round(1e3 * ct / rows, 3)
+    invoke = sum(v[2] for (_f, _l, fn), v in stats.items() if "Invoke" in fn or "'forward'" in fn)
+    out["other: tracking, rows, Python"] = round(1e3 * profiled / rows - sum(out.values()), 3)
+    tasks: list[list[Any]] = []
+    for rec in recs:
+        with open_recording(rec) as r:
+            frames_in = stream.image_frames(
+                r.decoded([roles.face_image]), time_source=roles.time_source, counts=Counter()
+            )
+            tasks.extend(chunked(frames_in, p.chunk_frames))
+    c0 = time.process_time()
+    for task in tasks:
+        pickle.loads(pickle.dumps(task))
+    n = sum(len(t) for t in tasks)
+    return {
+        "cpu_ms_per_frame": out,
+        "model_invoke_ms_per_frame": round(1e3 * invoke / rows, 3),  # both models' runtime calls
+        "profiler_ms_per_frame": round(1e3 * (profiled - stage_cpu_s) / rows, 3),
+        "pickle_round_trip_ms_per_frame": round(1e3 * (time.process_time() - c0) / n, 4),
+    }
+
+
 def bench_head_pose(work: Path, n: int = 2048, repeats: int = 2) -> dict[str, Any]:
     """head_pose over the sample's face frames: frames/s on 1 and 2 workers, per CPU-second.
 
@@ -300,7 +390,9 @@ def bench_head_pose(work: Path, n: int = 2048, repeats: int = 2) -> dict[str, An
     2-core projection is what two otherwise idle cores would give at that CPU cost.
     """
     load0 = os.getloadavg()[0]
-    recs, source = face_recordings(work, n)
+    sources = sample_face_sources()
+    recs, source = face_recordings(work, n, sources)
+    lengths = [m for _src, m in sources]
     cv2.setNumThreads(1)
     c0 = time.process_time()
     tracker = face.FaceTracker()  # what each worker loads once
@@ -314,18 +406,22 @@ def bench_head_pose(work: Path, n: int = 2048, repeats: int = 2) -> dict[str, An
             if img is not None:
                 tracker.landmarks_in(img, roi)
 
-    t_bare, c_bare = float("inf"), float("inf")
+    # interleaved rounds put the three under the same load; each figure is its best round
+    t_bare = c_bare = t1 = c1 = t2 = c2 = float("inf")
     for _ in range(repeats):
-        c0, t0 = time.process_time(), time.perf_counter()
-        bare()  # one process: its own CPU time is all of it
-        c_bare = min(c_bare, time.process_time() - c0)
-        t_bare = min(t_bare, time.perf_counter() - t0)
-    t1, c1, tables = _stage_runs(recs, 1, repeats)
-    t2, c2, tables2 = _stage_runs(recs, 2, repeats)
+        w, c = _timed(bare)  # one process: its own CPU time is all of it
+        t_bare, c_bare = min(t_bare, w), min(c_bare, c)
+        w, c, tables = _stage_run(recs, 1)
+        t1, c1 = min(t1, w), min(c1, c)
+        w, c, tables2 = _stage_run(recs, 2)
+        t2, c2 = min(t2, w), min(c2, c)
     same = all(a.equals(b) for a, b in zip(tables, tables2, strict=True))
     rows = sum(t.height for t in tables)
+    start_wall, start_cpu = _start_cost(work, sources[0][0] if sources else recs[0], repeats)
+    per_cpu = (c2 - start_cpu) / rows  # a frame's CPU-seconds on 2 workers, start-up aside
+    length = float(np.mean(lengths)) if lengths else float(rows)
     crops = []  # every k-th pair, decoded: the runtimes see the same pixels and crops
-    for data, roi in pairs[:: max(1, len(pairs) // 128)]:
+    for data, roi in pairs[:: max(1, len(pairs) // 96)]:
         img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
         if img is not None:
             crops.append((img, roi))
@@ -340,6 +436,13 @@ def bench_head_pose(work: Path, n: int = 2048, repeats: int = 2) -> dict[str, An
         "stage_2_workers_target_met": rows / t2 >= 250.0,
         "stage_2_workers_frames_per_cpu_second": round(rows / c2, 1),  # every process
         "stage_2_core_fps_projected": round(2 * rows / c2, 1),  # two idle cores at that cost
+        "start_cpu_s_2_workers": round(start_cpu, 3),  # per recording: fork server, workers
+        "start_wall_s_2_workers": round(start_wall, 3),
+        "sample_face_frames_per_recording": round(length),
+        # two idle cores on a whole sample recording: its start-up once, then per_cpu a frame
+        "stage_2_core_fps_projected_sample_recording": round(
+            2 / (per_cpu + start_cpu / length), 1
+        ),
         "stage_fps_per_core": round(rows / t1, 1),  # 1 worker (inline), wall clock
         "stage_fps_per_cpu_second": round(rows / c1, 1),  # 1 worker, every process
         "bare_decode_landmarks_fps": round(len(pairs) / t_bare, 1),
@@ -349,6 +452,10 @@ def bench_head_pose(work: Path, n: int = 2048, repeats: int = 2) -> dict[str, An
         "speedup_2_over_1_workers": round(t1 / t2, 3),
         "tables_same_on_1_and_2_workers": same,
         "model_load_cpu_s_per_worker": round(model_load_s, 3),  # both models, once a worker
+        # on the first excerpt; its unprofiled CPU taken as its share of the 1-worker run's
+        "profile_1_worker": profile_head_pose(
+            recs[:1], c1 * tables[0].height / rows, tables[0].height
+        ),
         "runtimes": bench_face_runtimes(crops),
     }
 
