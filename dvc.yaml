@@ -23,6 +23,8 @@ stages:
       - stages/io/base.py
       - stages/io/decode.py
       - stages/runner.py
+      - stages/core/__init__.py
+      - stages/io/__init__.py
     params:
       - sample
       - roles
@@ -181,6 +183,8 @@ stages:
       - stages/io/records.py
       - stages/io/roles.py
       - stages/runner.py
+      - stages/core/__init__.py
+      - stages/io/__init__.py
     params:
       - reach_dataset
     outs:
@@ -214,6 +218,9 @@ stages:
       - stages/io/records.py
       - stages/io/roles.py
       - stages/runner.py
+      - stages/core/__init__.py
+      - stages/io/__init__.py
+      - stages/kinematics/__init__.py
     params:
       - motion_dataset
       - split
@@ -243,6 +250,8 @@ stages:
       - stages/io/records.py
       - stages/io/roles.py
       - stages/runner.py
+      - stages/core/__init__.py
+      - stages/io/__init__.py
     params:
       - split
     outs:
@@ -270,6 +279,9 @@ stages:
       - stages/kinematics/rokoko.py
       - stages/io/roles.py
       - stages/runner.py
+      - stages/core/__init__.py
+      - stages/io/__init__.py
+      - stages/kinematics/__init__.py
     params:
       - train.seed
       - train.device
@@ -302,6 +314,9 @@ stages:
       - stages/kinematics/rokoko.py
       - stages/io/roles.py
       - stages/runner.py
+      - stages/core/__init__.py
+      - stages/io/__init__.py
+      - stages/kinematics/__init__.py
     params:
       - train.seed
       - train.device
@@ -335,6 +350,9 @@ stages:
       - stages/kinematics/rokoko.py
       - stages/io/roles.py
       - stages/runner.py
+      - stages/core/__init__.py
+      - stages/io/__init__.py
+      - stages/kinematics/__init__.py
     params:
       - train.seed
       - train.device
@@ -365,6 +383,9 @@ stages:
       - stages/kinematics/rokoko.py
       - stages/io/roles.py
       - stages/runner.py
+      - stages/core/__init__.py
+      - stages/io/__init__.py
+      - stages/kinematics/__init__.py
     params:
       - train.seed
     outs:
@@ -395,6 +416,9 @@ stages:
       - stages/io/roles.py
       - stages/runner.py
       - stages/core/perf.py
+      - stages/core/__init__.py
+      - stages/io/__init__.py
+      - stages/kinematics/__init__.py
     params:
       - evaluate
     metrics:
@@ -436,6 +460,8 @@ stages:
       - stages/core/schema.py
       - stages/io/roles.py
       - stages/runner.py
+      - stages/core/__init__.py
+      - stages/io/__init__.py
     params:
       - report
     outs:
