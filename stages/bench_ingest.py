@@ -213,19 +213,20 @@ def bench_simulate(work: Path, trials: int = SIM_TRIALS) -> dict[str, Any]:
                 if isinstance(rec, CompressedImage):
                     jpegs.append(rec.data)
             streams[name] = _since(start)
-        frames = []  # the session's own images, as the floor's input
-        for j in jpegs:
-            img = cv2.imdecode(np.frombuffer(j, np.uint8), cv2.IMREAD_COLOR)
-            if img is None:
-                raise RuntimeError("the simulator wrote an image cv2.imdecode cannot read")
-            frames.append(img)
         flag = [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality]
 
         def floor() -> dict[str, float]:
-            start = _cpu_wall()
-            for f in frames:
-                cv2.imencode(".jpg", f, flag)
-            return _since(start)
+            """cv2.imencode of each of the session's images (decoded one at a time), timed."""
+            cpu = wall = 0.0
+            for j in jpegs:
+                img = cv2.imdecode(np.frombuffer(j, np.uint8), cv2.IMREAD_COLOR)
+                if img is None:
+                    raise RuntimeError("the simulator wrote an image cv2.imdecode cannot read")
+                c, w = _cpu_wall()
+                cv2.imencode(".jpg", img, flag)
+                c2, w2 = _cpu_wall()
+                cpu, wall = cpu + c2 - c, wall + w2 - w
+            return {"cpu_ms": 1e3 * cpu, "wall_ms": 1e3 * wall}
 
         before = floor()
         start = _cpu_wall()
@@ -236,7 +237,7 @@ def bench_simulate(work: Path, trials: int = SIM_TRIALS) -> dict[str, Any]:
         after = floor()
     finally:
         cv2.setNumThreads(threads)
-    n = len(frames)
+    n = len(jpegs)
     if images != n:
         raise RuntimeError(f"the session wrote {images} images, its camera streams {n}")
 
