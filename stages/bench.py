@@ -33,9 +33,9 @@ BENCHES: dict[str, str] = {
     "repro": "stages.tools.repro_timed:bench_last_repro",  # the last from-scratch `make repro`
 }
 
-# Run only when named with --only: simulating the default sample takes minutes (the sample stage's
-# own time is in the `make repro` log).
-ON_REQUEST = {"simulate"}
+# Run only when named with --only (none at present: `simulate` times one short session; the whole
+# sample's time is in the repro record, REACHCAST_BENCH_FULL_SAMPLE=1 adds it to the bench).
+ON_REQUEST: set[str] = set()
 
 
 def run_one(name: str, work: Path) -> dict[str, Any]:
