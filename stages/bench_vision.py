@@ -338,14 +338,13 @@ _PARTS = (
 )
 
 
-def profile_head_pose(recs: list[Path], stage_cpu_s: float, rows: int) -> dict[str, Any]:
+def profile_head_pose(recs: list[Path], rows: int) -> dict[str, Any]:
     """CPU ms per frame of each part of the stage (1 worker, inline), under cProfile.
 
     Parts are cumulative times of the functions named in _PARTS (a detection's landmark passes
     count under landmarks); `other` is the profiled run's CPU time less those parts: tracking
-    logic, rows, Python, and the profiler's own cost, which `profiler_ms_per_frame` gives (the
-    profiled run less `stage_cpu_s`, the same run without it). Pickling: one round trip of the
-    stage's tasks (what 2 workers add per frame).
+    logic, rows, Python, and the profiler's own cost. Pickling: one round trip of the stage's
+    tasks (what 2 workers add per frame).
     """
     prof = cProfile.Profile(time.process_time)
     p, roles = hp.HeadPoseParams(workers=1), Roles()
@@ -376,7 +375,6 @@ def profile_head_pose(recs: list[Path], stage_cpu_s: float, rows: int) -> dict[s
     return {
         "cpu_ms_per_frame": out,
         "model_invoke_ms_per_frame": round(1e3 * invoke / rows, 3),  # both models' runtime calls
-        "profiler_ms_per_frame": round(1e3 * (profiled - stage_cpu_s) / rows, 3),
         "pickle_round_trip_ms_per_frame": round(1e3 * (time.process_time() - c0) / n, 4),
     }
 
@@ -452,10 +450,7 @@ def bench_head_pose(work: Path, n: int = 2048, repeats: int = 2) -> dict[str, An
         "speedup_2_over_1_workers": round(t1 / t2, 3),
         "tables_same_on_1_and_2_workers": same,
         "model_load_cpu_s_per_worker": round(model_load_s, 3),  # both models, once a worker
-        # on the first excerpt; its unprofiled CPU taken as its share of the 1-worker run's
-        "profile_1_worker": profile_head_pose(
-            recs[:1], c1 * tables[0].height / rows, tables[0].height
-        ),
+        "profile_1_worker": profile_head_pose(recs[:1], tables[0].height),  # first excerpt
         "runtimes": bench_face_runtimes(crops),
     }
 
