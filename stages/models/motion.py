@@ -18,7 +18,6 @@ from stages.core.params import at_least, param
 from stages.kinematics.rokoko import SHADOW_JOINTS
 from stages.models.forecast import Forecaster, next_step_l1, pad_sequences, rollout
 from stages.models.loop import FitSpec, History, fit
-from stages.models.reach import stable_seed
 from stages.models.stacked import fit_stacked, member_history
 from stages.models.stacked_forecast import StackedForecaster
 
@@ -145,7 +144,8 @@ def _fit_stack(job: tuple[Any, ...]) -> list[tuple[dict[str, torch.Tensor], Hist
         torch.manual_seed(seed)  # the initial weights a single fit of this seed starts from
         models.append(build_forecaster(family, config_dict(cfg), len(JOINTS)))
     seeds = [seed for _, _, seed, _ in members]
-    stack = StackedForecaster(models, [stable_seed(s, "dropout") for s in seeds]).to(device)
+    # dropout masks from a generator seeded as loop.fit seeds torch's for a single model
+    stack = StackedForecaster(models, seeds).to(device)
     x, m = _pad_members([tr for tr, _, _, _ in members], device)
     n_rows = [len(tr) for tr, _, _, _ in members]
     rows = torch.arange(len(members), device=device)[:, None]

@@ -5,7 +5,8 @@ Member i starts as the Forecaster it was built as (its own seed) and goes back t
 forward maps (M, B, T, F) to next-step predictions (M, B, T, F), member i on its own rows only:
 the VARs as batched einsums, the transformer as batched attention, GRU/LSTM through the grouped
 layers of stages.models.grouped_rnn. Dropout draws member i's masks from member i's own generator,
-only for its own valid rows and steps, so no member's draws depend on which others share the stack.
+only for its own valid rows and steps, so no member's draws depend on which others share the stack;
+seeded with the member's fit seed, they are the masks loop.fit's single model draws.
 """
 
 from __future__ import annotations
@@ -35,15 +36,22 @@ class MemberDropout:
         """Say which (rows, steps) of the next forward are each member's own."""
         self.rows, self.steps = rows, steps
 
-    def __call__(self, h: torch.Tensor, p: float, training: bool) -> torch.Tensor:
-        """Drop entries of h (M, B, T, ...) with probability p, scaling the rest by 1/(1-p)."""
+    def __call__(self, h: torch.Tensor, p: float, training: bool,
+                 time_major: bool = False) -> torch.Tensor:
+        """Drop entries of h (M, B, T, ...) with probability p, scaling the rest by 1/(1-p).
+
+        Each member's draws fill its (rows, steps, ...) in torch's order for the same single
+        model: time-major where torch's RNN drops between layers, else batch-major.
+        """
         if p <= 0 or not training:
             return h
         mask = torch.zeros_like(h)
         for i, (g, n, t) in enumerate(zip(self.gens, self.rows, self.steps, strict=True)):
             if n > 0 and t > 0:
-                keep = torch.empty((n, t, *h.shape[3:])).bernoulli_(1 - p, generator=g)
-                mask[i, :n, :t] = keep.to(h.device) / (1 - p)
+                shape = (t, n) if time_major else (n, t)
+                keep = torch.empty((*shape, *h.shape[3:])).bernoulli_(1 - p, generator=g)
+                keep = keep.div_(1 - p).to(h.device)
+                mask[i, :n, :t] = keep.transpose(0, 1) if time_major else keep
         return h * mask
 
 
@@ -159,7 +167,7 @@ class StackedForecaster(nn.Module):
                             self.w(f"rnn.weight_hh_l{j}"), self.w(f"rnn.bias_ih_l{j}"),
                             self.w(f"rnn.bias_hh_l{j}"))
             if j < rnn.num_layers - 1:
-                h = self.drop(h, rnn.dropout, self.training)
+                h = self.drop(h, rnn.dropout, self.training, time_major=True)
         o = self._linear(self.drop(h, first.drop.p, self.training), "read")
         return o + x if first.residual else o
 

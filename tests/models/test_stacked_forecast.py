@@ -92,9 +92,9 @@ def test_one_members_early_stop_leaves_the_others_alone() -> None:
         _close("gru", stacked[i][0], alone, f"member {i}")
 
 
-@pytest.mark.parametrize("family", ["lstm", "var", "transformer"])
-def test_a_member_without_dropout_trains_as_the_single_model_loop(family: str) -> None:
-    """Without dropout, a stacked member is loop.fit's model: same init, batches, Adam."""
+@pytest.mark.parametrize("family", ["gru", "lstm", "var", "transformer"])
+def test_a_stacked_member_trains_as_the_single_model_loop(family: str) -> None:
+    """A stacked member is loop.fit's model: same init, batches, Adam, GRU dropout masks."""
     jobs = _jobs(3)
     got = train_settings(family, CFGS[family], jobs, device=CPU, workers=1, group=3)
     for (tr, va, seed, label), (state, hist) in zip(jobs, got, strict=True):
