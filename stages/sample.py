@@ -22,8 +22,9 @@ from stages.core.params import (
     positive,
 )
 from stages.io.roles import Roles
+from stages.sim.config import SimConfig
 from stages.sim.lab import LabParams
-from stages.sim.session import SessionSpec, SimConfig, simulate_session
+from stages.sim.session import SessionSpec, simulate_session
 
 
 @dataclass(frozen=True)

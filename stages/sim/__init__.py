@@ -2,6 +2,7 @@
 
 Modules:
 - `composite`: Alpha compositing of rendered patches (premultiplied BGRA) over BGR frames.
+- `config`: What the simulator needs from params.yaml `sample`; frames and session both use it.
 - `effects`: Recording faults and image effects of the lab preset: drops, jitter, gaps, light,
   occluders.
 - `face`: Draw a head: the MediaPipe canonical face mesh textured with a public-domain face photo.
@@ -23,6 +24,6 @@ Modules:
 """
 
 __all__ = [
-    "composite", "effects", "face", "frames", "glove", "human", "lab", "layout", "marker",
-    "motion", "plan", "render", "robot", "session",
+    "composite", "config", "effects", "face", "frames", "glove", "human", "lab", "layout",
+    "marker", "motion", "plan", "render", "robot", "session",
 ]

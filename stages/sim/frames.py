@@ -11,7 +11,6 @@ frames are relit, occluders cross the marker, and JointState comes at a jittery 
 from __future__ import annotations
 
 from collections.abc import Iterator
-from typing import TYPE_CHECKING
 
 import numpy as np
 import polars as pl
@@ -20,11 +19,9 @@ from stages.core.geometry import FRONTAL, head_angles
 from stages.io.records import CameraInfo, CompressedImage, JointState, Record, Text
 from stages.kinematics import rokoko, ur5
 from stages.sim import effects, face, human, layout, marker, render
+from stages.sim.config import SimConfig
 from stages.sim.plan import SessionPlan
 from stages.sim.robot import JOINT_ORDER, JOINT_PERMUTATION
-
-if TYPE_CHECKING:
-    from stages.sim.session import SimConfig
 
 NS = 1_000_000_000
 Messages = Iterator[tuple[int, str, Record]]

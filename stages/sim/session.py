@@ -21,36 +21,13 @@ import polars as pl
 from stages.core.geometry import matrix_to_quat
 from stages.core.schema import load_schema, write_table
 from stages.io.records import Record, Text, TFMessage, Transform
-from stages.io.roles import Roles
 from stages.io.writer import RecordingWriter
 from stages.sim import effects, human, lab, layout
+from stages.sim.config import SimConfig
 from stages.sim.frames import face_stream, glove_stream, hand_stream, joint_stream
-from stages.sim.lab import LabParams
 from stages.sim.plan import PlanParams, SessionPlan, plan_pose_session, plan_reach_session
 
 NS = 1_000_000_000
-
-
-@dataclass(frozen=True)
-class SimConfig:
-    """What the simulator needs from params.yaml `sample`."""
-
-    seed: int
-    start_unix_s: int
-    fps: float
-    joint_rate_hz: float
-    glove_rate_hz: float
-    jpeg_quality: int
-    marker_id: int
-    marker_size_m: float
-    noise_sigma: float
-    exposure_s: float
-    robot_moved_fraction: float
-    corrective_fraction: float
-    roles: Roles
-    lab: LabParams | None = None  # the lab preset's effects; None: the clean preset
-    face_max_yaw_deg: float = 45.0  # truth: the face is "visible" up to this |yaw|
-    marker_max_view_deg: float = 60.0  # truth: the marker is "visible" up to this view angle
 
 
 @dataclass(frozen=True)
