@@ -21,6 +21,7 @@ import contextlib
 import json
 import logging
 import os
+import resource
 import shutil
 import signal
 import socket
@@ -63,17 +64,29 @@ def _params(base: Path, work: Path, raw: Path, name: str, **cluster: Any) -> str
 
 
 def _timed(work: Path, params: str, name: str, again: bool = False) -> tuple[float, dict[str, Any]]:
-    """Run head pose as dvc.yaml does (a process of its own); return its wall time and perf."""
+    """Run head pose as dvc.yaml does (a process of its own); return its wall time and perf.
+
+    The perf record gets `cpu_s`: the CPU seconds of that process and the processes it waited
+    for (its frame workers; not Ray's workers, which are the nodes' children).
+    """
     out, perf = work / name, work / f"perf-{name}{'-again' if again else ''}"
     cmd = [sys.executable, "-m", "stages.per_recording", "head-pose", "--out", str(out),
            "--params", params, "--sections", *SECTIONS, "--perf-dir", str(perf)]
+    cpu0 = _children_cpu_s()
     t0 = time.perf_counter()
     res = subprocess.run(cmd, capture_output=True, text=True, check=False, cwd=ROOT)
     wall = time.perf_counter() - t0
     if res.returncode != 0:
         last = (res.stderr.strip().splitlines() or ["failed"])[-1]
         raise ReachcastError(f"bench_executor {name}: {last}")
-    return wall, json.loads((perf / "head-pose.json").read_text())
+    record: dict[str, Any] = json.loads((perf / "head-pose.json").read_text())
+    record["cpu_s"] = _children_cpu_s() - cpu0
+    return wall, record
+
+
+def _children_cpu_s() -> float:
+    use = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return use.ru_utime + use.ru_stime
 
 
 @contextlib.contextmanager
@@ -210,11 +223,14 @@ def bench_executor(work: Path, recordings: int = 2,
                                        / sum(lengths.values()) * 3600 / 1e6, 1),
         "sample_recorded_s": sample_s,  # every session of the sample, as planned
         "head_pose_frames_per_recording_mean": round(_mean(rows)),
-        "head_pose_fps_per_process": round(sum(rows) / sum(own1), 2),
+        "head_pose_fps_per_cpu_second": round(sum(rows) / perf1["cpu_s"], 2),
         "load_average_1min_at_start": round(load0, 2),
         "local_1_process_s": round(one, 2), "local_2_processes_s": round(two, 2),
         "speedup_2_over_1_processes": round(one / two, 3),
         "recording_s": round(_mean(own1), 3),
+        # CPU seconds of one recording in one process (the stage's start included): the
+        # core-seconds a recording costs, whatever else the machine was running
+        "recording_cpu_s": round(perf1["cpu_s"] / recordings, 3),
         "local_2_task_s_mean": round(_mean([t["seconds"] for t in perf2["recordings"].values()]),
                                      3),
     }  # fmt: skip

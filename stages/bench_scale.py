@@ -81,8 +81,8 @@ def costs(bench: dict[str, Any], rates: dict[str, float]) -> Costs:
         frames = 3600 * rates["fps"]
         if "recording_length_s_mean" in ex:  # the stage on the sample's reach sessions
             length = float(ex["recording_length_s_mean"])
-            head = 3600 * float(ex["recording_s"]) / length  # one process, one frame worker
-            head_src = "executor bench, the sample's reach sessions"
+            head = 3600 * float(ex["recording_cpu_s"]) / length  # one process, one frame worker
+            head_src = "executor bench: CPU seconds on the sample's reach sessions"
         else:
             head = frames / _num(b, "vision.head_pose.stage_fps_per_core")
             head_src = "vision bench"

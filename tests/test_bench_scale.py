@@ -19,7 +19,7 @@ BENCH = {"benchmarks": {
     "ingest": {"ingest_mb_per_s": 100.0},
     "glove_parse": {"parse_convert_frames_per_s": 10000.0},
     "kinematics_fk": {"ee_table_configs_per_s": 1e6},
-    "executor": {"recording_s": 60.0, "recording_length_s_mean": 270.0,
+    "executor": {"recording_cpu_s": 60.0, "recording_length_s_mean": 270.0,
                  "recording_mb_per_hour": 6500.0, "sample_recorded_s": 1800.0,
                  "ray_overhead_per_task_s": 1.5, "ray_startup_s": 0.7},
     "repro": {"from_scratch": True, "stage_s": {
