@@ -33,10 +33,11 @@ signs are this convention, and encode_frame is the parser's exact inverse.
 from __future__ import annotations
 
 import json
-from functools import cache
+from functools import cache, lru_cache
 from typing import Literal
 
 import numpy as np
+import orjson
 
 from stages.core.errors import ReachcastError
 from stages.core.geometry import quat_to_matrix
@@ -363,38 +364,57 @@ def encode_frames(
             pos[:, k] = pos[:, parents[k]] + back @ (p0[k] - p0[parents[k]])
         both = np.concatenate([pos, _matrix_to_quat(world)], axis=-1)
         dynamic.update({n: both[:, k] for k, n in enumerate(names) if k > 0})
-    meta = {"hasGloves": has_gloves, "hasLeftGlove": has_gloves, "hasRightGlove": has_gloves,
-            "hasBody": True, "hasFace": False}  # fmt: skip
-    actor_head = json.dumps({"name": actor, "color": _TPOSE_ACTOR["color"], "meta": meta,
-                             "dimensions": _TPOSE_ACTOR["dimensions"]}, separators=(",", ":"))
-    head = f'{{"version":3.0,"timecode":0.0,"fps":{float(fps)!r},"scene":{{"timestamp":'
-    tail = f',"props":[],"actors":[{actor_head[:-1]},"body":{{'
-    # The text json.dumps(separators=(",", ":")) would give, built from pre-serialised pieces.
-    fixed = _tpose_pieces()
-    order = list(TPOSE)
-    values = {n: v.tolist() for n, v in dynamic.items()}
-    out = []
-    for i, t in enumerate(stamps.tolist()):
-        body = ",".join(_JOINT.format(n, *values[n][i]) if n in values else fixed[n] for n in order)
-        out.append(f"{head}{t!r}{tail}{body}}}}}]}}}}")
-    return out
+    if a.shape[0] == 0:
+        return []
+    # (N, 1 + 7 x moving joints): the timestamp, then each joint's position and rotation
+    values = np.concatenate([stamps[:, None], *(dynamic[n] for n in _moving())], axis=1)
+    rows = orjson.dumps(values, option=orjson.OPT_SERIALIZE_NUMPY).decode()[2:-2].split("],[")
+    template = _frame_template(actor, bool(has_gloves), float(fps))
+    return [template % tuple(row.split(",")) for row in rows]
 
 
-_JOINT = (
-    '"{}":{{"position":{{"x":{!r},"y":{!r},"z":{!r}}},'
-    '"rotation":{{"x":{!r},"y":{!r},"z":{!r},"w":{!r}}}}}'
-)
+def _compact(obj: object) -> str:
+    """Return obj as orjson's compact JSON (floats: shortest text that reads back exactly)."""
+    return orjson.dumps(obj).decode()
+
+
+_JOINT = '"{}":{{"position":{{"x":%s,"y":%s,"z":%s}},"rotation":{{"x":%s,"y":%s,"z":%s,"w":%s}}}}'
+
+
+@cache
+def _moving() -> tuple[str, ...]:
+    """Return the joints encode_frames moves (both hands but the lower arms), in TPOSE order."""
+    moving = set(_hand_joints("right")[0][1:] + _hand_joints("left")[0][1:])
+    return tuple(n for n in TPOSE if n in moving)
 
 
 @cache
 def _tpose_pieces() -> dict[str, str]:
     """Return each T-pose joint serialised as `"name":{...}` (compact JSON)."""
     return {
-        n: json.dumps({n: {"position": dict(zip("xyz", p, strict=True)),
-                           "rotation": dict(zip("xyzw", q, strict=True))}},
-                      separators=(",", ":"))[1:-1]
+        n: _compact({n: {"position": dict(zip("xyz", p, strict=True)),
+                         "rotation": dict(zip("xyzw", q, strict=True))}})[1:-1]
         for n, (p, q) in TPOSE.items()
     }  # fmt: skip
+
+
+@lru_cache(maxsize=64)
+def _frame_template(actor: str, has_gloves: bool, fps: float) -> str:
+    """Return a frame's compact JSON as a %-template of the timestamp then 7 values per moving
+    joint (position x y z, rotation x y z w; the joints in TPOSE order), each a %s of its JSON.
+
+    The frame is the text orjson.dumps writes for its document; the constant parts (actor,
+    meta, the T-pose joints) are serialised once here, their % escaped.
+    """
+    meta = {"hasGloves": has_gloves, "hasLeftGlove": has_gloves, "hasRightGlove": has_gloves,
+            "hasBody": True, "hasFace": False}  # fmt: skip
+    actor_head = _compact({"name": actor, "color": _TPOSE_ACTOR["color"], "meta": meta,
+                           "dimensions": _TPOSE_ACTOR["dimensions"]})  # fmt: skip
+    moving, fixed = set(_moving()), _tpose_pieces()
+    body = ",".join(_JOINT.format(n) if n in moving else fixed[n].replace("%", "%%") for n in TPOSE)
+    head = f'{{"version":3.0,"timecode":0.0,"fps":{_compact(fps)},"scene":{{"timestamp":'
+    tail = f',"props":[],"actors":[{actor_head[:-1].replace("%", "%%")},"body":{{'
+    return f"{head}%s{tail}{body}}}}}]}}}}"
 
 
 def encode_frame(

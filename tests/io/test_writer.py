@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.msg import get_types_from_msg
@@ -18,16 +21,17 @@ from stages.io.records import (
     CompressedImage,
     Image,
     JointState,
+    Record,
     Text,
     TFMessage,
     Transform,
 )
-from stages.io.writer import RecordingWriter, ros2_type
+from stages.io.writer import LIBRARY, RecordingWriter, ros2_type, serialize_cdr
 
 STORE = get_typestore(Stores.ROS2_HUMBLE)
 S = 1_000_000_000
 
-RECORDS = [
+RECORDS: list[tuple[str, Record]] = [
     ("/camera_a/image/compressed",
      CompressedImage(5 * S + 7, 5 * S + 9, "camera_a_optical", "jpeg",
                      b"\xff\xd8\xff\xe0" + bytes(range(40)) + b"\xff\xd9")),
@@ -134,3 +138,127 @@ def test_bad_calls_are_refused(tmp_path: Path) -> None:
             w.write("/t", JointState(1, 1, (), (), (), ()))
         with pytest.raises(TypeError, match="not a writable record"):
             w.write("/t", Transform(1, "a", "b", (0, 0, 0), (0, 0, 0, 1)))  # type: ignore[arg-type]
+
+
+def _replay_with_mcap_writer(src: Path, dst: Path, compression: str, chunk_size: int) -> None:
+    """Write src's schemas, channels and messages again, in file order, with mcap's own Writer."""
+    kinds = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+    with open(src, "rb") as f:
+        msgs = list(make_reader(f).iter_messages(log_time_order=False))
+    with open(dst, "wb") as f:
+        w = McapWriter(f, chunk_size=chunk_size, compression=kinds[compression])
+        w.start(profile="ros2", library=LIBRARY)
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        for s, c, m in msgs:
+            assert s is not None
+            if c.id not in channels:
+                if s.id not in schemas:
+                    schemas[s.id] = w.register_schema(s.name, s.encoding, s.data)
+                channels[c.id] = w.register_channel(c.topic, c.message_encoding, schemas[s.id])
+            w.add_message(channels[c.id], m.log_time, m.data, m.publish_time, m.sequence)
+        w.finish()
+
+
+def _many(n: int) -> list[tuple[str, Record]]:
+    """Records of every type on interleaved topics, frame ids of every length mod 8."""
+    out: list[tuple[str, Record]] = []
+    for i in range(n):
+        fid = "f" * (i % 9)
+        out += [
+            (f"/cam{i % 2}",
+             CompressedImage(i * S, i * S + 1, fid, "jpeg", bytes([i % 256]) * (i * 37 % 500))),
+            ("/joints", JointState(i * S, i * S + 2, ("a", "bb", "ccc")[: i % 4],
+                                   (0.5 * i,) * (i % 4), (), (1.0,) * (i % 4))),
+            ("/glove", Text(i * S + 3, i * S + 3, "x" * (i * 13 % 101))),
+            (f"/cam{i % 2}_info",
+             CameraInfo(i * S, i * S + 4, fid, 480, 640, "plumb_bob" * (i % 2), (0.1,) * (i % 6),
+                        (1.0,) * 9, (0.0,) * 9, (2.0,) * 12)),
+        ]  # fmt: skip
+    return out
+
+
+@pytest.mark.parametrize(
+    ("compression", "chunk_size"), [("zstd", 1 << 20), ("zstd", 700), ("lz4", 300), ("none", 1)]
+)
+def test_file_is_the_bytes_mcap_writer_writes(
+    tmp_path: Path, compression: str, chunk_size: int
+) -> None:
+    """The container (chunks, message indexes, summary, CRCs) is byte for byte mcap's Writer's."""
+    ours, ref = tmp_path / "ours.mcap", tmp_path / "ref.mcap"
+    with RecordingWriter(ours, compression=compression, chunk_size=chunk_size) as w:
+        for topic, rec in RECORDS + _many(40):
+            w.write(topic, rec)
+        w.write_json("/trial", b'{"trial": 3}', log_time=2 * S)  # out of log-time order
+    _replay_with_mcap_writer(ours, ref, compression, chunk_size)
+    assert ours.read_bytes() == ref.read_bytes()
+    with open(ours, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None
+    assert summary.statistics.message_count == len(RECORDS) + 4 * 40 + 1
+    chunks = len(summary.chunk_indexes)
+    assert chunks == 1 if chunk_size == 1 << 20 else chunks > 10
+
+
+def _rosbags(record: Record) -> Any:
+    """The same message built as rosbags' own Humble type (an independent CDR serialiser)."""
+    t = STORE.types
+
+    def header(stamp: int, frame_id: str) -> Any:
+        sec, ns = divmod(stamp, S)
+        return t["std_msgs/msg/Header"](t["builtin_interfaces/msg/Time"](sec, ns), frame_id)
+
+    f64 = lambda v: np.array(v, dtype=np.float64)  # noqa: E731
+    r = record
+    if isinstance(r, CompressedImage):
+        return t["sensor_msgs/msg/CompressedImage"](
+            header(r.stamp, r.frame_id), r.format, np.frombuffer(r.data, np.uint8))
+    if isinstance(r, Image):
+        return t["sensor_msgs/msg/Image"](
+            header(r.stamp, r.frame_id), r.height, r.width, r.encoding, r.is_bigendian, r.step,
+            np.frombuffer(r.data, np.uint8))
+    if isinstance(r, CameraInfo):
+        roi = t["sensor_msgs/msg/RegionOfInterest"](0, 0, 0, 0, False)
+        return t["sensor_msgs/msg/CameraInfo"](
+            header(r.stamp, r.frame_id), r.height, r.width, r.distortion_model, f64(r.d),
+            f64(r.k), f64(r.r), f64(r.p), 0, 0, roi)
+    if isinstance(r, JointState):
+        return t["sensor_msgs/msg/JointState"](
+            header(r.stamp, ""), list(r.name), f64(r.position), f64(r.velocity), f64(r.effort))
+    if isinstance(record, Text):
+        return t["std_msgs/msg/String"](record.data)
+    assert isinstance(record, TFMessage)
+    return t["tf2_msgs/msg/TFMessage"]([
+        t["geometry_msgs/msg/TransformStamped"](
+            header(x.stamp, x.parent), x.child,
+            t["geometry_msgs/msg/Transform"](t["geometry_msgs/msg/Vector3"](*x.translation),
+                                             t["geometry_msgs/msg/Quaternion"](*x.rotation)))
+        for x in record.transforms
+    ])
+
+
+def test_cdr_is_what_rosbags_serialises_for_every_alignment() -> None:
+    """serialize_cdr equals rosbags' CDR of the same message, string lengths giving every offset."""
+    tf = TFMessage(S, S, tuple(
+        Transform(-S + k, "p" * k, "child" * (k % 3), (0.1 * k, -2.0, 3.5), (0.0, 0.6, 0.0, 0.8))
+        for k in range(7)
+    ))
+    images = [
+        Image(S + k, S, "c" * k, 2, 3, "rgb" * (k % 3), k % 2, 9, bytes(range(k))) for k in range(9)
+    ]
+    records = [r for _, r in RECORDS + _many(24)] + images + [tf, TFMessage(0, 0, ())]
+    for rec in records:
+        want = bytes(STORE.serialize_cdr(_rosbags(rec), ros2_type(rec)))
+        assert serialize_cdr(rec) == want, rec
+
+
+def test_a_mutable_payload_is_copied_when_written(tmp_path: Path) -> None:
+    """An image given as a bytearray is stored as it was at write(), not as it is at close()."""
+    buf = bytearray(b"\xff\xd8\xff\xe0jpeg\xff\xd9")
+    path = tmp_path / "m.mcap"
+    with RecordingWriter(path) as w:
+        w.write("/c", CompressedImage(1, 1, "cam", "jpeg", buf))  # type: ignore[arg-type]
+        buf[4:8] = b"XXXX"
+    with open_recording(path) as rec:
+        ((_, got, _),) = list(rec.decoded())
+    assert isinstance(got, CompressedImage) and got.data == b"\xff\xd8\xff\xe0jpeg\xff\xd9"

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import orjson
 import pytest
 
 from stages.kinematics import rokoko
@@ -78,8 +79,25 @@ def test_round_trip_within_table_2_ranges(hand: str) -> None:
     assert np.abs(wrap(back - angles)).max() < 1e-9
     assert np.all(back > -180.0) and np.all(back <= 180.0)
     assert rokoko.encode_frame(angles[0], timestamp_s=0.0) == frames[0]
-    for f in frames[:20]:  # the text is exactly what json.dumps would write for its document
-        assert json.dumps(json.loads(f), separators=(",", ":")) == f
+    # the text keeps every float exactly: the bones' rotations read back bit for bit
+    want = rokoko._matrix_to_quat(rokoko.bone_rotations(angles, hand=hand))
+    np.testing.assert_array_equal(quats[:, 1:], want[:, 1:])
+    lower_arm = rokoko.TPOSE[hand + "LowerArm"][1]  # not moved: the T-pose's own text
+    np.testing.assert_array_equal(quats[:, 0], np.broadcast_to(lower_arm, (300, 4)))
+    stamps = [json.loads(f)["scene"]["timestamp"] for f in frames]
+    assert stamps == (np.arange(300) * 0.01).tolist()
+    for f in frames[:20]:  # the text is exactly what orjson writes for its document (compact)
+        assert orjson.dumps(json.loads(f)).decode() == f
+
+
+def test_frames_are_the_same_text_for_the_same_input_and_escape_percent() -> None:
+    angles = np.random.default_rng(8).uniform(LO, HI, (5, 24))
+    kw = {"timestamps_s": np.arange(5) * 0.01, "actor": 'gl%s"ove ü', "fps": 60}
+    frames = rokoko.encode_frames(angles, **kw)
+    assert frames == rokoko.encode_frames(angles.copy(), **kw)
+    doc = json.loads(frames[0])
+    assert doc["fps"] == 60.0 and doc["scene"]["actors"][0]["name"] == 'gl%s"ove ü'
+    assert rokoko.encode_frames(np.zeros((0, 24)), timestamps_s=np.zeros(0)) == []
 
 
 def _direction(b: dict, start: str, end: str) -> np.ndarray:
