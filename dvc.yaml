@@ -81,6 +81,9 @@ stages:
       - stages/cli.py
       - stages/code_deps.py
       - stages/runner.py
+      - stages/camera/__init__.py
+      - stages/camera/frames.py
+      - stages/camera/stream.py
     params:
       - dataset.raw_dir
       - roles
@@ -104,6 +107,9 @@ stages:
       - stages/cli.py
       - stages/code_deps.py
       - stages/runner.py
+      - stages/camera/__init__.py
+      - stages/camera/frames.py
+      - stages/camera/stream.py
     params:
       - dataset.raw_dir
       - roles

@@ -17,6 +17,7 @@ import numpy as np
 import polars as pl
 
 from stages import hand_track, head_pose
+from stages.camera import frames, stream
 from stages.core import tf
 from stages.core.errors import MissingRoleError, RecordingError
 from stages.core.parallel import chunked
@@ -24,7 +25,7 @@ from stages.io import foxglove as fx
 from stages.io.reader import open_recording
 from stages.io.records import CompressedImage, Image
 from stages.io.roles import Roles, message_time
-from stages.vision import board, face, frames, marker, stream
+from stages.vision import board, face, lens, marker
 
 # MediaPipe FaceMesh's face oval, in order around the face
 FACE_OVAL = (10, 338, 297, 332, 284, 251, 389, 356, 454, 323, 361, 288, 397, 365, 379, 378, 400,
@@ -81,19 +82,15 @@ def _pose(rec: Any, path: Path, roles: Roles, topics: list[str], p: Any,
           section: str) -> tf.CameraPose | None:  # fmt: skip
     """Return the camera's pose in the base frame, or None when the recording has none."""
     try:
-        return tf.camera_pose(
-            rec, path, topics=topics, static_topic=roles.tf_static, tf_topic=roles.tf,
-            time_source=roles.time_source, base_frame=p.base_frame,
-            camera_frame=p.camera_frame, extrinsics=p.extrinsics, section=section,
-        )  # fmt: skip
+        return stream.role_pose(rec, path, topics, roles, p, section)
     except RecordingError:
         return None
 
 
 def _project(obj: np.ndarray, rvec: np.ndarray, tvec: np.ndarray, k: np.ndarray,
-             d: stream.Distortion) -> np.ndarray:  # fmt: skip
+             d: lens.Distortion) -> np.ndarray:  # fmt: skip
     """Project points (N, 3) to px through the camera model (pinhole or fisheye)."""
-    if isinstance(d, stream.Fisheye):
+    if isinstance(d, lens.Fisheye):
         pts, _ = cv2.fisheye.projectPoints(obj.reshape(-1, 1, 3), rvec, tvec, k, d.coeffs)
     else:
         pts, _ = cv2.projectPoints(obj, rvec, tvec, k, d)
@@ -117,7 +114,7 @@ def face_layer(path: Path, p: head_pose.HeadPoseParams, roles: Roles,
     cv2.setNumThreads(1)  # as the stage's workers: the same floating-point results
     try:
         with open_recording(path) as rec:
-            k, d, _src = head_pose._camera(rec, path, roles, p, topics)
+            k, d, _src = stream.role_camera(rec, path, topics, roles, "face", p, "head_pose")
             pose = _pose(rec, path, roles, topics, p, "head_pose")
             items = _frames(rec, roles.face_image, roles.time_source, p.max_image_pixels, drops)
             for chunk in chunked(items, p.chunk_frames):
@@ -173,7 +170,7 @@ def hand_layer(path: Path, p: hand_track.HandTrackParams, roles: Roles,
     overlay: dict[int, dict[str, Any]] = {}
     drops: list[tuple[int, str]] = []
     with open_recording(path) as rec:
-        k, d, _src = hand_track._camera(rec, path, roles, p, topics)
+        k, d, _src = stream.role_camera(rec, path, topics, roles, "hand", p, "hand_track")
         pose = _pose(rec, path, roles, topics, p, "hand_track")
         items = _frames(rec, roles.hand_image, roles.time_source, p.max_image_pixels, drops)
         for chunk in chunked(items, p.chunk_frames):

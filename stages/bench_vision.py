@@ -22,6 +22,7 @@ import polars as pl
 
 from stages import hand_track as ht
 from stages import head_pose as hp
+from stages.camera import frames, stream
 from stages.core import geometry
 from stages.core.parallel import chunked
 from stages.io.reader import open_recording
@@ -29,7 +30,7 @@ from stages.io.records import CameraInfo, CompressedImage, TFMessage, Transform
 from stages.io.roles import Roles
 from stages.io.writer import RecordingWriter
 from stages.sim import render
-from stages.vision import face, frames, marker, stream
+from stages.vision import face, marker
 
 T0 = 1_700_000_000_000_000_000
 FRAME_NS = 33_333_333
@@ -329,8 +330,8 @@ def _tracked_crops(recs: list[Path]) -> tuple[list[bytes], list[face.Roi | None]
 
 # profile parts: (label, module file suffix or "" for a builtin, function name as cProfile has it)
 _PARTS = (
-    ("read MCAP: chunks, zstd, CDR", "vision/stream.py", "image_frames"),
-    ("JPEG decode", "vision/frames.py", "decode"),
+    ("read MCAP: chunks, zstd, CDR", "camera/stream.py", "image_frames"),
+    ("JPEG decode", "camera/frames.py", "decode"),
     ("landmarks: crop + model", "vision/face.py", "landmarks_in"),
     ("detector (chunk starts, lost faces)", "vision/face.py", "detect"),
     ("PnP: SQPnP + LM + reprojection", "vision/face.py", "solve_head_pose"),

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 import polars as pl
 
+from stages.camera import frames, stream
 from stages.core import tf
 from stages.core.errors import MissingRoleError
 from stages.core.parallel import resolve_workers
@@ -18,7 +19,7 @@ from stages.io.base import salvage_seen
 from stages.io.reader import open_recording
 from stages.io.roles import Roles
 from stages.runner import RecordingStage
-from stages.vision import board, frames, marker, stream
+from stages.vision import board, marker
 from stages.vision.board import BoardParams
 
 
@@ -161,28 +162,6 @@ def hand_track_table(
     )
 
 
-def _camera(
-    rec: Any, path: Path, roles: Roles, p: HandTrackParams, topics: list[str]
-) -> tuple[np.ndarray, stream.Distortion, str]:
-    """Return (K, D, source) from the first calibrated CameraInfo, else params, else raise."""
-    return stream.recording_camera(
-        rec.decoded, path, topics, info_role="hand_info", info_topic=roles.hand_info,
-        image_topic=roles.hand_image, params_k=p.intrinsics, section="hand_track",
-        focal_range=p.focal_range,
-    )
-
-
-def _extrinsics(
-    rec: Any, path: Path, roles: Roles, p: HandTrackParams, topics: list[str]
-) -> tf.CameraPose:
-    """Return the hand camera's pose in base_frame: /tf_static, else /tf, else params."""
-    return tf.camera_pose(
-        rec, path, topics=topics, static_topic=roles.tf_static, tf_topic=roles.tf,
-        time_source=roles.time_source, base_frame=p.base_frame, camera_frame=p.camera_frame,
-        extrinsics=p.extrinsics, section="hand_track",
-    )  # fmt: skip
-
-
 def hand_track(path: Path, p: HandTrackParams, roles: Roles) -> tuple[pl.DataFrame, dict[str, Any]]:
     """Run the stage on one recording; return (table, metrics)."""
     board.check_target(p.dictionary, p.marker_id, asdict(p.board) if p.board else None)
@@ -191,8 +170,8 @@ def hand_track(path: Path, p: HandTrackParams, roles: Roles) -> tuple[pl.DataFra
         topics = [c.topic for c in rec.channels()]
         if roles.hand_image not in topics:
             raise MissingRoleError(path, "hand_image", roles.hand_image, topics)
-        k, d, source = _camera(rec, path, roles, p, topics)
-        t_base_cam = _extrinsics(rec, path, roles, p, topics)
+        k, d, source = stream.role_camera(rec, path, topics, roles, "hand", p, "hand_track")
+        t_base_cam = stream.role_pose(rec, path, topics, roles, p, "hand_track")
         rows = stream.collect_rows(
             rec.decoded([roles.hand_image]),
             _process_chunk,

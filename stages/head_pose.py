@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 import polars as pl
 
+from stages.camera import frames, stream
 from stages.core import geometry, tf
 from stages.core.errors import MissingRoleError, ParamsError, RecordingError
 from stages.core.parallel import resolve_workers
@@ -20,7 +21,7 @@ from stages.io.reader import open_recording
 from stages.io.records import Text
 from stages.io.roles import Roles
 from stages.runner import RecordingStage
-from stages.vision import face, frames, stream
+from stages.vision import face
 
 
 @dataclass(frozen=True)
@@ -195,17 +196,6 @@ def _first_trial_start(rec: Any, topic: str) -> int | None:
     return min(starts) if starts else None
 
 
-def _camera(
-    rec: Any, path: Path, roles: Roles, p: HeadPoseParams, topics: list[str]
-) -> tuple[np.ndarray, stream.Distortion, str]:
-    """Return (K, D, source) from the first calibrated CameraInfo, else params, else raise."""
-    return stream.recording_camera(
-        rec.decoded, path, topics, info_role="face_info", info_topic=roles.face_info,
-        image_topic=roles.face_image, params_k=p.intrinsics, section="head_pose",
-        focal_range=p.focal_range,
-    )
-
-
 def _extrinsics(
     rec: Any, path: Path, roles: Roles, p: HeadPoseParams, topics: list[str]
 ) -> dict[str, Any]:
@@ -215,12 +205,7 @@ def _extrinsics(
     source is then null and the reason is recorded.
     """
     try:
-        pose = tf.camera_pose(
-            rec, path, topics=topics, static_topic=roles.tf_static, tf_topic=roles.tf,
-            time_source=roles.time_source, base_frame=p.base_frame,
-            camera_frame=p.camera_frame, extrinsics=p.extrinsics, section="head_pose",
-        )  # fmt: skip
-        return pose.describe(None)
+        return stream.role_pose(rec, path, topics, roles, p, "head_pose").describe(None)
     except RecordingError as err:
         return {"source": None, "translation": None, "rotation_xyzw": None, "why": err.reason}
 
@@ -235,7 +220,7 @@ def head_pose(path: Path, p: HeadPoseParams, roles: Roles) -> tuple[pl.DataFrame
         topics = [c.topic for c in rec.channels()]
         if roles.face_image not in topics:
             raise MissingRoleError(path, "face_image", roles.face_image, topics)
-        k, d, source = _camera(rec, path, roles, p, topics)
+        k, d, source = stream.role_camera(rec, path, topics, roles, "face", p, "head_pose")
         first_trial = _first_trial_start(rec, roles.trials) if roles.trials in topics else None
         camera_pose = _extrinsics(rec, path, roles, p, topics)
         rows = stream.collect_rows(

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 STAGES = Path(__file__).resolve().parents[1] / "stages"
-LIBRARIES = ("core", "io", "kinematics", "models", "sim", "vision", "plots")
+LIBRARIES = ("core", "io", "camera", "kinematics", "models", "sim", "vision", "plots")
 
 
 @pytest.mark.parametrize("pkg", LIBRARIES)

@@ -18,7 +18,7 @@ import numpy as np
 
 from stages.core.errors import ParamsError
 from stages.core.params import at_least, choice, param, positive
-from stages.vision import marker, stream
+from stages.vision import lens, marker
 
 
 @dataclass(frozen=True)
@@ -148,12 +148,12 @@ def _spread(obj: np.ndarray) -> bool:
 
 
 def solve_board(
-    obj: np.ndarray, img_px: np.ndarray, k: np.ndarray, dist: stream.Distortion | None
+    obj: np.ndarray, img_px: np.ndarray, k: np.ndarray, dist: lens.Distortion | None
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Return (rvec, tvec of the board origin, RMS reprojection px) from planar IPPE + LM."""
     obj = np.ascontiguousarray(obj, dtype=np.float64).reshape(-1, 1, 3)
     pts = np.asarray(img_px, dtype=np.float64).reshape(-1, 1, 2)
-    img, d = stream.for_pnp(pts, k, dist)
+    img, d = lens.for_pnp(pts, k, dist)
     img = np.ascontiguousarray(img, dtype=np.float64)
     ok, rvec, tvec = cv2.solvePnP(obj, img, k, d, flags=cv2.SOLVEPNP_IPPE)
     if not ok:
@@ -218,7 +218,7 @@ def find_board(
     f: BoardFinder,
     image: np.ndarray,
     k: np.ndarray,
-    dist: stream.Distortion | None = None,
+    dist: lens.Distortion | None = None,
     *,
     edge_refine: bool = True,
     near: np.ndarray | None = None,

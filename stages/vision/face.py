@@ -20,7 +20,7 @@ import numpy as np
 
 from stages.core import assets, geometry
 from stages.core.errors import ParamsError
-from stages.vision import stream
+from stages.vision import lens
 
 LANDMARK_SIZE = 256  # FaceMesh V2 input, pixels
 DETECTOR_SIZE = 192  # BlazeFace full-range input, pixels
@@ -338,12 +338,12 @@ def landmarks(image_bgr: np.ndarray) -> np.ndarray | None:
 
 
 def solve_head_pose(
-    lm_px: np.ndarray, k: np.ndarray, dist: stream.Distortion | None = None
+    lm_px: np.ndarray, k: np.ndarray, dist: lens.Distortion | None = None
 ) -> HeadPose | None:
     """Fit the canonical face to landmarks (468, 2+) px: SQPnP, then LM; None if PnP fails."""
     obj = assets.canonical_face().vertices  # (468, 3) cm
     img = np.ascontiguousarray(lm_px[:N_MESH, :2], dtype=np.float64)
-    img, d = stream.for_pnp(img, k, dist)  # fisheye: undistorted points, zero distortion
+    img, d = lens.for_pnp(img, k, dist)  # fisheye: undistorted points, zero distortion
     ok, rvec, tvec = cv2.solvePnP(obj, img, k, d, flags=cv2.SOLVEPNP_SQPNP)
     if not ok:
         return None

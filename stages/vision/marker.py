@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from stages.vision import stream
+from stages.vision import lens
 
 
 @dataclass(frozen=True)
@@ -179,12 +179,12 @@ def object_points(size_m: float) -> np.ndarray:
 
 
 def solve_marker(
-    corners: np.ndarray, size_m: float, k: np.ndarray, dist: stream.Distortion | None = None
+    corners: np.ndarray, size_m: float, k: np.ndarray, dist: lens.Distortion | None = None
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Return (rvec, tvec metres, RMS reprojection error px) of one square marker (IPPE_SQUARE)."""
     obj = object_points(size_m)
     pts = np.asarray(corners, dtype=np.float64).reshape(4, 1, 2)
-    img, d = stream.for_pnp(pts, k, dist)  # fisheye: undistorted points, zero distortion
+    img, d = lens.for_pnp(pts, k, dist)  # fisheye: undistorted points, zero distortion
     ok, rvec, tvec = cv2.solvePnP(obj, img, k, d, flags=cv2.SOLVEPNP_IPPE_SQUARE)
     if not ok:
         return np.full(3, np.nan), np.full(3, np.nan), float("nan")
@@ -199,7 +199,7 @@ def find_marker(
     marker_id: int,
     size_m: float,
     k: np.ndarray,
-    dist: stream.Distortion | None = None,
+    dist: lens.Distortion | None = None,
     *,
     edge_refine: bool = True,
     near: np.ndarray | None = None,

@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 from pipeline import ROOT, params_file, run_cli
 
+from stages.camera import frames
 from stages.io.records import CameraInfo, CompressedImage, TFMessage, Transform
 from stages.io.writer import RecordingWriter
-from stages.vision import frames
 
 SIDE = 20_000  # px, each side of a bomb frame
 T0 = 1_700_000_000_000_000_000

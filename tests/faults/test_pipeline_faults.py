@@ -16,9 +16,9 @@ import inject as inj
 import pytest
 from pipeline import ROOT, Outcome, assert_clean_exit, books, params_file, run_pipeline
 
+from stages.camera.frames import CORRUPT_COMPRESSED
+from stages.camera.stream import DUPLICATE_STAMP
 from stages.io.records import Text
-from stages.vision.frames import CORRUPT_COMPRESSED
-from stages.vision.stream import DUPLICATE_STAMP
 
 Msgs = list[inj.Message]
 

@@ -2,7 +2,7 @@
 
 Each frame is the glove marker rendered at a known pose (stages.sim.render), converted to one
 encoding (raw sensor_msgs/Image or CompressedImage with image_transport's format strings),
-decoded by stages.vision.frames as the stages do, and the marker found by stages.vision.marker.
+decoded by stages.camera.frames as the stages do, and the marker found by stages.vision.marker.
 Lens models: the pinhole rendering is warped with a known plumb_bob, rational_polynomial or
 equidistant (cv2.fisheye) distortion, and the pose recovered through the CameraInfo path.
 """
@@ -17,12 +17,13 @@ import numpy as np
 import pytest
 
 from stages import hand_track as ht
+from stages.camera import frames, stream
 from stages.core import assets, geometry
 from stages.io.records import CameraInfo, CompressedImage, Image, TFMessage, Transform
 from stages.io.roles import Roles
 from stages.io.writer import RecordingWriter
 from stages.sim import render
-from stages.vision import face, frames, marker, stream
+from stages.vision import face, lens, marker
 
 MARKER_ID, SIZE_M = 7, 0.05
 BAR_MM = 1.0  # mm, marker position error allowed for every format (measured: 0.02 to 0.5 mm)
@@ -106,7 +107,7 @@ ENCODERS: dict[str, Callable[[np.ndarray], Image | CompressedImage]] = {
 LOSSLESS = {"rgb8", "bgr8", "rgba8", "bgra8", "png", "rgb8; png compressed rgb8"}
 
 
-def _error_mm(img: np.ndarray, k: np.ndarray, dist: stream.Distortion | None = None,
+def _error_mm(img: np.ndarray, k: np.ndarray, dist: lens.Distortion | None = None,
               truth: np.ndarray = T_MARKER) -> float:  # fmt: skip
     m = marker.find_marker(DET, img, MARKER_ID, SIZE_M, k, dist)
     assert m is not None, "marker not found"
@@ -222,7 +223,7 @@ def test_distortion_models_through_camera_info(
     got = stream.intrinsics_from_info(_lens_info(model, k))
     assert got is not None
     k_info, dist = got
-    assert isinstance(dist, stream.Fisheye) == (model == "equidistant")
+    assert isinstance(dist, lens.Fisheye) == (model == "equidistant")
     gray, reason = frames.decode(ENCODERS[encoding](img), gray=True)
     assert reason is None and gray is not None
     err = _error_mm(gray, k_info, dist, truth=T_OFF_AXIS)
@@ -241,7 +242,7 @@ def test_fisheye_coefficients_read_as_plumb_bob_miss() -> None:
     pin = render.marker_image(R_MARKER, T_OFF_AXIS, k=k, rng=np.random.default_rng(6),
                               noise_sigma=0.0, background=bg)  # fmt: skip
     frames_["img"] = distort(pin, k, k, np.array(d), fisheye=True)
-    as_fisheye = _error_mm(frames_["img"], k, stream.Fisheye(np.array(d)), truth=T_OFF_AXIS)
+    as_fisheye = _error_mm(frames_["img"], k, lens.Fisheye(np.array(d)), truth=T_OFF_AXIS)
     as_pinhole = _error_mm(frames_["img"], k, np.array([*d[:2], 0.0, 0.0]), truth=T_OFF_AXIS)
     assert as_fisheye < BAR_MM < 10 * BAR_MM < as_pinhole
 
@@ -256,7 +257,7 @@ def test_fisheye_head_pose_from_landmarks() -> None:
     tvec = np.array([18.0, -6.0, 55.0])  # cm, 20 degrees off the axis
     lm, _ = cv2.fisheye.projectPoints(obj.reshape(-1, 1, 3), rvec, tvec, k, d)
     lm = lm.reshape(-1, 2)
-    pose = face.solve_head_pose(lm, k, stream.Fisheye(d))
+    pose = face.solve_head_pose(lm, k, lens.Fisheye(d))
     assert pose is not None
     np.testing.assert_allclose((pose.roll, pose.pitch, pose.yaw), (5.0, -8.0, 25.0), atol=0.05)
     np.testing.assert_allclose(pose.t_cm, tvec, atol=0.01)

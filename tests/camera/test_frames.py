@@ -9,9 +9,10 @@ import cv2
 import numpy as np
 import pytest
 
+from stages.camera import frames, stream
 from stages.core.outputs import metrics_path
 from stages.io.records import CameraInfo, CompressedImage, Image, RawMessage, Text
-from stages.vision import frames, stream
+from stages.vision import lens
 
 RNG = np.random.default_rng(0)
 BGR = RNG.integers(0, 255, size=(6, 5, 3), dtype=np.uint8)
@@ -227,7 +228,7 @@ def _info(k: tuple[float, ...] = K, model: str = "plumb_bob", d: tuple[float, ..
 def test_implausible_camera_matrix_is_refused_with_its_values(
     k: tuple[float, ...], words: list[str]
 ) -> None:
-    with pytest.raises(stream.IntrinsicsError) as err:
+    with pytest.raises(lens.IntrinsicsError) as err:
         stream.intrinsics_from_info(_info(k))
     for w in words:
         assert w in str(err.value)
@@ -236,7 +237,7 @@ def test_implausible_camera_matrix_is_refused_with_its_values(
 def test_focal_range_bounds_are_inclusive_and_params() -> None:
     lo = (64.0, 0, 320, 0, 12800.0, 240, 0, 0, 1)  # 0.1 and 20 x 640
     assert stream.intrinsics_from_info(_info(lo)) is not None
-    with pytest.raises(stream.IntrinsicsError, match=r"\[32, 3200\] px"):
+    with pytest.raises(lens.IntrinsicsError, match=r"\[32, 3200\] px"):
         stream.intrinsics_from_info(_info(lo), focal_range=(0.05, 5.0))
     assert stream.intrinsics_from_info(_info((50.0, 0, 320, 0, 50.0, 240, 0, 0, 1)),
                                        focal_range=(0.05, 5.0)) is not None  # fmt: skip
@@ -245,7 +246,7 @@ def test_focal_range_bounds_are_inclusive_and_params() -> None:
 def test_camera_info_without_a_size_is_checked_against_a_frame() -> None:
     info = _info(size=(0, 0))
     assert stream.intrinsics_from_info(info, size=(640, 480)) is not None
-    with pytest.raises(stream.IntrinsicsError, match="100x80 image"):
+    with pytest.raises(lens.IntrinsicsError, match="100x80 image"):
         stream.intrinsics_from_info(info, size=(100, 80))  # cx = 320 lies outside
 
 
@@ -255,7 +256,7 @@ def test_params_intrinsics_are_checked_too() -> None:
     assert d.size == 0
     for bad in ((1e-12, 500.0, 320.0, 240.0), (500.0, 500.0, 700.0, 240.0),
                 (500.0, float("nan"), 320.0, 240.0), (500.0, 500.0, 320.0)):  # fmt: skip
-        with pytest.raises(stream.IntrinsicsError):
+        with pytest.raises(lens.IntrinsicsError):
             stream.intrinsics_from_params(bad, size=(640, 480))
 
 
@@ -266,7 +267,7 @@ def test_distortion_models() -> None:
     got = stream.intrinsics_from_info(_info(model="rational_polynomial", d=d8))
     assert got is not None and np.asarray(got[1]).tolist() == list(d8)
     got = stream.intrinsics_from_info(_info(model="equidistant", d=d4))
-    assert got is not None and isinstance(got[1], stream.Fisheye)
+    assert got is not None and isinstance(got[1], lens.Fisheye)
     assert got[1].coeffs.tolist() == list(d4)
     for model, d in (("", ()), ("", (0.0,) * 5), ("plumb_bob", ())):
         got = stream.intrinsics_from_info(_info(model=model, d=d))
@@ -278,7 +279,7 @@ def test_distortion_models() -> None:
         ("rational_polynomial", d5, "needs 8 coefficients, got 5"),
         ("plumb_bob", (0.1, float("nan"), 0, 0, 0), "not finite"),
     ):
-        with pytest.raises(stream.IntrinsicsError, match=words):
+        with pytest.raises(lens.IntrinsicsError, match=words):
             stream.intrinsics_from_info(_info(model=model, d=d))
 
 
@@ -290,10 +291,10 @@ def test_camera_takes_the_first_calibrated_info_and_names_the_topic() -> None:
                          info_topic="/c/info", section="hand_track")[2] == "params"  # fmt: skip
     assert stream.camera([_info((0.0,) * 9)], lambda: None, None, info_topic="/c",
                          section="s") is None  # fmt: skip
-    with pytest.raises(stream.IntrinsicsError, match=r"CameraInfo on /c/info: .*fx=1e-12"):
+    with pytest.raises(lens.IntrinsicsError, match=r"CameraInfo on /c/info: .*fx=1e-12"):
         stream.camera([_info((1e-12, 0, 320, 0, 1, 240, 0, 0, 1))], lambda: None, None,
                       info_topic="/c/info", section="s")  # fmt: skip
-    with pytest.raises(stream.IntrinsicsError, match=r"params hand_track\.intrinsics"):
+    with pytest.raises(lens.IntrinsicsError, match=r"params hand_track\.intrinsics"):
         stream.camera([], lambda: (640, 480), (5.0, 5.0, 320.0, 240.0), info_topic="/c",
                       section="hand_track")  # fmt: skip
 

@@ -1,4 +1,5 @@
-"""What the two image stages share: intrinsics, a counted frame stream, chunked parallel work.
+"""What the two image stages share: a recording's camera (intrinsics from CameraInfo or params,
+its pose), a counted frame stream, chunked parallel work.
 
 These functions take decoded records (from stages.io), never readers, so they stay testable on
 lists of records.
@@ -8,19 +9,19 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
-from stages.core.errors import MissingRoleError, ParamsError, ReachcastError, RecordingError
+from stages.camera import frames
+from stages.core import tf
+from stages.core.errors import MissingRoleError, ParamsError, RecordingError
 from stages.core.parallel import chunked, parallel_map
 from stages.core.progress import Progress
 from stages.io.records import CameraInfo, CompressedImage, Image, RawMessage, Record
-from stages.io.roles import message_time
-from stages.vision import frames
+from stages.io.roles import Roles, message_time
+from stages.vision.lens import Distortion, IntrinsicsError, distortion
 
 Frame = tuple[int, int, CompressedImage | Image]  # (time ns, arrival index, image record)
 
@@ -30,24 +31,6 @@ DUPLICATE_STAMP = "duplicate_stamp"
 
 
 FOCAL_RANGE = (0.1, 20.0)  # plausible fx, fy as multiples of max(width, height) px (params)
-_PINHOLE = {"plumb_bob": (4, 5), "rational_polynomial": (8,)}  # model: coefficient counts allowed
-_FISHEYE = ("equidistant", "fisheye")  # cv2.fisheye: k1..k4
-
-
-class IntrinsicsError(ReachcastError):
-    """Camera intrinsics that cannot be right; the stage adds the recording and topic."""
-
-
-@dataclass(frozen=True)
-class Fisheye:
-    """Equidistant (fisheye) lens distortion, k1..k4 as cv2.fisheye takes them."""
-
-    coeffs: np.ndarray  # (4,)
-
-
-Distortion = np.ndarray | Fisheye  # (n,) OpenCV pinhole coefficients (0, 4, 5 or 8), or Fisheye
-
-
 def _show(v: float) -> str:
     return f"{v:.6g}"
 
@@ -80,29 +63,6 @@ def check_intrinsics(
             f"{_show(focal_range[1])} x {max(width, height)}; cx in [0, {width}], "
             f"cy in [0, {height}])"
         )
-
-
-def distortion(model: str, d: tuple[float, ...] | np.ndarray) -> Distortion:
-    """Return the distortion of a CameraInfo model and coefficients; raise IntrinsicsError."""
-    coeffs = np.asarray(d, dtype=np.float64).ravel()
-    name = model.strip().lower()
-    if not np.all(np.isfinite(coeffs)):
-        raise IntrinsicsError(f"distortion coefficients are not finite ({coeffs.tolist()})")
-    if coeffs.size == 0 or (name in ("", "none") and not coeffs.any()):
-        return np.zeros(0)  # no distortion given
-    if name in _FISHEYE:
-        if coeffs.size != 4:
-            raise IntrinsicsError(f"distortion model '{model}' needs 4 coefficients, "
-                                  f"got {coeffs.size}")
-        return Fisheye(coeffs)
-    if name in _PINHOLE:
-        if coeffs.size not in _PINHOLE[name]:
-            want = " or ".join(str(n) for n in _PINHOLE[name])
-            raise IntrinsicsError(f"distortion model '{model}' needs {want} coefficients, "
-                                  f"got {coeffs.size}")
-        return coeffs
-    known = ", ".join([*_PINHOLE, *_FISHEYE])
-    raise IntrinsicsError(f"unknown distortion model '{model}' (known: {known})")
 
 
 def intrinsics_from_info(
@@ -217,6 +177,27 @@ def recording_camera(
     raise RecordingError(path, f"no usable CameraInfo on {info_topic} and no intrinsics in params")
 
 
+def role_camera(rec: Any, path: Path, topics: list[str], roles: Roles, which: str, p: Any,
+                section: str) -> tuple[np.ndarray, Distortion, str]:
+    """The camera (K, D, source) of the `which` ("face" or "hand") role pair of an opened
+    recording: its first calibrated CameraInfo, else `p.intrinsics`, else an error."""
+    return recording_camera(
+        rec.decoded, path, topics, info_role=f"{which}_info",
+        info_topic=getattr(roles, f"{which}_info"), image_topic=getattr(roles, f"{which}_image"),
+        params_k=p.intrinsics, section=section, focal_range=p.focal_range,
+    )  # fmt: skip
+
+
+def role_pose(rec: Any, path: Path, topics: list[str], roles: Roles, p: Any,
+              section: str) -> tf.CameraPose:
+    """`p.camera_frame`'s pose in `p.base_frame`: /tf_static, else /tf, else `p.extrinsics`."""
+    return tf.camera_pose(
+        rec, path, topics=topics, static_topic=roles.tf_static, tf_topic=roles.tf,
+        time_source=roles.time_source, base_frame=p.base_frame, camera_frame=p.camera_frame,
+        extrinsics=p.extrinsics, section=section,
+    )  # fmt: skip
+
+
 def first_image_size(
     decoded: Iterable[tuple[RawMessage, Record | None, str | None]], *, look: int = 16
 ) -> tuple[int, int] | None:
@@ -227,21 +208,6 @@ def first_image_size(
         if n + 1 >= look:
             break
     return None
-
-
-def for_pnp(
-    points_px: np.ndarray, k: np.ndarray, dist: Distortion | None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Return (points px, coefficients) for cv2.solvePnP and projectPoints with K.
-
-    Fisheye points are undistorted onto the pinhole image of K (cv2.fisheye.undistortPoints),
-    so PnP then runs with zero distortion; pinhole coefficients pass through unchanged.
-    """
-    if isinstance(dist, Fisheye):
-        pts = np.asarray(points_px, dtype=np.float64)
-        flat = cv2.fisheye.undistortPoints(pts.reshape(-1, 1, 2), k, dist.coeffs, P=k)
-        return flat.reshape(pts.shape), np.zeros(5)
-    return points_px, np.zeros(5) if dist is None else np.asarray(dist, dtype=np.float64)
 
 
 def drop_reason(raw: RawMessage, error: str | None) -> str:
