@@ -10,7 +10,7 @@ BENCH = {
         "ingest": {"ingest_mb_per_s": 143.6, "reference_mb_per_s": 161.1,
                    "throughput_ratio": 0.891, "throughput_ratio_target": 0.8,
                    "ingest_peak_rss_mb": 600.0, "peak_rss_target_mb": 500},
-        "vision": {"head_pose": {"stage_2_workers_fps": 212.0}},
+        "vision": {"head_pose": {"stage_2_core_fps_projected_sample_recording": 212.0}},
         "kinematics_fk": {"max_abs_diff_fk_vs_pinocchio_m": 3.3e-16},
     },
 }  # fmt: skip
@@ -24,8 +24,9 @@ def test_each_row_shows_ours_reference_ratio_target_and_whether_met() -> None:
     assert rows[1][4:] == ("≤ 500 MB", '<span class="down">not met</span>')  # 600 MB > 500
     assert len(rows) == 2  # figures the bench did not produce are left out, not guessed
     vision = rows_of(BENCH, AREAS["Vision"])
-    assert vision == [("head pose, stage on 2 workers", "212 frames/s", "–", "–",
-                       "≥ 250 frames/s", '<span class="down">not met</span>')]  # fmt: skip
+    assert vision == [("head pose on 2 idle cores, from CPU-seconds (a sample recording)",
+                       "212 frames/s", "–", "–", "≥ 250 frames/s",
+                       '<span class="down">not met</span>')]  # fmt: skip
     fk = rows_of(BENCH, AREAS["Kinematics"])
     assert fk[0][1] == "3.30e-16 m" and fk[0][5] == '<span class="up">met</span>'
 
