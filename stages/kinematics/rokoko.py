@@ -368,14 +368,27 @@ def encode_frames(
         return []
     # (N, 1 + 7 x moving joints): the timestamp, then each joint's position and rotation
     values = np.concatenate([stamps[:, None], *(dynamic[n] for n in _moving())], axis=1)
-    rows = orjson.dumps(values, option=orjson.OPT_SERIALIZE_NUMPY).decode()[2:-2].split("],[")
-    template = _frame_template(actor, bool(has_gloves), float(fps))
-    return [template % tuple(row.split(",")) for row in rows]
+    return [_frame_template(actor, bool(has_gloves), float(fps)) % row for row in _floats(values)]
+
+
+def _floats(values: np.ndarray) -> list[tuple[str, ...]]:
+    """Return repr() of each float of a 2-D array, row by row: the text json.dumps writes.
+
+    orjson writes the same shortest round-trip digits as repr in one C call (5x faster than
+    repr per float); only below 1e-4 (and from 1e16) does repr switch to an exponent, so those
+    few are written by repr itself.
+    """
+    text = orjson.dumps(values, option=orjson.OPT_SERIALIZE_NUMPY).decode()
+    rows = [row.split(",") for row in text[2:-2].split("],[")]
+    mag = np.abs(values)
+    for i, j in np.argwhere((mag < 1e-4) | (mag >= 1e16)).tolist():
+        rows[i][j] = repr(float(values[i, j]))
+    return [tuple(row) for row in rows]
 
 
 def _compact(obj: object) -> str:
-    """Return obj as orjson's compact JSON (floats: shortest text that reads back exactly)."""
-    return orjson.dumps(obj).decode()
+    """Return obj as compact JSON (json.dumps without spaces)."""
+    return json.dumps(obj, separators=(",", ":"))
 
 
 _JOINT = '"{}":{{"position":{{"x":%s,"y":%s,"z":%s}},"rotation":{{"x":%s,"y":%s,"z":%s,"w":%s}}}}'
@@ -401,10 +414,11 @@ def _tpose_pieces() -> dict[str, str]:
 @lru_cache(maxsize=64)
 def _frame_template(actor: str, has_gloves: bool, fps: float) -> str:
     """Return a frame's compact JSON as a %-template of the timestamp then 7 values per moving
-    joint (position x y z, rotation x y z w; the joints in TPOSE order), each a %s of its JSON.
+    joint (position x y z, rotation x y z w; the joints in TPOSE order), each a %s of its text.
 
-    The frame is the text orjson.dumps writes for its document; the constant parts (actor,
-    meta, the T-pose joints) are serialised once here, their % escaped.
+    Filled with _floats' texts, the frame is what json.dumps(separators=(",", ":")) writes for
+    its document; the constant parts (actor, meta, the T-pose joints) are serialised once here,
+    their % escaped.
     """
     meta = {"hasGloves": has_gloves, "hasLeftGlove": has_gloves, "hasRightGlove": has_gloves,
             "hasBody": True, "hasFace": False}  # fmt: skip

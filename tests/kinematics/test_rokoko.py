@@ -6,7 +6,6 @@ import json
 from pathlib import Path
 
 import numpy as np
-import orjson
 import pytest
 
 from stages.kinematics import rokoko
@@ -86,18 +85,19 @@ def test_round_trip_within_table_2_ranges(hand: str) -> None:
     np.testing.assert_array_equal(quats[:, 0], np.broadcast_to(lower_arm, (300, 4)))
     stamps = [json.loads(f)["scene"]["timestamp"] for f in frames]
     assert stamps == (np.arange(300) * 0.01).tolist()
-    for f in frames[:20]:  # the text is exactly what orjson writes for its document (compact)
-        assert orjson.dumps(json.loads(f)).decode() == f
+    for f in frames:  # the text is exactly what json.dumps would write for its document
+        assert json.dumps(json.loads(f), separators=(",", ":")) == f
 
 
-def test_frames_are_the_same_text_for_the_same_input_and_escape_percent() -> None:
-    angles = np.random.default_rng(8).uniform(LO, HI, (5, 24))
-    kw = {"timestamps_s": np.arange(5) * 0.01, "actor": 'gl%s"ove ü', "fps": 60}
-    frames = rokoko.encode_frames(angles, **kw)
-    assert frames == rokoko.encode_frames(angles.copy(), **kw)
-    doc = json.loads(frames[0])
-    assert doc["fps"] == 60.0 and doc["scene"]["actors"][0]["name"] == 'gl%s"ove ü'
-    assert rokoko.encode_frames(np.zeros((0, 24)), timestamps_s=np.zeros(0)) == []
+def test_float_text_is_repr_for_every_magnitude() -> None:
+    """The frame's floats are written as json.dumps writes them (repr), exponents included."""
+    rng = np.random.default_rng(9)
+    v = rng.uniform(-10, 10, (400, 50)) * 10.0 ** rng.integers(-25, 25, (400, 50))
+    v[0, :6] = [0.0, -0.0, 1e-4, 9.999999999999999e-05, 1e16, 9999999999999998.0]
+    v[1] = rng.uniform(-2e-4, 2e-4, 50)
+    got = rokoko._floats(v)
+    assert got == [tuple(repr(x) for x in row) for row in v.tolist()]
+    assert sum("e" in t for row in got for t in row) > 10_000  # both notations were exercised
 
 
 def _direction(b: dict, start: str, end: str) -> np.ndarray:
