@@ -242,7 +242,9 @@ def bench_executor(work: Path, recordings: int = 2,
     with local_ray_cluster(work) as address:
         ray_params = _params(params, work, raw, "ray", executor="ray", ray_address=address)
         on_ray, perf = _timed(work, ray_params, "ray")
-        warm, _ = _timed(work, ray_params, "ray", again=True)  # every stamp matches now
+        warm, again = _timed(work, ray_params, "ray", again=True)  # every stamp matches now
+    # unless the code changed in between (a shared working tree): then it timed a re-run
+    reran = sum(r["status"] == "ran" for r in again["recordings"].values())
     own = [t["seconds"] for t in perf["recordings"].values()]
     over = _task_overheads(perf)
     per_task = _mean(over)
@@ -257,7 +259,8 @@ def bench_executor(work: Path, recordings: int = 2,
                                             for r in perf["recordings"].values()]), 3),
         "ray_overhead_share_of_task": round(per_task / _mean(own), 4),
         "ray_over_local_2_processes_s": round(on_ray - two, 2),
-        "ray_all_up_to_date_s": round(warm, 2),
+        "ray_all_up_to_date_s": round(warm, 2) if not reran else None,
+        "ray_repeat_reran": reran,
         "load_average_1min_at_end": round(os.getloadavg()[0], 2),
     })  # fmt: skip
     return out
