@@ -40,8 +40,10 @@ lint: setup
 	$(VENV)/bin/ruff check stages tests
 	$(VENV)/bin/mypy
 
+# every benchmark into reports/bench.json, then the README's scale table from those figures
 bench: setup
 	$(PY) -m stages.bench -o reports/bench.json
+	$(PY) -m stages.bench_scale --readme README.md
 
 # Run the whole pipeline twice from scratch and compare every output byte for byte (full size).
 determinism: setup
