@@ -288,6 +288,7 @@ stages:
       - stages/core/__init__.py
       - stages/io/__init__.py
       - stages/kinematics/__init__.py
+      - stages/core/perf.py
     params:
       - train.seed
       - train.device
@@ -323,6 +324,7 @@ stages:
       - stages/core/__init__.py
       - stages/io/__init__.py
       - stages/kinematics/__init__.py
+      - stages/core/perf.py
     params:
       - train.seed
       - train.device
@@ -359,6 +361,7 @@ stages:
       - stages/core/__init__.py
       - stages/io/__init__.py
       - stages/kinematics/__init__.py
+      - stages/core/perf.py
     params:
       - train.seed
       - train.device
@@ -392,6 +395,7 @@ stages:
       - stages/core/__init__.py
       - stages/io/__init__.py
       - stages/kinematics/__init__.py
+      - stages/core/perf.py
     params:
       - train.seed
     outs:

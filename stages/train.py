@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 import sys
 import time
@@ -11,15 +10,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import polars as pl
-
-from stages.core.errors import ReachcastError
-from stages.core.params import at_least, choice, from_dict, load_yaml
-from stages.core.schema import write_json, write_table
+from stages.core.params import at_least, choice, load_section
+from stages.core.perf import PERF_DIR, write_perf
+from stages.core.schema import read_json, read_parquet, write_json, write_table
 from stages.models import motion as M
 from stages.models.loop import resolve_device, save_checkpoint, setup_torch
 from stages.models.reach import stable_seed
-from stages.models.reach_run import ReachParams, train_reach
+from stages.models.reach_run import ReachTrainParams, train_reach
 from stages.models.registry import build_forecaster, config_dict, model_config, spec
 
 
@@ -30,44 +27,14 @@ class TrainParams:
     seed: int = at_least(0, default=0)
     device: str = choice("auto", "cpu", "cuda")  # auto: cuda when present, else cpu
     threads: int = at_least(1, default=1)  # torch CPU threads; same count, same weights
-    reach: ReachParams = field(default_factory=ReachParams)
-    motion: M.MotionParams = field(default_factory=M.MotionParams)
+    reach: ReachTrainParams = field(default_factory=ReachTrainParams)
+    motion: M.MotionTrainParams = field(default_factory=M.MotionTrainParams)
     models: dict[str, Any] = field(default_factory=dict)
 
 
 def load_train_params(path: str | Path) -> TrainParams:
     """Load and check params.yaml `train`."""
-    data = load_yaml(path)
-    return from_dict(TrainParams, data.get("train") or {}, f"{path}:train")
-
-
-def read_json(path: Path) -> Any:
-    """Read a JSON input, or raise a ReachcastError naming it."""
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError) as err:
-        raise ReachcastError(f"{path}: cannot read JSON ({err})") from err
-
-
-def read_parquet(path: Path) -> pl.DataFrame:
-    """Read a Parquet input, or raise a ReachcastError naming it."""
-    try:
-        return pl.read_parquet(path)
-    except (OSError, pl.exceptions.PolarsError) as err:
-        raise ReachcastError(f"{path}: cannot read Parquet ({err})") from err
-
-
-# Wall-clock figures go here, never into data/models (dvc.lock hashes those): untracked, no out.
-PERF_DIR = Path("reports/perf")
-
-
-def write_perf(record: dict[str, Any], path: Path) -> Path | None:
-    """Write a timing record outside every DVC output; a failure only warns (timings are extra)."""
-    try:
-        return write_json(record, path)
-    except (OSError, ReachcastError) as err:
-        print(f"warning: {path}: cannot write timings ({err})", file=sys.stderr)
-        return None
+    return load_section(TrainParams, "train", path)
 
 
 def train_model(name: str, tp: TrainParams, datasets: Path, models_dir: Path,

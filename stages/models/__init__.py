@@ -18,7 +18,8 @@ Modules:
   mm).
 - `mlp`: The thesis's end-point MLPs: a plain MLP for inference, a stacked ensemble for training
   many.
-- `motion`: Hand-motion forecasting: sequences per repetition, training per setting, roll-outs.
+- `motion`: Hand-motion forecasting: sequences per repetition, pose settings trained as stacks,
+  roll-outs.
 - `motion_eval`: Forecast metrics: roll-out MAE in degrees per horizon, setting and joint;
   fingertips; rho.
 - `reach`: Reach end-point models over (protocol, fold, fraction) members: features, fits,

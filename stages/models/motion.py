@@ -1,4 +1,4 @@
-"""Hand-motion forecasting: sequences per repetition, training per setting, roll-outs."""
+"""Hand-motion forecasting: sequences per repetition, pose settings trained as stacks, roll-outs."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ GROUP = {"lstm": 1, "transformer": 1}
 
 
 @dataclass(frozen=True)
-class MotionParams:
+class MotionTrainParams:
     """params.yaml train.motion: which split protocols to train (seed: the report's 5 settings)."""
 
     protocols: tuple[str, ...] = param(("seed",), choices=("seed", "lpo"))

@@ -18,7 +18,7 @@ from stages.models.registry import spec
 
 
 @dataclass(frozen=True)
-class ReachParams:
+class ReachTrainParams:
     """params.yaml train.reach: protocols, gaze features, OOF folds for fusion_mlp_oof, workers."""
 
     protocols: tuple[str, ...] = param(("seed", "lpo"), choices=("seed", "lpo"))
@@ -48,7 +48,7 @@ def _hist(h: History, tags: list[str]) -> dict[str, Any]:
     return out
 
 
-def train_reach(name: str, df: pl.DataFrame, splits: dict[str, Any], rp: ReachParams, cfg: Any,
+def train_reach(name: str, df: pl.DataFrame, splits: dict[str, Any], rp: ReachTrainParams, cfg: Any,
                 *, seed: int, device: torch.device, traj_cfg: MLPConfig | None = None,
                 traj_preds: pl.DataFrame | None = None) -> ReachResult:
     """Train (or apply, for baselines) model `name` at every protocol fold and fraction."""
@@ -120,7 +120,7 @@ def anchor_of(inputs: str, n_in: int) -> tuple[int, bool]:
     return -1, False
 
 
-def _train_gaze(name: str, mems: list[R.Member], rp: ReachParams, cfg: MLPConfig, seed: int,
+def _train_gaze(name: str, mems: list[R.Member], rp: ReachTrainParams, cfg: MLPConfig, seed: int,
                 device: torch.device) -> ReachResult:
     """Fit the gaze MLP once per fold (its input does not depend on the fraction), apply to all."""
     folds: dict[tuple[str, str], R.Member] = {}

@@ -32,8 +32,8 @@ from stages.models import registry
 from stages.models.baselines import MinJerkConfig
 from stages.models.linear import LinearConfig
 from stages.models.mlp import MLPConfig
-from stages.models.motion import MotionParams as TrainMotionParams
-from stages.models.reach_run import ReachParams as TrainReachParams
+from stages.models.motion import MotionTrainParams
+from stages.models.reach_run import ReachTrainParams
 from stages.models.rnn import RNNConfig
 from stages.models.transformer import TransformerConfig
 from stages.motion_dataset import MotionDatasetParams
@@ -63,8 +63,8 @@ SECTIONS: dict[str, type] = {
     "split": SplitParams,
     "motion_dataset": MotionDatasetParams,
     "train": TrainParams,
-    "train.reach": TrainReachParams,
-    "train.motion": TrainMotionParams,
+    "train.reach": ReachTrainParams,
+    "train.motion": MotionTrainParams,
     "train.models.gaze_mlp": MLPConfig,
     "train.models.min_jerk": MinJerkConfig,
     "train.models.stable_var": LinearConfig,
