@@ -370,13 +370,13 @@ def profile_head_pose(recs: list[Path], rows: int) -> dict[str, Any]:
             )
             tasks.extend(chunked(frames_in, p.chunk_frames))
     c0 = time.process_time()
-    for task in tasks:
-        pickle.loads(pickle.dumps(task))
+    for task in tasks:  # the sending side only: nothing in stages/ unpickles (test_security)
+        pickle.dumps(task)
     n = sum(len(t) for t in tasks)
     return {
         "cpu_ms_per_frame": out,
         "model_invoke_ms_per_frame": round(1e3 * invoke / rows, 3),  # both models' runtime calls
-        "pickle_round_trip_ms_per_frame": round(1e3 * (time.process_time() - c0) / n, 4),
+        "pickle_dumps_ms_per_frame": round(1e3 * (time.process_time() - c0) / n, 4),
     }
 
 
