@@ -42,15 +42,15 @@ lint: setup
 
 # every benchmark into reports/bench.json, then the README's scale table from those figures
 bench: setup
-	$(PY) -m stages.bench -o reports/bench.json
-	$(PY) -m stages.bench_scale --readme README.md
+	$(PY) -m stages.bench.run -o reports/bench.json
+	$(PY) -m stages.bench.scale --readme README.md
 
 # Run the whole pipeline twice from scratch and compare every output byte for byte (full size).
 determinism: setup
-	$(PY) -m stages.determinism
+	$(PY) -m stages.tools.determinism
 # The same on a small sample in a temporary copy (a few minutes; `make test` runs it too).
 determinism-small: setup
-	$(PY) -m stages.determinism --small
+	$(PY) -m stages.tools.determinism --small
 
 # Sharing datasets through a DVC remote (README, "Sharing data").
 remote-local: setup   ## make remote-local DIR=/mnt/share/reachcast-dvc

@@ -4,7 +4,7 @@ stages:
   sample:
     cmd: python -m stages.cli simulate data/raw/sample --params params.yaml
     deps:
-      - stages/sample.py
+      - stages/pipeline/sample.py
       - stages/sim
       - stages/io/writer.py
       - stages/io/msgdefs.py
@@ -43,7 +43,7 @@ stages:
       --sections roles ingest
     deps:
       - ${dataset.raw_dir}
-      - stages/ingest.py
+      - stages/pipeline/ingest.py
       - stages/per_recording.py
       - stages/core
       - stages/io
@@ -54,7 +54,7 @@ stages:
       - schemas/camera_info.yaml
       - schemas/tf_static.yaml
       - stages/cli.py
-      - stages/code_deps.py
+      - stages/core/code_deps.py
       - stages/runner.py
     params:
       - dataset.raw_dir
@@ -70,7 +70,7 @@ stages:
       --sections roles head_pose
     deps:
       - ${dataset.raw_dir}
-      - stages/head_pose.py
+      - stages/pipeline/head_pose.py
       - stages/per_recording.py
       - stages/vision
       - stages/io
@@ -79,7 +79,7 @@ stages:
       - .assets/face_detection_full_range.tflite
       - schemas/head_pose.yaml
       - stages/cli.py
-      - stages/code_deps.py
+      - stages/core/code_deps.py
       - stages/runner.py
       - stages/camera/__init__.py
       - stages/camera/frames.py
@@ -98,14 +98,14 @@ stages:
       --sections roles hand_track
     deps:
       - ${dataset.raw_dir}
-      - stages/hand_track.py
+      - stages/pipeline/hand_track.py
       - stages/per_recording.py
       - stages/core
       - stages/vision
       - stages/io
       - schemas/hand_track.yaml
       - stages/cli.py
-      - stages/code_deps.py
+      - stages/core/code_deps.py
       - stages/runner.py
       - stages/camera/__init__.py
       - stages/camera/frames.py
@@ -124,14 +124,14 @@ stages:
       --sections roles ee_labels
     deps:
       - ${dataset.raw_dir}
-      - stages/ee_labels.py
+      - stages/pipeline/ee_labels.py
       - stages/per_recording.py
       - stages/core
       - stages/kinematics
       - stages/io
       - schemas/ee.yaml
       - stages/cli.py
-      - stages/code_deps.py
+      - stages/core/code_deps.py
       - stages/runner.py
     params:
       - dataset.raw_dir
@@ -147,14 +147,14 @@ stages:
       --sections roles glove
     deps:
       - ${dataset.raw_dir}
-      - stages/glove.py
+      - stages/pipeline/glove.py
       - stages/per_recording.py
       - stages/core
       - stages/kinematics
       - stages/io
       - schemas/glove.yaml
       - stages/cli.py
-      - stages/code_deps.py
+      - stages/core/code_deps.py
       - stages/runner.py
     params:
       - dataset.raw_dir
@@ -166,7 +166,7 @@ stages:
 
   reach_dataset:
     cmd: >-
-      python -m stages.reach_dataset --params params.yaml --interim data/interim
+      python -m stages.pipeline.reach_dataset --params params.yaml --interim data/interim
       --hand-track data/features/hand_track --head-pose data/features/head_pose
       --ee data/features/ee -o data/datasets/reach.parquet
       --metrics reports/metrics/reach_dataset.json
@@ -175,7 +175,7 @@ stages:
       - data/features/hand_track
       - data/features/head_pose
       - data/features/ee
-      - stages/reach_dataset.py
+      - stages/pipeline/reach_dataset.py
       - stages/core/trials.py
       - stages/core/timeseries.py
       - schemas/reach.yaml
@@ -201,13 +201,13 @@ stages:
 
   motion_dataset:
     cmd: >-
-      python -m stages.motion_dataset --params params.yaml --interim data/interim
+      python -m stages.pipeline.motion_dataset --params params.yaml --interim data/interim
       --glove data/features/glove -o data/datasets/hand_motion.parquet
       --norm data/datasets/hand_motion.norm.json --metrics reports/metrics/motion_dataset.json
     deps:
       - data/interim
       - data/features/glove
-      - stages/motion_dataset.py
+      - stages/pipeline/motion_dataset.py
       - stages/core/folds.py
       - stages/core/trials.py
       - stages/kinematics/rokoko.py
@@ -239,12 +239,12 @@ stages:
 
   split:
     cmd: >-
-      python -m stages.split --params params.yaml --reach data/datasets/reach.parquet
+      python -m stages.pipeline.split --params params.yaml --reach data/datasets/reach.parquet
       --motion data/datasets/hand_motion.parquet -o data/datasets/splits.json
     deps:
       - data/datasets/reach.parquet
       - data/datasets/hand_motion.parquet
-      - stages/split.py
+      - stages/pipeline/split.py
       - stages/core/folds.py
       - stages/cli.py
       - stages/core/errors.py
@@ -266,11 +266,11 @@ stages:
   train_reach:
     matrix:
       model: [gaze_mlp, traj_mlp, min_jerk]
-    cmd: python -m stages.train --model ${item.model} --params params.yaml
+    cmd: python -m stages.pipeline.train --model ${item.model} --params params.yaml
     deps:
       - data/datasets/reach.parquet
       - data/datasets/splits.json
-      - stages/train.py
+      - stages/pipeline/train.py
       - stages/models
       - stages/cli.py
       - stages/core/errors.py
@@ -301,12 +301,12 @@ stages:
   train_fusion:
     matrix:
       model: [fusion_mlp, fusion_mlp_oof]
-    cmd: python -m stages.train --model ${item.model} --params params.yaml
+    cmd: python -m stages.pipeline.train --model ${item.model} --params params.yaml
     deps:
       - data/datasets/reach.parquet
       - data/datasets/splits.json
       - data/models/traj_mlp
-      - stages/train.py
+      - stages/pipeline/train.py
       - stages/models
       - stages/cli.py
       - stages/core/errors.py
@@ -338,12 +338,12 @@ stages:
   train_motion:
     matrix:
       model: [var, stable_var, gru, lstm, transformer]
-    cmd: python -m stages.train --model ${item.model} --params params.yaml
+    cmd: python -m stages.pipeline.train --model ${item.model} --params params.yaml
     deps:
       - data/datasets/hand_motion.parquet
       - data/datasets/hand_motion.norm.json
       - data/datasets/splits.json
-      - stages/train.py
+      - stages/pipeline/train.py
       - stages/models
       - stages/cli.py
       - stages/core/errors.py
@@ -374,10 +374,10 @@ stages:
   train_baseline:                 # parameter-free baselines: their "training" writes their config
     matrix:
       model: [last_point, zero_velocity, constant_velocity]
-    cmd: python -m stages.train --model ${item.model} --params params.yaml
+    cmd: python -m stages.pipeline.train --model ${item.model} --params params.yaml
     deps:
       - data/datasets/splits.json
-      - stages/train.py
+      - stages/pipeline/train.py
       - stages/models
       - stages/cli.py
       - stages/core/errors.py
@@ -405,11 +405,11 @@ stages:
     matrix:
       model: [gaze_mlp, traj_mlp, fusion_mlp, fusion_mlp_oof, last_point, min_jerk,
               zero_velocity, constant_velocity, var, stable_var, gru, lstm, transformer]
-    cmd: python -m stages.evaluate --model ${item.model} --params params.yaml
+    cmd: python -m stages.pipeline.evaluate --model ${item.model} --params params.yaml
     deps:
       - data/models/${item.model}
       - data/datasets
-      - stages/evaluate.py
+      - stages/pipeline/evaluate.py
       - stages/models
       - stages/kinematics/shadow.py
       - stages/cli.py
@@ -438,17 +438,17 @@ stages:
       - reports/plots/${item.model}
 
   report:
-    cmd: python -m stages.report --params params.yaml
+    cmd: python -m stages.pipeline.report --params params.yaml
     deps:
-      - stages/report.py
-      - stages/report_inputs.py
-      - stages/report_sections.py
-      - stages/report_bench.py
-      - stages/report_models.py
-      - stages/report_forecast.py
-      - stages/report_seeds.py
-      - stages/report_session.py
-      - stages/report_search.py
+      - stages/pipeline/report.py
+      - stages/report/inputs.py
+      - stages/report/sections.py
+      - stages/report/bench.py
+      - stages/report/models.py
+      - stages/report/forecast.py
+      - stages/report/seeds.py
+      - stages/report/session.py
+      - stages/report/search.py
       - stages/plots
       - reports/metrics
       - reports/plots
@@ -472,6 +472,7 @@ stages:
       - stages/runner.py
       - stages/core/__init__.py
       - stages/io/__init__.py
+      - stages/report/__init__.py
     params:
       - report
     outs:

@@ -74,7 +74,7 @@ sample:                      # the simulated sample recordings (stage sample, DE
 ingest:
   gap_factor: 3.0            # an interval longer than gap_factor x the median period counts as a gap
 
-head_pose:                   # stages/head_pose.py (HeadPoseParams)
+head_pose:                   # stages/pipeline/head_pose.py (HeadPoseParams)
   workers: 0                 # worker processes; 0: every core
   chunk_frames: 64           # frames per task; tracking restarts per chunk (output independent of workers)
   track_score: 0.5           # FaceMesh face score below which tracking is lost and the detector runs
@@ -91,7 +91,7 @@ head_pose:                   # stages/head_pose.py (HeadPoseParams)
   max_image_pixels: 16777216 # 4096 x 4096: a frame whose header says more is dropped (image_too_large), never decoded
   runtime: auto              # models on auto (LiteRT if installed, else cv2.dnn) | cv2 | litert (error if not installed)
 
-hand_track:                  # stages/hand_track.py (HandTrackParams)
+hand_track:                  # stages/pipeline/hand_track.py (HandTrackParams)
   workers: 0                 # worker processes; 0: every core
   chunk_frames: 16           # frames per task sent to a worker
   dictionary: DICT_4X4_50    # cv2.aruco predefined dictionary: DICT_{4,5,6,7}X{n}_{50,100,250,1000}, DICT_ARUCO_ORIGINAL, DICT_APRILTAG_{16h5,25h9,36h10,36h11}, DICT_ARUCO_MIP_36h12
@@ -114,14 +114,14 @@ hand_track:                  # stages/hand_track.py (HandTrackParams)
   focal_range: [0.1, 20.0]   # plausible fx, fy as multiples of max(width, height) px (157 to 3 deg of view); else error
   max_image_pixels: 16777216 # 4096 x 4096: a frame whose header says more is dropped (image_too_large), never decoded
 
-ee_labels:                   # stages/ee_labels.py (EeParams); tool0 in base_link, metres
+ee_labels:                   # stages/pipeline/ee_labels.py (EeParams); tool0 in base_link, metres
   check_limits: true         # drop joint states with a joint outside the URDF's position limits
   robot: ur5                 # ur3 | ur5 | ur10 (example-robot-data's URDFs) | path/to/arm.urdf
   ee_frame: tool0            # URDF frame whose origin is the end-effector position
   base_frame: base_link      # URDF frame positions are expressed in (hand_track.base_frame's)
   joint_prefix: ""           # JointState names = joint_prefix + URDF joint names, e.g. "ur_"
 
-glove:                       # stages/glove.py (GloveParams); angles in degrees, times in ns
+glove:                       # stages/pipeline/glove.py (GloveParams); angles in degrees, times in ns
   hand: right                # which glove hand maps to the Shadow Hand: right | left
   actor: ""                  # Rokoko actor name to read; "" = the first actor of each frame
   norm_tol: 1.0e-3           # a quaternion whose norm is further than this from 1 drops the frame
@@ -130,7 +130,7 @@ glove:                       # stages/glove.py (GloveParams); angles in degrees,
   max_gap_s: 0.05            # a gap between frames longer than this splits the series into segments
   scale_deg: 360.0           # normalized = degrees / scale_deg (the report divides by 360)
 
-reach_dataset:               # stages/reach_dataset.py (ReachDatasetParams); times s, speeds m/s, positions m
+reach_dataset:               # stages/pipeline/reach_dataset.py (ReachDatasetParams); times s, speeds m/s, positions m
   n_points: 20               # N trajectory points per observed part (thesis 4.1.2: 20; 4.2.2: 190)
   hand_max_reproj_px: null   # leave out marker detections with a larger reprojection error (px); null: keep all
   fractions: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]  # observed fractions of each reach
@@ -160,7 +160,7 @@ reach_dataset:               # stages/reach_dataset.py (ReachDatasetParams); tim
   label_tolerance_s: 0.02    # as-of tolerance of tool0 at the reach end
   robot_still_m: 0.005       # tool0 farther than this from the label during the reach: robot_moved
 
-motion_dataset:              # stages/motion_dataset.py (MotionDatasetParams)
+motion_dataset:              # stages/pipeline/motion_dataset.py (MotionDatasetParams)
   normalization: divide360   # divide360 (the report's) | zscore (fitted on the training split of zscore_fold)
   zscore_fold: seed/poses1-5 # protocol/fold of the split params whose training repetitions fit the z-score
   min_steps: 2               # repetitions with fewer 10 fps samples are dropped (counted)
@@ -168,7 +168,7 @@ motion_dataset:              # stages/motion_dataset.py (MotionDatasetParams)
   participant_separator: "-" # participant = the session name before this ("p01-poses" -> "p01")
   participants: {}           # session -> participant overrides
 
-split:                       # stages/split.py (SplitParams); keys "{session}/{trial}", "{session}/{pose}/{repetition}"
+split:                       # stages/pipeline/split.py (SplitParams); keys "{session}/{trial}", "{session}/{pose}/{repetition}"
   seed: 0                    # every fold draws from a generator seeded by (seed, protocol, fold)
   reach_seed_train: 300      # thesis 5: 300 trials train ...
   reach_seed_test: 30        # ... and 30 test; the test share 30/330 is kept for any data size
@@ -176,7 +176,7 @@ split:                       # stages/split.py (SplitParams); keys "{session}/{t
   motion_poses: [1, 2, 3, 4, 5]      # seed folds over poses {1}, {1,2}, ..., {1..5} (report Fig. 6)
   motion_lpo_val_fraction: 0.2       # leave-one-participant-out: validation share of the others
 
-train:                       # stages/train.py (TrainParams); one subsection per model of the DVC matrix
+train:                       # stages/pipeline/train.py (TrainParams); one subsection per model of the DVC matrix
   seed: 0                    # every fit's seed is derived from (seed, model, member)
   device: auto               # auto: cuda when present, else cpu | cpu | cuda
   threads: 1                 # torch CPU threads per process (the same count gives the same weights)
@@ -281,7 +281,7 @@ train:                       # stages/train.py (TrainParams); one subsection per
       patience: 20
       residual: true
 
-evaluate:                    # stages/evaluate.py (EvalParams)
+evaluate:                    # stages/pipeline/evaluate.py (EvalParams)
   seed: 0                    # bootstrap resampling seed
   bootstrap: 1000            # bootstrap resamples of the per-trial distances
   ci: 0.95                   # interval level
@@ -290,7 +290,7 @@ evaluate:                    # stages/evaluate.py (EvalParams)
   latency_repeats: 2000      # timed single steps (batch 1, CPU); 0: skip
   fingertips: true           # fingertip error through the Shadow Hand DH kinematics (report 6.1.2)
 
-report:                      # stages/report.py (ReportParams): reports/index.html
+report:                      # stages/pipeline/report.py (ReportParams): reports/index.html
   title: reachcast report
   table_fraction: 1.0        # observed fraction of the Table 5.1 comparison (the thesis used complete reaches)
   max_scatter_points: 300    # test end-points drawn per 3D figure (first N in evaluate's order)

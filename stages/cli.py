@@ -15,16 +15,16 @@ from stages.core.errors import ReachcastError, printable
 # command -> module; each module defines configure(parser) and run(args) -> int, except the
 # per-recording table stages, which declare STAGE (stages/runner.py) and have neither.
 COMMANDS: dict[str, str] = {
-    "simulate": "stages.sample",
+    "simulate": "stages.pipeline.sample",
     "inspect": "stages.tools.inspect_recording",
-    "ingest": "stages.ingest",
-    "head-pose": "stages.head_pose",
-    "hand-track": "stages.hand_track",
-    "ee-labels": "stages.ee_labels",
-    "glove": "stages.glove",
-    "roles": "stages.roles_guess",
-    "report": "stages.report",
-    "annotate": "stages.annotate",
+    "ingest": "stages.pipeline.ingest",
+    "head-pose": "stages.pipeline.head_pose",
+    "hand-track": "stages.pipeline.hand_track",
+    "ee-labels": "stages.pipeline.ee_labels",
+    "glove": "stages.pipeline.glove",
+    "roles": "stages.tools.roles_guess",
+    "report": "stages.pipeline.report",
+    "annotate": "stages.tools.annotate",
 }
 
 

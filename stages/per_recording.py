@@ -16,8 +16,8 @@ from pathlib import Path
 from typing import Any
 
 from stages.cli import COMMANDS, guarded, run_on
-from stages.code_deps import ROOT, closure
 from stages.core import executor
+from stages.core.code_deps import ROOT, closure
 from stages.core.errors import ReachcastError
 from stages.core.incremental import prune
 from stages.core.params import load_section, load_yaml
@@ -28,7 +28,8 @@ from stages.core.schema import write_json
 def code_version(command: str, extra: list[str] | None = None) -> str:
     """Return a digest of the code `command` runs: its import closure, as the stage's deps list.
 
-    That is every `stages.*` module reached from this module and the command's (stages.code_deps),
+    That is every `stages.*` module reached from this module and the command's
+    (stages.core.code_deps),
     plus any `extra` files or folders (the old `--code`, still accepted); a change to any of them
     re-runs every recording.
     """

@@ -25,7 +25,7 @@ def test_adding_one_recording_runs_only_that_one(tmp_path: Path) -> None:
     _write(raw / "a.mcap")
     _write(raw / "b.mcap", cameras=False)
     params, out = _params(tmp_path, raw), tmp_path / "interim"
-    code = ["stages/ingest.py"]
+    code = ["stages/pipeline/ingest.py"]
     first = run_all("ingest", out, params, ["roles", "ingest"], code, suffix="")
     assert first["ran"] == ["a.mcap", "b.mcap"]
     manifest_a = (out / "a" / "manifest.json").read_bytes()
@@ -44,9 +44,9 @@ def test_stage_without_role_everywhere_is_an_error(tmp_path: Path) -> None:
     raw.mkdir()
     _write(raw / "a.mcap", cameras=False)
     params = _params(tmp_path, raw)
-    pytest.importorskip("stages.hand_track")
+    pytest.importorskip("stages.pipeline.hand_track")
     with pytest.raises(ReachcastError, match="no recording"):
-        run_all("hand-track", tmp_path / "ht", params, ["roles"], ["stages/hand_track.py"])
+        run_all("hand-track", tmp_path / "ht", params, ["roles"], ["stages/pipeline/hand_track.py"])
 
 
 def test_shards_cover_every_recording_once_and_a_whole_run_then_skips(tmp_path: Path) -> None:
@@ -55,7 +55,7 @@ def test_shards_cover_every_recording_once_and_a_whole_run_then_skips(tmp_path: 
     for name in ("a", "b", "c"):
         _write(raw / f"{name}.mcap", cameras=False)
     params, out = _params(tmp_path, raw), tmp_path / "interim"
-    args = ("ingest", out, params, ["roles", "ingest"], ["stages/ingest.py"], "")
+    args = ("ingest", out, params, ["roles", "ingest"], ["stages/pipeline/ingest.py"], "")
     ran = run_all(*args, shard=(0, 2))["ran"] + run_all(*args, shard=(1, 2))["ran"]
     assert sorted(ran) == ["a.mcap", "b.mcap", "c.mcap"]
     whole = run_all(*args)

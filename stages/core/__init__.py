@@ -3,6 +3,8 @@ tf chains, time series and trials, parallel work, executors, incremental runs, p
 
 Modules:
 - `assets`: Model files from PyPI wheels, extracted into .assets/ and verified by SHA-256.
+- `code_deps`: The project code a stage runs: the `stages.*` import closure of its module, read with
+  `ast`.
 - `errors`: The reachcast error hierarchy: the CLI turns any of these into one `error:` line.
 - `executor`: Run one unit of work per recording: here, recordings side by side, or as Ray tasks on
   a cluster.
@@ -27,6 +29,7 @@ Modules:
 """
 
 __all__ = [
-    "assets", "errors", "executor", "folds", "geometry", "incremental", "outputs", "parallel",
-    "params", "perf", "progress", "recordings", "schema", "tf", "timeseries", "trials",
+    "assets", "code_deps", "errors", "executor", "folds", "geometry", "incremental", "outputs",
+    "parallel", "params", "perf", "progress", "recordings", "schema", "tf", "timeseries",
+    "trials",
 ]

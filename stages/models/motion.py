@@ -22,7 +22,7 @@ from stages.models.stacked import fit_stacked, member_history
 from stages.models.stacked_forecast import StackedForecaster
 
 JOINTS: tuple[str, ...] = SHADOW_JOINTS  # the 24 Shadow joints, report Table 2 order
-# Members per stack where a stack saves nothing (stages/bench_training.py measures it): the
+# Members per stack where a stack saves nothing (stages/bench/training.py measures it): the
 # LSTM's stack of one runs torch's fused LSTM (oneDNN on CPU), whose step for one member costs
 # about what the grouped cell's costs per member in a stack of five; the transformer is bound by
 # arithmetic, not per-op overhead, so five members cost five times one. A stack also runs every

@@ -1,1 +1,2 @@
-"""Tools around the pipeline, not stages of it: timed `dvc repro`."""
+"""Tools around the pipeline, not stages of it: annotate, inspect, roles, search,
+determinism, a timed `dvc repro`."""

@@ -76,7 +76,7 @@ def _anchors() -> np.ndarray:
 
 
 # auto: LiteRT when installed (about 1.6x cv2.dnn's landmark rate here, same landmarks within
-# 1e-3 px: stages/bench_vision.py), else cv2.dnn
+# 1e-3 px: stages/bench/vision.py), else cv2.dnn
 RUNTIMES = ("auto", "cv2", "litert")
 LITERT_PIN = "ai-edge-litert==2.3.0"
 

@@ -16,8 +16,8 @@ from typing import Any
 
 import yaml
 
-from stages import motion_dataset, reach_dataset
 from stages.cli import main
+from stages.pipeline import motion_dataset, reach_dataset
 
 ROOT = Path(__file__).resolve().parents[2]
 # command -> (output folder, suffix); ingest writes a folder per session

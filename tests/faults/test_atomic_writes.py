@@ -27,9 +27,9 @@ DVC = str(Path(sys.executable).parent / "dvc")
 # per_recording arguments of the two stages exercised (as dvc.yaml runs them)
 COMMANDS = {
     "ingest": ["ingest", "--suffix", "", "--sections", "roles", "ingest",
-               "--code", "stages/ingest.py", "stages/io"],
+               "--code", "stages/pipeline/ingest.py", "stages/io"],
     "ee-labels": ["ee-labels", "--sections", "roles", "ee_labels",
-                  "--code", "stages/ee_labels.py", "stages/kinematics"],
+                  "--code", "stages/pipeline/ee_labels.py", "stages/kinematics"],
 }  # fmt: skip
 
 

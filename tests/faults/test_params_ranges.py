@@ -21,12 +21,6 @@ from stages.core.executor import ClusterParams
 from stages.core.folds import SplitParams
 from stages.core.params import Rule, load_section, rule_of
 from stages.core.tf import Extrinsics
-from stages.ee_labels import EeParams
-from stages.evaluate import EvalParams
-from stages.glove import GloveParams
-from stages.hand_track import HandTrackParams
-from stages.head_pose import HeadPoseParams
-from stages.ingest import IngestParams
 from stages.io.roles import Roles
 from stages.models import registry
 from stages.models.baselines import MinJerkConfig
@@ -36,12 +30,18 @@ from stages.models.motion import MotionTrainParams
 from stages.models.reach_run import ReachTrainParams
 from stages.models.rnn import RNNConfig
 from stages.models.transformer import TransformerConfig
-from stages.motion_dataset import MotionDatasetParams
-from stages.reach_dataset import ReachDatasetParams
-from stages.report import ReportParams
-from stages.sample import SampleParams, SmallPreset
+from stages.pipeline.ee_labels import EeParams
+from stages.pipeline.evaluate import EvalParams
+from stages.pipeline.glove import GloveParams
+from stages.pipeline.hand_track import HandTrackParams
+from stages.pipeline.head_pose import HeadPoseParams
+from stages.pipeline.ingest import IngestParams
+from stages.pipeline.motion_dataset import MotionDatasetParams
+from stages.pipeline.reach_dataset import ReachDatasetParams
+from stages.pipeline.report import ReportParams
+from stages.pipeline.sample import SampleParams, SmallPreset
+from stages.pipeline.train import TrainParams, load_train_params
 from stages.sim.lab import LabParams
-from stages.train import TrainParams, load_train_params
 from stages.vision.board import BoardParams
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -162,7 +162,7 @@ def test_odd_recording_names_are_refused_with_one_error_line(tmp_path: Path,
         out = tmp_path / f"out{abs(hash(bad))}"
         params = params_file(tmp_path / "p.yaml", raw_dir=raw)
         rc = per_recording(["ingest", "--out", str(out), "--suffix", "", "--params", str(params),
-                            "--sections", "roles", "ingest", "--code", "stages/ingest.py"])
+                            "--sections", "roles", "ingest", "--code", "stages/pipeline/ingest.py"])
         err = capsys.readouterr().err.strip().splitlines()
         assert rc == 1 and len(err) == 1 and err[0].startswith("error: "), err
         assert "not safe as a folder name" in err[0]
@@ -179,7 +179,7 @@ def test_hidden_entries_are_passed_over_and_listed(tmp_path: Path) -> None:
     out = tmp_path / "out"
     params = params_file(tmp_path / "p.yaml", raw_dir=raw)
     rc = per_recording(["ingest", "--out", str(out), "--suffix", "", "--params", str(params),
-                        "--sections", "roles", "ingest", "--code", "stages/ingest.py"])
+                        "--sections", "roles", "ingest", "--code", "stages/pipeline/ingest.py"])
     assert rc == 0 and (out / "good" / "manifest.json").exists()
     summary = json.loads((out / "_summary.json").read_text())
     assert summary["ignored_entries"] == ["._good.mcap"]

@@ -9,7 +9,7 @@ import numpy as np
 import polars as pl
 
 from stages.kinematics.rokoko import SHADOW_JOINTS
-from stages.split import SplitParams, build_splits
+from stages.pipeline.split import SplitParams, build_splits
 
 FRACTIONS = [round(0.1 * i, 1) for i in range(1, 11)]
 

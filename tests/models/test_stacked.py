@@ -158,7 +158,7 @@ FULL_SPEC = FitSpec(epochs=1, lr=0.1)
 
 
 def test_bench_times_one_member_against_its_stack(tiny_datasets: Path) -> None:
-    from stages.bench_training import TRAIN_ORDER, step_times
+    from stages.bench.training import TRAIN_ORDER, step_times
     from stages.models.registry import MODELS
 
     assert sorted(TRAIN_ORDER) == sorted(MODELS)  # the benchmark trains every model

@@ -157,7 +157,7 @@ def test_dropout_masks_depend_on_the_member_only() -> None:
 
 
 def test_bench_times_each_setting_alone_against_the_stack(tiny_datasets: Path) -> None:
-    from stages.bench_training import FORECASTERS, forecaster_step_times
+    from stages.bench.training import FORECASTERS, forecaster_step_times
 
     assert set(FORECASTERS) == {"var", "stable_var", "gru", "lstm", "transformer"}
     got = forecaster_step_times(tiny_datasets, "gru", epochs=1)

@@ -19,7 +19,7 @@ from stages.cli import main
 from stages.core.params import load_section
 from stages.io.roles import Roles
 from stages.kinematics import ur5
-from stages.sample import SampleParams, config
+from stages.pipeline.sample import SampleParams, config
 from stages.sim.session import SessionSpec, plan_of, simulate_session
 
 ROOT = Path(__file__).resolve().parents[2]

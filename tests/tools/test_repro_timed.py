@@ -29,7 +29,7 @@ stages:
 def test_clock_attributes_time_between_stage_lines() -> None:
     clock = StageClock(0.0)
     clock.line("Running stage 'sample':", 1.0)
-    clock.line("> python -m stages.sample", 1.1)
+    clock.line("> python -m stages.pipeline.sample", 1.1)
     clock.line("Running stage 'train@gru':", 5.5)
     clock.line("Stage 'report' didn't change, skipping", 7.0)
     clock.line("Updating lock file 'dvc.lock'", 7.2)

@@ -17,8 +17,8 @@ from stages.cli import main
 from stages.core import geometry
 from stages.core.errors import ParamsError
 from stages.core.params import from_dict, load_section
-from stages.hand_track import HandTrackParams, hand_track
 from stages.io.roles import Roles
+from stages.pipeline.hand_track import HandTrackParams, hand_track
 from stages.sim import render
 from stages.vision import board, marker
 

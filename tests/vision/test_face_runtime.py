@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from skimage import data
 
-from stages import head_pose as hp
 from stages.core.errors import ParamsError
 from stages.io.roles import Roles
+from stages.pipeline import head_pose as hp
 from stages.sim import render
 from stages.vision import face
 

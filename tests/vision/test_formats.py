@@ -16,12 +16,12 @@ import cv2
 import numpy as np
 import pytest
 
-from stages import hand_track as ht
 from stages.camera import frames, stream
 from stages.core import assets, geometry
 from stages.io.records import CameraInfo, CompressedImage, Image, TFMessage, Transform
 from stages.io.roles import Roles
 from stages.io.writer import RecordingWriter
+from stages.pipeline import hand_track as ht
 from stages.sim import render
 from stages.vision import face, lens, marker
 

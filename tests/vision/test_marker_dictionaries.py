@@ -13,7 +13,7 @@ import pytest
 
 from stages.cli import main
 from stages.core import geometry
-from stages.hand_track import HandTrackParams
+from stages.pipeline.hand_track import HandTrackParams
 from stages.sim import render
 from stages.vision import marker
 

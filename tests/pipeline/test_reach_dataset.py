@@ -1,0 +1,331 @@
+"""reach_dataset on synthetic sessions of minimum-jerk reaches with known onsets and ends."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+
+from stages.core.schema import write_table
+from stages.core.trials import minimum_jerk
+from stages.pipeline.reach_dataset import (
+    Reach,
+    ReachDatasetParams,
+    SessionTables,
+    build_reach,
+    cut_reaches,
+    run,
+    trajectory,
+    valid_hand,
+)
+
+NS = 1_000_000_000
+REST = np.array([0.35, -0.30, 0.05])  # m, base_link
+P = ReachDatasetParams()
+
+
+def make_session(
+    name: str = "p01-reach",
+    *,
+    n_trials: int = 6,
+    seed: int = 0,
+    noise_m: float = 0.002,
+    events: bool = True,
+    fps: float = 30.0,
+    corrective: float = 0.0,
+) -> tuple[SessionTables, list[dict]]:
+    """Return a synthetic session (hand 30 fps, head 30 fps, tool0 125 Hz) and its truth.
+
+    A share `corrective` of the reaches misses by 2.5 to 5 cm and ends with a corrective
+    sub-movement that starts before the primary one ends, as the simulator's do.
+    """
+    rng = np.random.default_rng(seed)
+    t_end = 2.0 + n_trials * 6.0
+    th = np.arange(0.0, t_end, 1.0 / fps)
+    te = np.arange(0.0, t_end, 1.0 / 125.0)
+    hand = np.tile(REST, (len(th), 1))
+    tool = np.tile(REST + np.array([0.3, 0.4, 0.3]), (len(te), 1))
+    head = np.zeros((len(th), 3))
+    truth, ev = [], []
+    t0 = 1.5
+    for k in range(n_trials):
+        dur = rng.uniform(0.8, 1.4)
+        dwell = rng.uniform(0.6, 1.0)
+        back = rng.uniform(0.8, 1.2)
+        target = REST + [0.3, 0.2, 0.15] + rng.uniform(-1, 1, 3) * [0.15, 0.2, 0.08]
+        prev = tool[np.searchsorted(te, t0 - 1.2)].copy()
+        move = (te >= t0 - 1.0) & (te < t0 + dur + dwell + 0.3)
+        ramp = minimum_jerk((te - (t0 - 1.0)) / 0.6)[:, None]
+        tool[move] = (prev + (target - prev) * ramp)[move]
+        tool[te >= t0 + dur + dwell + 0.3] = target
+        end = target - [0.0, 0.0, 0.015]  # the hand stops 1.5 cm below tool0
+        a = minimum_jerk((th - t0) / dur)[:, None]
+        b = minimum_jerk((th - t0 - dur - dwell) / back)[:, None]
+        seg = (th >= t0) & (th < t0 + dur + dwell + back + 0.2)
+        reach_end = t0 + dur
+        if rng.random() < corrective:
+            err = rng.normal(0.0, 1.0, 3)
+            err *= rng.uniform(0.025, 0.05) / np.linalg.norm(err)
+            c_on, c_s = t0 + rng.uniform(0.75, 0.9) * dur, rng.uniform(0.25, 0.4)
+            hand += err * (a - minimum_jerk((th - c_on) / c_s)[:, None])
+            reach_end = max(reach_end, c_on + c_s)
+        hand += (end - REST) * (a - b)
+        yaw = 25.0 * np.clip((th - (t0 - 0.4)) / 0.3, 0, 1) * (th < t0 + dur + dwell)
+        head[:, 2] = np.where(seg | ((th >= t0 - 0.4) & (th < t0)), yaw, head[:, 2])
+        truth.append({"trial": k + 1, "onset_s": t0, "end_s": reach_end, "label": target})
+        ev += [
+            (round((t0 - 0.4) * NS), k + 1, "start"),
+            (round((t0 + dur + dwell) * NS), k + 1, "end"),
+        ]
+        t0 = reach_end + dwell + back + rng.uniform(1.5, 2.5)
+    hand = hand + rng.normal(0.0, noise_m, hand.shape)
+    ht = np.round(th * NS).astype(np.int64)
+    hand_df = pl.DataFrame(
+        {
+            "time_ns": ht,
+            "x": hand[:, 0],
+            "y": hand[:, 1],
+            "z": hand[:, 2],
+            "detected": np.ones(len(th), bool),
+            "rejected": np.zeros(len(th), bool),
+            "reproj_err_px": np.full(len(th), 0.3),
+        }
+    )
+    head_df = pl.DataFrame(
+        {
+            "time_ns": ht,
+            "roll": head[:, 0],
+            "pitch": head[:, 1],
+            "yaw": head[:, 2],
+            "face_found": np.ones(len(th), bool),
+            "jump": np.zeros(len(th), bool),
+        }
+    )
+    ee_df = pl.DataFrame(
+        {
+            "time_ns": np.round(te * NS).astype(np.int64),
+            "x": tool[:, 0],
+            "y": tool[:, 1],
+            "z": tool[:, 2],
+        }
+    )
+    trials = (
+        pl.DataFrame(
+            {
+                "time_ns": [e[0] for e in ev],
+                "trial": [e[1] for e in ev],
+                "event": [e[2] for e in ev],
+                "pose": [None] * len(ev),
+                "repetition": [None] * len(ev),
+            },
+            schema={
+                "time_ns": pl.Int64,
+                "trial": pl.Int64,
+                "event": pl.String,
+                "pose": pl.Int64,
+                "repetition": pl.Int64,
+            },
+        )
+        if events
+        else None
+    )
+    return SessionTables(name, trials, hand_df, head_df, ee_df), truth
+
+
+def _errors_ms(rows: pl.DataFrame, truth: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+    full = rows.filter(pl.col("fraction") == 1.0).sort("onset_ns")
+    on = full["onset_ns"].to_numpy() / NS
+    en = full["end_ns"].to_numpy() / NS
+    d_on, d_en = [], []
+    for tr in truth:
+        k = int(np.argmin(np.abs(on - tr["onset_s"])))
+        d_on.append(on[k] - tr["onset_s"])
+        d_en.append(en[k] - tr["end_s"])
+    return np.abs(d_on) * 1e3, np.abs(d_en) * 1e3
+
+
+def test_speed_cut_agrees_with_truth_within_100ms():
+    s, truth = make_session(n_trials=20, seed=3, noise_m=0.003, events=False, corrective=0.3)
+    df, metrics = build_reach([s], P)
+    book = metrics["sessions"]["p01-reach"]
+    assert book["cut"] == "speed"
+    assert book["trials_in"] == 20 and book["kept"] == 20  # the 20 returns are not reaches
+    e_on, e_en = _errors_ms(df, truth)
+    assert np.mean((e_on < 100) & (e_en < 100)) >= 0.95
+    assert np.median(e_on) < 20 and np.median(e_en) < 20
+
+
+def test_event_cut_rows_books_and_labels():
+    s, truth = make_session(n_trials=5, seed=1)
+    df, metrics = build_reach([s], P)
+    assert df.height == 5 * len(P.fractions)
+    assert (
+        metrics["trials_in"] == 5 and metrics["kept"] == 5 and sum(metrics["dropped"].values()) == 0
+    )
+    assert sorted(df["trial"].unique().to_list()) == [1, 2, 3, 4, 5]
+    full = df.filter(pl.col("fraction") == 1.0).sort("trial")
+    lab = full.select("label_x", "label_y", "label_z").to_numpy()
+    want = np.array([t["label"] for t in truth])
+    np.testing.assert_allclose(lab, want, atol=1e-9)
+    assert not full["robot_moved"].any()
+    assert full["participant"].unique().to_list() == ["p01"]
+    # gaze: the head has turned to 25 degrees yaw by onset; the window mean is below that
+    np.testing.assert_allclose(full["gaze_yaw"].to_numpy(), 25.0, atol=1e-9)
+    assert (full["gaze_mean_yaw"].to_numpy() < 25.0).all()
+
+
+def test_trajectory_is_the_observed_part_resampled():
+    s, truth = make_session(n_trials=3, seed=2, noise_m=0.0)
+    df, _ = build_reach([s], P)
+    for tr in truth:
+        for f in (0.3, 1.0):
+            row = df.filter((pl.col("trial") == tr["trial"]) & (pl.col("fraction") == f)).row(
+                0, named=True
+            )
+            pts = np.array(row["traj"]).reshape(P.n_points, 3)
+            dur = (row["end_ns"] - row["onset_ns"]) / NS
+            assert row["t_obs_s"] == pytest.approx(f * dur)
+            t = row["onset_ns"] / NS + np.linspace(0, row["t_obs_s"], P.n_points)
+            end = tr["label"] - [0.0, 0.0, 0.015]
+            want = (
+                REST
+                + (end - REST)
+                * minimum_jerk((t - tr["onset_s"]) / (tr["end_s"] - tr["onset_s"]))[:, None]
+            )
+            assert np.abs(pts - want).max() < 0.004  # m
+
+
+def test_fraction_does_not_see_the_future():
+    s, truth = make_session(n_trials=1, seed=4)
+    hand = valid_hand(s.hand)
+    r = Reach(1, round(truth[0]["onset_s"] * NS), round(truth[0]["end_s"] * NS))
+    pts, t_obs = trajectory(hand, r, 0.5, P)
+    stop = r.onset_ns + round(t_obs * NS)
+    late = hand.with_columns(
+        pl.when(pl.col("time_ns") > stop).then(pl.col("x") + 0.5).otherwise(pl.col("x")).alias("x")
+    )
+    pts_late, _ = trajectory(late, r, 0.5, P)
+    np.testing.assert_array_equal(pts, pts_late)
+    pts_full, _ = trajectory(late, r, 1.0, P)
+    assert np.abs(pts_full[-1, 0] - pts[-1, 0]) > 0.4  # the change is seen once observed
+
+
+def test_drops_are_counted_by_reason():
+    s, truth = make_session(n_trials=6, seed=5)
+    on1, end2 = truth[1]["onset_s"], truth[2]["end_s"]
+    head = s.head.filter((pl.col("time_ns") - round(on1 * NS)).abs() > round(0.2 * NS))
+    ee = s.ee.filter((pl.col("time_ns") - round(end2 * NS)).abs() > round(0.1 * NS))
+    t3, t4 = truth[3], truth[4]
+    t = pl.col("time_ns")
+    hand = s.hand.filter(
+        ((t < round((t4["onset_s"] - 0.5) * NS)) | (t > round((t4["end_s"] + 1.2) * NS)))
+        & ((t < round((t3["end_s"] - 0.25) * NS)) | (t > round((t3["end_s"] + 0.2) * NS)))
+    )  # trial 5 unseen; trial 4 unseen for its last 250 ms
+    df, m = build_reach([s._replace(head=head, ee=ee, hand=hand)], P)
+    assert m["dropped"]["gaze_missing"] == 1
+    assert m["dropped"]["no_label"] == 1
+    assert m["dropped"]["no_hand_detections"] + m["dropped"]["no_reach_detected"] == 1
+    assert m["dropped"]["hand_unseen_at_end"] == 1
+    assert m["kept"] == 2 and m["trials_in"] == m["kept"] + sum(m["dropped"].values()) == 6
+    assert sorted(df["trial"].unique().to_list()) == [1, 6]
+
+
+def test_robot_moving_during_the_reach_is_flagged():
+    s, truth = make_session(n_trials=2, seed=6)
+    mid = round((truth[0]["onset_s"] + 0.3) * NS)
+    ee = s.ee.with_columns(
+        pl.when((pl.col("time_ns") > mid) & (pl.col("time_ns") < mid + NS // 5))
+        .then(pl.col("x") + 0.05)
+        .otherwise(pl.col("x"))
+        .alias("x")
+    )
+    df, m = build_reach([s._replace(ee=ee)], P)
+    moved = df.filter(pl.col("fraction") == 1.0).sort("trial")["robot_moved"].to_list()
+    assert moved == [True, False] and m["robot_moved"] == 1
+
+
+def test_stage_writes_identical_bytes(tmp_path: Path):
+    for name, seed in (("p01-reach", 7), ("p02-reach", 8)):
+        s, _ = make_session(name, n_trials=2, seed=seed)
+        (tmp_path / "interim" / name).mkdir(parents=True)
+        s.trials.write_parquet(tmp_path / "interim" / name / "trials.parquet")
+        for folder, df in (("hand_track", s.hand), ("head_pose", s.head), ("ee", s.ee)):
+            (tmp_path / folder).mkdir(exist_ok=True)
+            df.write_parquet(tmp_path / folder / f"{name}.parquet")
+    params = tmp_path / "params.yaml"
+    params.write_text("reach_dataset:\n  n_points: 12\n  fractions: [0.5, 1.0]\n")
+    outs = []
+    for k in range(2):
+        args = argparse.Namespace(
+            params=params,
+            interim=tmp_path / "interim",
+            hand_track=tmp_path / "hand_track",
+            head_pose=tmp_path / "head_pose",
+            ee=tmp_path / "ee",
+            output=tmp_path / f"reach{k}.parquet",
+            metrics=tmp_path / f"m{k}.json",
+        )
+        assert run(args) == 0
+        outs.append((args.output.read_bytes(), args.metrics.read_bytes()))
+    assert outs[0] == outs[1]
+    df = pl.read_parquet(tmp_path / "reach0.parquet")
+    assert df.height == 2 * 2 * 2 and set(df["participant"]) == {"p01", "p02"}
+    assert df["traj"].list.len().unique().to_list() == [36]
+    assert json.loads(outs[0][1])["kept"] == 4
+    write_table(df, "reach", tmp_path / "again.parquet")  # round trip through the schema
+
+
+@pytest.mark.parametrize("events", [True, False])
+def test_cut_agrees_with_the_simulators_truth(events: bool):
+    """The simulator's own plans: reach onset and end (corrections included) within 100 ms."""
+    from stages.sim.plan import PlanParams, plan_reach_session
+    from stages.sim.session import participant_of as sim_participant
+
+    rng = np.random.default_rng(21)
+    n = 20
+    plan = plan_reach_session(rng, sim_participant(21, 1), n, PlanParams(0.1, 0.3))
+    th, te = np.arange(0, plan.t_end, 1 / 30), np.arange(0, plan.t_end, 1 / 125)
+    pos = plan.hand_position(th) + rng.normal(0, 0.0015, (len(th), 3))  # hand_track's noise
+    assert plan.robot is not None
+    tool = plan.robot.tool0(te)
+    hand = pl.DataFrame(
+        {
+            "time_ns": np.round(th * NS).astype(np.int64),
+            "x": pos[:, 0],
+            "y": pos[:, 1],
+            "z": pos[:, 2],
+            "detected": np.ones(len(th), bool),
+            "rejected": np.zeros(len(th), bool),
+            "reproj_err_px": np.zeros(len(th)),
+        }
+    )
+    ee = pl.DataFrame(
+        {
+            "time_ns": np.round(te * NS).astype(np.int64),
+            "x": tool[:, 0],
+            "y": tool[:, 1],
+            "z": tool[:, 2],
+        }
+    )
+    ev = [
+        (round(tr[k + "_s"] * NS), tr["trial"], k) for tr in plan.trials for k in ("start", "end")
+    ]
+    trials = pl.DataFrame(ev, schema=["time_ns", "trial", "event"], orient="row").with_columns(
+        pl.lit(None, pl.Int64).alias("pose"), pl.lit(None, pl.Int64).alias("repetition")
+    )
+    s = SessionTables("p21-reach", trials if events else None, hand, pl.DataFrame(), ee)
+    reaches, dropped, info = cut_reaches(s, valid_hand(hand), P)
+    assert info["cut"] == ("events" if events else "speed") and not dropped
+    assert len(reaches) == n
+    err = np.array(
+        [
+            [r.onset_ns / NS - tr["onset_s"], r.end_ns / NS - tr["reach_end_s"]]
+            for r, tr in zip(reaches, plan.trials, strict=True)
+        ]
+    )
+    assert np.mean(np.all(np.abs(err) < 0.1, axis=1)) >= 0.95
+    assert np.median(np.abs(err[:, 0])) < 0.01  # onset: 10 ms
