@@ -17,7 +17,7 @@ import numpy as np
 from stages.camera import frames
 from stages.core import tf
 from stages.core.errors import MissingRoleError, ParamsError, RecordingError
-from stages.core.parallel import chunked, parallel_map
+from stages.core.parallel import chunked, parallel_map, resolve_workers
 from stages.core.progress import Progress
 from stages.io.records import CameraInfo, CompressedImage, Image, RawMessage, Record
 from stages.io.roles import Roles, message_time
@@ -300,6 +300,22 @@ def collect_rows(
     if dupes:
         counts["dropped:" + DUPLICATE_STAMP] += dupes
     return rows
+
+
+def role_rows(rec: Any, path: Path, roles: Roles, which: str, p: Any,
+              worker: Callable[[list[Frame]], list[Any]], *, counts: Counter[str],
+              initializer: Callable[..., Any], initargs: tuple[Any, ...],
+              label: str) -> list[tuple[Any, ...]]:
+    """Run `worker` over the `which` ("face" or "hand") camera of an opened recording (collect_rows
+    with the stage's params: chunk_frames, workers, max_image_pixels)."""
+    topic = getattr(roles, f"{which}_image")
+    return collect_rows(
+        rec.decoded([topic]), worker, time_source=roles.time_source, counts=counts,
+        chunk_frames=p.chunk_frames, workers=resolve_workers(p.workers or None),
+        initializer=initializer, initargs=initargs, max_image_pixels=p.max_image_pixels,
+        label=f"{label} {path.name}",
+        total=next((c.count for c in rec.channels() if c.topic == topic), None),
+    )  # fmt: skip
 
 
 def time_ordered(rows: list[tuple[Any, ...]]) -> tuple[list[tuple[Any, ...]], int]:

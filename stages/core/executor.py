@@ -187,13 +187,24 @@ def _run_local(tasks: list[Task], cp: ClusterParams, say: _Progress) -> list[Out
     procs = min(len(pending), cores)
     # several at once: the cores are shared out, so each recording's frame workers are fewer
     workers = max(1, cores // procs) if procs > 1 else None
-    todo = [dataclasses.replace(tasks[i], workers=workers, remote=procs > 1) for i in pending]
-    results = parallel_map(_local_one, todo, workers=max(procs, 1), max_pending=procs)
+    # Longest first, all submitted at once: with results in order and only `procs` in flight, a
+    # recording without the role (done at once) held its slot until the long one before it was
+    # yielded, so a folder of reach and pose sessions ran its reach sessions one at a time.
+    order = sorted(pending, key=lambda i: (-_size(tasks[i].recording), i))
+    todo = [dataclasses.replace(tasks[i], workers=workers, remote=procs > 1) for i in order]
+    results = parallel_map(_local_one, todo, workers=max(procs, 1), max_pending=len(todo))
     with contextlib.closing(results):  # type: ignore[type-var]  # a generator: it has close()
-        for i, o in zip(pending, results, strict=True):
+        for i, o in zip(order, results, strict=True):
             _raise_failed(o)
             outcomes[i] = say(o)
     return [outcomes[i] for i in range(len(tasks))]
+
+
+def _size(recording: Path) -> int:
+    """Bytes of a recording file, or of every file of a bag folder."""
+    if recording.is_dir():
+        return sum(f.stat().st_size for f in recording.rglob("*") if f.is_file())
+    return recording.stat().st_size
 
 
 def _local_one(task: Task) -> Outcome:

@@ -13,7 +13,6 @@ import polars as pl
 from stages.camera import frames, stream
 from stages.core import tf
 from stages.core.errors import MissingRoleError
-from stages.core.parallel import resolve_workers
 from stages.core.params import at_least, choice, param, positive
 from stages.io.base import salvage_seen
 from stages.io.reader import open_recording
@@ -172,19 +171,9 @@ def hand_track(path: Path, p: HandTrackParams, roles: Roles) -> tuple[pl.DataFra
             raise MissingRoleError(path, "hand_image", roles.hand_image, topics)
         k, d, source = stream.role_camera(rec, path, topics, roles, "hand", p, "hand_track")
         t_base_cam = stream.role_pose(rec, path, topics, roles, p, "hand_track")
-        rows = stream.collect_rows(
-            rec.decoded([roles.hand_image]),
-            _process_chunk,
-            time_source=roles.time_source,
-            label=f"hand-track {path.name}",
-            total=next((c.count for c in rec.channels() if c.topic == roles.hand_image), None),
-            counts=counts,
-            chunk_frames=p.chunk_frames,
-            workers=resolve_workers(p.workers or None),
-            initializer=_init_worker,
-            initargs=(asdict(p), k, d),
-            max_image_pixels=p.max_image_pixels,
-        )
+        rows = stream.role_rows(rec, path, roles, "hand", p, _process_chunk, counts=counts,
+                                initializer=_init_worker, initargs=(asdict(p), k, d),
+                                label="hand-track")
     df = hand_track_table(rows, t_base_cam, p)
     n_det = int(df["detected"].sum()) if df.height else 0
     metrics = {

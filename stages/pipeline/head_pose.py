@@ -14,7 +14,6 @@ import polars as pl
 from stages.camera import frames, stream
 from stages.core import geometry, tf
 from stages.core.errors import MissingRoleError, ParamsError, RecordingError
-from stages.core.parallel import resolve_workers
 from stages.core.params import at_least, choice, fraction, param, positive
 from stages.io.base import salvage_seen
 from stages.io.reader import open_recording
@@ -223,19 +222,10 @@ def head_pose(path: Path, p: HeadPoseParams, roles: Roles) -> tuple[pl.DataFrame
         k, d, source = stream.role_camera(rec, path, topics, roles, "face", p, "head_pose")
         first_trial = _first_trial_start(rec, roles.trials) if roles.trials in topics else None
         camera_pose = _extrinsics(rec, path, roles, p, topics)
-        rows = stream.collect_rows(
-            rec.decoded([roles.face_image]),
-            _process_chunk,
-            time_source=roles.time_source,
-            label=f"head-pose {path.name}",
-            total=next((c.count for c in rec.channels() if c.topic == roles.face_image), None),
-            counts=counts,
-            chunk_frames=p.chunk_frames,
-            workers=resolve_workers(p.workers or None),
-            initializer=_init_worker,
-            initargs=({**asdict(p), "runtime": runtime}, k, d),
-            max_image_pixels=p.max_image_pixels,
-        )
+        rows = stream.role_rows(rec, path, roles, "face", p, _process_chunk, counts=counts,
+                                initializer=_init_worker,
+                                initargs=({**asdict(p), "runtime": runtime}, k, d),
+                                label="head-pose")
     df, neutral = head_pose_table(rows, p, first_trial)
     found = int(df["face_found"].sum()) if df.height else 0
     metrics = {

@@ -77,6 +77,8 @@ def test_side_by_side_and_split_frames_give_the_bytes_of_one_at_a_time(
     err = capfd.readouterr().err.splitlines()
     lines = [ln for ln in err if ln.startswith("head-pose: [")]
     assert len(lines) == 12 and sum(" ran on " in ln for ln in lines) == 9  # one per recording
+    # largest recording first, in every run (so a long one never starts last and runs alone)
+    assert all("p02-reach.mcap" in lines[k] for k in (0, 4, 8)), lines
 
 
 def test_a_second_run_finds_every_recording_up_to_date(raw: Path, tmp_path: Path) -> None:
