@@ -121,6 +121,7 @@ def bench_last_repro(work: Path) -> dict[str, Any]:
         raise RuntimeError(f"{path} is not a from-scratch run ({rec.get('stages_skipped')} "
                            "stage(s) skipped): run `make repro` on a fresh clone")
     return {"total_s": rec["total_s"], "target_s": 600.0, "stage_s": rec["stage_s"],
+            "from_scratch": True,
             "stages_run": rec["stages_run"], "cpus": rec["cpus"],
             "load_average_1min_at_start": rec["load_average_1min_at_start"]}
 
