@@ -75,7 +75,8 @@ def run_timed(cmd: list[str], out: IO[str]) -> tuple[int, StageClock, float]:
     return rc, clock, round(end - t0, 1)
 
 
-def record(rc: int, clock: StageClock, seconds: float, args: list[str]) -> dict[str, Any]:
+def record(rc: int, clock: StageClock, seconds: float, args: list[str],
+           load_at_start: float) -> dict[str, Any]:
     """The run's record: total and per-stage seconds, and whether every stage ran."""
     return {
         "command": ["dvc", "repro", *args],
@@ -86,7 +87,7 @@ def record(rc: int, clock: StageClock, seconds: float, args: list[str]) -> dict[
         "from_scratch": rc == 0 and not clock.skipped and bool(clock.ran),
         "stage_s": dict(sorted(clock.ran.items(), key=lambda kv: -kv[1])),
         "cpus": os.cpu_count(),
-        "load_average_1min_at_start": round(os.getloadavg()[0], 2),
+        "load_average_1min_at_start": round(load_at_start, 2),
     }
 
 
@@ -101,8 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     dvc = Path(sys.executable).parent / "dvc"
     rc, clock, seconds = run_timed([str(dvc) if dvc.exists() else "dvc", "repro",
                                     *args.dvc_args], sys.stdout)
-    rec = record(rc, clock, seconds, args.dvc_args)
-    rec["load_average_1min_at_start"] = round(load, 2)
+    rec = record(rc, clock, seconds, args.dvc_args, load)
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(rec, indent=2) + "\n")
     print(f"repro: {seconds:.0f} s, {len(clock.ran)} stage(s) run, {len(clock.skipped)} "
