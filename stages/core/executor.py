@@ -7,9 +7,10 @@ that ran the work; so a later run, on any executor, finds the same recordings up
 Which executor and how many cores come from the `cluster` section of the params file, which no
 stamp includes: outputs do not depend on where they were computed.
 
-- local: with more pending recordings than cores, one process per recording, each with one frame
-  worker; with fewer, the cores are shared out as frame workers (one recording: the stage's own
-  `workers`, as before).
+- local: one process per pending recording, at most `cores` at a time, each with its own frame
+  workers, which share `cores` core tokens (stages/core/parallel.py): at most `cores` chunks of
+  frames run at once, and as recordings finish, those still running take over their cores. One
+  pending recording: the stage's own `workers`, as before.
 - ray: one Ray task per recording on the cluster at `ray_address`, with CPUs
   total // recordings (at most the largest node's), its frame workers set to those CPUs; a task
   whose node dies is retried up to `max_retries` times. Every node must see the raw folder, the
@@ -39,11 +40,12 @@ import yaml
 
 from stages.core.errors import MissingRoleError, ParamsError, ReachcastError
 from stages.core.incremental import stamp_of, up_to_date, write_stamp
-from stages.core.parallel import parallel_map, resolve_workers
+from stages.core.parallel import core_tokens, parallel_map, resolve_workers
 from stages.core.params import at_least, choice, from_dict, load_yaml, positive
 from stages.core.schema import write_json
 
 INSTALL_RAY = "pip install -e '.[ray]' (or `make ray`)"
+TAIL_WORKERS = 4  # frame workers per recording side by side, at most (never more than the cores)
 
 
 @dataclass(frozen=True)
@@ -185,14 +187,20 @@ def _run_local(tasks: list[Task], cp: ClusterParams, say: _Progress) -> list[Out
             pending.append(i)
     cores = resolve_workers(cp.cores or None)
     procs = min(len(pending), cores)
-    # several at once: the cores are shared out, so each recording's frame workers are fewer
-    workers = max(1, cores // procs) if procs > 1 else None
+    # Several at once: each recording gets frame workers, and a worker holds one of `cores` core
+    # tokens while it runs a chunk; so no more than `cores` chunks run at a time, and when one
+    # recording is done the others' workers take its cores (no single-core tail: the last of five
+    # recordings on 2 cores used to run alone on one). Frame workers are capped per recording
+    # (TAIL_WORKERS): recordings x workers processes, however many cores.
+    workers = min(cores, max(cores // procs, TAIL_WORKERS)) if procs > 1 else None
+    tokens = core_tokens(cores) if procs > 1 else None
     # Longest first, all submitted at once: with results in order and only `procs` in flight, a
     # recording without the role (done at once) held its slot until the long one before it was
     # yielded, so a folder of reach and pose sessions ran its reach sessions one at a time.
     order = sorted(pending, key=lambda i: (-_size(tasks[i].recording), i))
     todo = [dataclasses.replace(tasks[i], workers=workers, remote=procs > 1) for i in order]
-    results = parallel_map(_local_one, todo, workers=max(procs, 1), max_pending=len(todo))
+    results = parallel_map(_local_one, todo, workers=max(procs, 1), max_pending=len(todo),
+                           hand_down=tokens)
     with contextlib.closing(results):  # type: ignore[type-var]  # a generator: it has close()
         for i, o in zip(order, results, strict=True):
             _raise_failed(o)

@@ -14,6 +14,19 @@ from typing import Any, TypeVar
 T = TypeVar("T")
 R = TypeVar("R")
 
+# Core tokens (a semaphore with one permit per core) shared by pools nested in other pools: a
+# worker of a pool made with `hand_down=tokens` keeps them here without holding one, and any pool
+# it makes itself has its workers hold a token while they run fn. So recordings side by side, each
+# with its own frame workers, keep every core busy to the end: when one recording is done, the
+# frame workers of those still running take its tokens (stages/core/executor.py).
+_TOKENS: Any = None
+_HOLD = False
+
+
+def core_tokens(cores: int) -> Any:
+    """Return a semaphore of `cores` permits that worker processes of any depth can share."""
+    return _start_method().BoundedSemaphore(cores)
+
 
 def resolve_workers(workers: int | None) -> int:
     """Return the worker count: `workers` if positive, else every core this process may use."""
@@ -25,13 +38,18 @@ def resolve_workers(workers: int | None) -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _context(preload: list[str]) -> multiprocessing.context.BaseContext:
+def _start_method() -> multiprocessing.context.BaseContext:
     # fork after OpenCV/polars threads have started can deadlock; forkserver forks clean children
-    # from a server that imported `preload` once, so later pools start in milliseconds.
     if "forkserver" not in multiprocessing.get_all_start_methods():
         return multiprocessing.get_context("spawn")
-    ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(preload)  # takes effect only before the server's first start
+    return multiprocessing.get_context("forkserver")
+
+
+def _context(preload: list[str]) -> multiprocessing.context.BaseContext:
+    # the forkserver imports `preload` once, so later pools start in milliseconds
+    ctx = _start_method()
+    if ctx.get_start_method() == "forkserver":
+        ctx.set_forkserver_preload(preload)  # takes effect only before its first start
     return ctx
 
 
@@ -43,6 +61,7 @@ def parallel_map(
     initializer: Callable[..., Any] | None = None,
     initargs: tuple[Any, ...] = (),
     max_pending: int | None = None,
+    hand_down: Any = None,
 ) -> Iterator[R]:
     """Yield fn(item) for each item, in input order, using `workers` processes (None/0: all cores).
 
@@ -51,6 +70,9 @@ def parallel_map(
     `fn` and `initializer` must be picklable (module-level functions); the initializer runs once
     per worker process (e.g. to load a model). Results do not depend on the worker count as long
     as `fn` is a pure function of its item and the initializer's arguments.
+
+    `hand_down` (core_tokens): the workers keep these tokens for the pools they make, whose
+    workers then hold one while they run fn; in a process that has tokens, this pool's do.
     """
     n = resolve_workers(workers)
     if n == 1:
@@ -63,14 +85,15 @@ def parallel_map(
     pending: deque[Future[R]] = deque()
     preload = sorted({f.__module__ for f in (fn, initializer) if f is not None} - {"__main__"})
     preload.append(__name__)
+    tokens, hold = (hand_down, False) if hand_down is not None else (_TOKENS, _TOKENS is not None)
     pool = ProcessPoolExecutor(
         max_workers=n, mp_context=_context(preload), initializer=_worker_init,
-        initargs=(initializer, initargs),
+        initargs=(initializer, initargs, tokens, hold),
     )  # fmt: skip
     finished = False
     try:
         for item in items:
-            pending.append(pool.submit(fn, item))
+            pending.append(pool.submit(_call, fn, item))
             if len(pending) >= limit:
                 yield pending.popleft().result()
         while pending:
@@ -98,11 +121,22 @@ def stop_pool(pool: ProcessPoolExecutor, grace_s: float = 2.0) -> None:
             proc.join(1.0)
 
 
-def _worker_init(initializer: Callable[..., Any] | None, initargs: tuple[Any, ...]) -> None:
+def _worker_init(initializer: Callable[..., Any] | None, initargs: tuple[Any, ...],
+                 tokens: Any = None, hold: bool = False) -> None:
     """Run in each worker: leave Ctrl-C to the main process (it stops the workers)."""
+    global _TOKENS, _HOLD
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _TOKENS, _HOLD = tokens, hold
     if initializer is not None:
         initializer(*initargs)
+
+
+def _call(fn: Callable[[T], R], item: T) -> R:
+    """Run fn(item) in a worker, holding a core token while it runs if this worker must."""
+    if not _HOLD:
+        return fn(item)
+    with _TOKENS:
+        return fn(item)
 
 
 def chunked(items: Iterable[T], size: int) -> Iterator[list[T]]:

@@ -59,17 +59,18 @@ def test_side_by_side_and_split_frames_give_the_bytes_of_one_at_a_time(
         raw: Path, tmp_path: Path, capfd: pytest.CaptureFixture[str]) -> None:  # fmt: skip
     serial, p1 = stage(tmp_path, raw, "one", cores=1)
     side, p2 = stage(tmp_path, raw, "side", cores=2)  # 4 recordings > 2 cores: a process each
-    split, p8 = stage(tmp_path, raw, "split", cores=8)  # 4 < 8 cores: 2 frame workers each
+    split, p8 = stage(tmp_path, raw, "split", cores=8)  # 4 < 8 cores: 4 frame workers each
     assert side == serial and split == serial
     assert any(k.endswith(".stamp.json") for k in serial) and "_summary.json" in serial
     # where it ran: one at a time here, with the stage's own workers
     one = p1["recordings"]
     assert {r["node"] for r in one.values()} == {str(os.getpid())}
     assert {r["workers"] for r in one.values()} == {None}
-    # two processes, one frame worker each; then 8 // 4 = 2 frame workers each
+    # two processes, each with 2 frame workers sharing 2 core tokens (no idle core at the end);
+    # then 4 frame workers each (TAIL_WORKERS) sharing 8 tokens
     ran = [r for r in p2["recordings"].values() if r["status"] == "ran"]
-    assert {r["workers"] for r in ran} == {1} and str(os.getpid()) not in {r["node"] for r in ran}
-    assert {r["workers"] for r in p8["recordings"].values() if r["status"] == "ran"} == {2}
+    assert {r["workers"] for r in ran} == {2} and str(os.getpid()) not in {r["node"] for r in ran}
+    assert {r["workers"] for r in p8["recordings"].values() if r["status"] == "ran"} == {4}
     assert p2["recordings"]["p09-poses.mcap"]["status"] == "without_role"
     assert p2["executor"] == "local" and all(r["retries"] == 0 for r in ran)
     assert all(r["seconds"] > 0 for r in ran)

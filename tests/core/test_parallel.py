@@ -44,3 +44,40 @@ def test_chunked_and_workers() -> None:
     assert resolve_workers(None) >= 1
     with pytest.raises(ValueError):
         list(chunked([1], 0))
+
+
+def most_at_once(spans: list[tuple[float, float]]) -> int:
+    """Return how many of the (start, end) spans overlap at the busiest moment."""
+    edges = sorted([(s, 1) for s, _ in spans] + [(e, -1) for _, e in spans])
+    now = peak = 0
+    for _, step in edges:
+        now += step
+        peak = max(peak, now)
+    return peak
+
+
+def test_core_tokens_bound_nested_pools_and_pass_to_whoever_still_works() -> None:
+    """Two 'recordings' side by side, each with 2 frame workers, share 2 core tokens: never more
+    than 2 chunks at once, and once the short one is done the long one runs 2 chunks at a time."""
+    from parallel_probe import recording
+
+    from stages.core.parallel import core_tokens
+
+    jobs = [("long", 6), ("short", 1)]
+    got = list(parallel_map(recording, jobs, workers=2, hand_down=core_tokens(2)))
+    rows = [r for rec in got for r in rec]
+    assert [(r[0], r[1]) for r in rows] == [("long", i) for i in range(6)] + [("short", 0)]
+    assert most_at_once([(r[3], r[4]) for r in rows]) <= 2  # 4 frame workers, 2 tokens
+    short_end = max(r[4] for r in rows if r[0] == "short")
+    after = [(r[3], r[4]) for r in rows if r[0] == "long" and r[3] >= short_end - 0.01]
+    assert most_at_once(after) == 2, rows  # the long one's two workers both ran: no idle core
+    assert len({r[2] for r in rows if r[0] == "long"}) == 2
+
+
+def test_without_tokens_nested_pools_are_not_bounded() -> None:
+    """The control: the same nesting with no tokens runs all 4 frame workers at once."""
+    from parallel_probe import recording
+
+    got = list(parallel_map(recording, [("a", 2), ("b", 2)], workers=2))
+    rows = [r for rec in got for r in rec]
+    assert most_at_once([(r[3], r[4]) for r in rows]) > 2
