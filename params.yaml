@@ -193,41 +193,41 @@ train:                       # stages/pipeline/train.py (TrainParams); one subse
       hidden: [10, 20, 25, 15, 10, 5]
       activation: tanh
       lr: 0.0025
-      epochs: 1500
+      epochs: 1500           # at most (the thesis: always 1500)
       batch_size: 0          # 0: full batch (the thesis does not say)
-      patience: 0            # no early stopping: 1500 epochs as the thesis
+      patience: 100          # early stopping on a held-out tenth of the training trials (0: the thesis, 1500 epochs)
       standardize: true      # z-score inputs and labels on the training set (not in the thesis)
-      val_fraction: 0.0
+      val_fraction: 0.1      # seeded share of each member's training trials for early stopping
       relative: false        # no anchor point in gaze input
     traj_mlp:                # thesis 4.2.2: 3N -> 350,200,75,25,5 -> 3
       hidden: [350, 200, 75, 25, 5]
       activation: tanh
       lr: 0.0025
-      epochs: 1500
+      epochs: 1500           # at most (the thesis: always 1500)
       batch_size: 0
-      patience: 0
+      patience: 100          # early stopping on a held-out tenth of the training trials (0: the thesis, 1500 epochs)
       standardize: true
-      val_fraction: 0.0
+      val_fraction: 0.1      # seeded share of each member's training trials for early stopping
       relative: true         # inputs and label relative to the last observed point (false: the thesis)
     fusion_mlp:              # thesis 4.2.3: (gaze, traj_mlp training-set prediction) 6 -> 15,30,50,25,10,5 -> 3
       hidden: [15, 30, 50, 25, 10, 5]
       activation: tanh
       lr: 0.003
-      epochs: 1500
+      epochs: 1500           # at most (the thesis: always 1500)
       batch_size: 0
-      patience: 0
+      patience: 100          # early stopping on a held-out tenth of the training trials (0: the thesis, 1500 epochs)
       standardize: true
-      val_fraction: 0.0
+      val_fraction: 0.1      # seeded share of each member's training trials for early stopping
       relative: true         # label as an offset from the trajectory MLP's prediction (false: the thesis)
     fusion_mlp_oof:          # as fusion_mlp, trained on out-of-fold trajectory predictions
       hidden: [15, 30, 50, 25, 10, 5]
       activation: tanh
       lr: 0.003
-      epochs: 1500
+      epochs: 1500           # at most (the thesis: always 1500)
       batch_size: 0
-      patience: 0
+      patience: 100          # early stopping on a held-out tenth of the training trials (0: the thesis, 1500 epochs)
       standardize: true
-      val_fraction: 0.0
+      val_fraction: 0.1      # seeded share of each member's training trials for early stopping
       relative: true         # as fusion_mlp
     min_jerk:
       t_max_s: 3.0           # longest reach duration the fit may choose, s

@@ -135,10 +135,15 @@ class StackedMLP(nn.Module):
         """Return the network input (M, B, n_in): anchored, z-scored features (fixed in fits)."""
         return (anchored(x, self.anchor, self.center)[0] - self.x_mean) / self.x_std
 
-    def net_z(self, h: torch.Tensor) -> torch.Tensor:
-        """Map z-scored inputs (M, B, n_in) to standardized outputs (M, B, n_out)."""
+    def net_z(self, h: torch.Tensor, members: torch.Tensor | None = None) -> torch.Tensor:
+        """Map z-scored inputs (M, B, n_in) to standardized outputs (M, B, n_out).
+
+        members: the indices of the L members h holds (L, B, n_in); None: all M.
+        """
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            if members is not None:
+                w, b = w[members], b[members]
             h = torch.baddbmm(b, h, w)
             if i < last:
                 h = self.act(h)

@@ -152,6 +152,17 @@ def _merge(hists: list[History]) -> History:
     return out
 
 
+def validation_rows(n: int, fraction: float) -> int:
+    """Return how many of a member's n training rows are held out for early stopping.
+
+    At least one where the share rounds to none, and never all of them: a member with fewer
+    than two rows has no validation (it trains every epoch).
+    """
+    if fraction <= 0 or n < 2:
+        return 0
+    return min(max(round(fraction * n), 1), n - 1)
+
+
 def _fit_chunk(job: tuple[Any, ...]) -> tuple[list[MLP], History]:
     """Train one stack of members (runs in a worker process when workers > 1)."""
     xs, ys, cfg, seeds, device_name, label, monitor, progress_s, anchor, center = job
@@ -161,7 +172,7 @@ def _fit_chunk(job: tuple[Any, ...]) -> tuple[list[MLP], History]:
     device = torch.device(device_name)
     tr_x, tr_y, va_x, va_y = [], [], [], []
     for x, y, s in zip(xs, ys, seeds, strict=True):
-        n_val = round(cfg.val_fraction * len(x))
+        n_val = validation_rows(len(x), cfg.val_fraction)
         perm = np.random.default_rng(s).permutation(len(x))
         va, tr = np.sort(perm[:n_val]), np.sort(perm[n_val:])
         tr_x.append(x[tr])
@@ -180,25 +191,37 @@ def _fit_chunk(job: tuple[Any, ...]) -> tuple[list[MLP], History]:
     yz = (model.targets(x, y) - model.y_mean) / model.y_std
     rows = torch.arange(len(xs), device=device)[:, None]  # (M, 1)
 
-    def loss_fn(idx: torch.Tensor | None, valid: torch.Tensor | None) -> torch.Tensor:
+    def loss_fn(idx: torch.Tensor | None, valid: torch.Tensor | None,
+                live: torch.Tensor | None = None) -> torch.Tensor:
+        # live: the members still training (None: all); only they are computed (compact)
+        h, t, w, r = ((hz, yz, m, rows) if live is None else
+                      (hz[live], yz[live], m[live], rows[: len(live)]))
         if idx is None or valid is None:  # full batch: every member's own rows
-            return _masked_mse(model.net_z(hz), yz, m)
-        idx, valid = idx.to(device), valid.to(device)  # (M, b) rows of each member
-        return _masked_mse(model.net_z(hz[rows, idx]), yz[rows, idx], valid)
+            return _masked_mse(model.net_z(h, live), t, w)
+        idx, valid = idx.to(device), valid.to(device)  # (L, b) rows of each member
+        return _masked_mse(model.net_z(h[r, idx], live), t[r, idx], valid)
 
-    def scorer(sx: list[np.ndarray], sy: list[np.ndarray]) -> Callable[[], torch.Tensor]:
+    def scorer(sx: list[np.ndarray], sy: list[np.ndarray], *, empty_nan: bool = False
+               ) -> Callable[..., torch.Tensor]:
         px, pm = _pad(sx)
         py, _ = _pad(sy)
         px, py, pm = px.to(device), py.to(device), pm.to(device)
         pyz = (model.targets(px, py) - model.y_mean) / model.y_std
         phz = model.inputs_z(px)
-        return lambda: _masked_mse(model.net_z(phz), pyz, pm)
 
-    val_fn = scorer(va_x, va_y) if cfg.val_fraction > 0 else None
+        def score(live: torch.Tensor | None = None) -> torch.Tensor:
+            h, t, w = (phz, pyz, pm) if live is None else (phz[live], pyz[live], pm[live])
+            loss = _masked_mse(model.net_z(h, live), t, w)
+            # validation: a member with no rows to score is NaN, so it never stops early
+            return torch.where(w.any(dim=1), loss, torch.nan) if empty_nan else loss
+
+        return score
+
+    val_fn = scorer(va_x, va_y, empty_nan=True) if cfg.val_fraction > 0 else None
     mon_fn = scorer(*monitor) if monitor is not None else None
     spec = FitSpec(cfg.epochs, cfg.lr, cfg.batch_size, cfg.patience)
     hist = fit_stacked(model, [len(a) for a in tr_x], loss_fn, spec, seeds=seeds, val_fn=val_fn,
-                       monitor_fn=mon_fn, label=label, progress_s=progress_s)
+                       monitor_fn=mon_fn, label=label, progress_s=progress_s, compact=True)
     model.cpu()
     return [model.member(i, cfg.activation) for i in range(len(xs))], hist
 

@@ -43,7 +43,9 @@ def _hist(h: History, tags: list[str]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for i, tag in enumerate(tags):
         ran = h.epochs_each[i] if h.epochs_each else h.epochs_run
-        out[tag] = {("test" if k == "monitor" else k): [float(f"{v:.6g}") for v in a[:ran, i]]
+        # None: not scored (a member without validation rows)
+        out[tag] = {("test" if k == "monitor" else k): [None if np.isnan(v) else float(f"{v:.6g}")
+                                                         for v in a[:ran, i]]
                     if a.size else [] for k, a in arr.items()}
     return out
 

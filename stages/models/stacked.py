@@ -6,6 +6,11 @@ summed per-member losses gives every member its own gradient. Per member, the lo
 rows carry zero weight, hence zero gradient), its own Adam step count, its own patience. A member
 that has no batch left in an epoch, or has stopped, is not stepped at all (Adam's moments and step
 stay as they were), so no member's result depends on which others share its stack.
+
+With `compact`, the loss and scores are computed for the members still training only: the
+callbacks take a third argument, the live members' indices (None: all of them), and return one
+value per member given. A stack with early stopping then costs what its members' own epochs cost,
+not M times the longest member's (stages.models.reach: 60 members stopping at 100-500 epochs).
 """
 
 from __future__ import annotations
@@ -22,9 +27,11 @@ from stages.models.loop import FitSpec, History, bump_versions
 
 # loss_fn(idx, valid) -> per-member mean losses (M,) over the rows idx (M, b) where valid (M, b);
 # idx None: every (padded) row of every member, valid None: the members' own row masks.
-StackedLossFn = Callable[[torch.Tensor | None, torch.Tensor | None], torch.Tensor]
-# eval_fn() -> per-member losses (M,) on a held-out set (called under no_grad).
-StackedEvalFn = Callable[[], torch.Tensor]
+# With compact: loss_fn(idx, valid, live) -> (L,) for the L members `live` (None: all M), idx and
+# valid then (L, b).
+StackedLossFn = Callable[..., torch.Tensor]
+# eval_fn() -> per-member losses (M,) on a held-out set (under no_grad); compact: eval_fn(live)
+StackedEvalFn = Callable[..., torch.Tensor]
 
 
 class StackedAdam:
@@ -102,13 +109,15 @@ def _batches(n_rows: list[int], bs: int, gens: list[torch.Generator]
 def fit_stacked(model: nn.Module, n_rows: list[int], loss_fn: StackedLossFn, spec: FitSpec, *,
                 seeds: list[int], val_fn: StackedEvalFn | None = None,
                 monitor_fn: StackedEvalFn | None = None, label: str = "model",
-                progress_s: float = 30.0) -> History:
+                progress_s: float = 30.0, compact: bool = False) -> History:
     """Train the M stacked members of `model` in place (each as loop.fit would alone).
 
     Every parameter of `model` has the member axis first. Member i shuffles with a generator
     seeded by seeds[i]; with patience, each member stops on its own and gets its best weights back.
+    A member whose validation loss is NaN (no validation rows) trains every epoch, keeps its last.
     Returns a History with one column per member (a stopped member's last values repeat) and
-    the per-member epochs_each / best_each.
+    the per-member epochs_each / best_each. With `compact`, the callbacks see the live members
+    only (module docstring).
     """
     members = len(n_rows)
     params = [p for p in model.parameters() if p.requires_grad]
@@ -126,10 +135,12 @@ def fit_stacked(model: nn.Module, n_rows: list[int], loss_fn: StackedLossFn, spe
     for epoch in range(spec.epochs):
         model.train()
         plan = _batches(n_rows, spec.batch_size, gens)
+        sel = _live_index(live) if compact else None
+        extra: tuple[torch.Tensor | None, ...] = (sel,) if compact else ()
         if plan is None:
             for p in params:
                 p.grad = None
-            losses = loss_fn(None, None)  # (M,)
+            losses = _spread(loss_fn(None, None, *extra), sel, members)  # (M,)
             losses.sum().backward()
             opt.step(live)
             epoch_loss = losses.detach()  # one batch: its mean is the epoch's
@@ -140,7 +151,10 @@ def fit_stacked(model: nn.Module, n_rows: list[int], loss_fn: StackedLossFn, spe
                 idx, ok = order[:, s * b:(s + 1) * b], valid[:, s * b:(s + 1) * b]
                 for p in params:
                     p.grad = None
-                losses = loss_fn(idx, ok)  # (M,) mean over each member's own rows
+                if sel is None:
+                    losses = loss_fn(idx, ok, *extra)  # (M,) mean over each member's own rows
+                else:
+                    losses = _spread(loss_fn(idx[sel], ok[sel], sel), sel, members)
                 losses.sum().backward()
                 opt.step([a and bool(o) for a, o in zip(live, ok[:, 0].tolist(), strict=True)])
                 total += losses.detach() * ok.sum(dim=1)
@@ -148,13 +162,14 @@ def fit_stacked(model: nn.Module, n_rows: list[int], loss_fn: StackedLossFn, spe
         tr = epoch_loss.tolist()
         hist.train.append(_hold(hist.train, tr, live))
         if monitor_fn is not None:
-            hist.monitor.append(_hold(hist.monitor, _evaluate(model, monitor_fn), live))
+            hist.monitor.append(_hold(hist.monitor, _evaluate(model, monitor_fn, extra, members),
+                                      live))
         for i in range(members):
             if live[i]:
                 hist.epochs_each[i] = epoch + 1
         hist.epochs_run = epoch + 1
         if val_fn is not None:
-            v = _hold(hist.val, _evaluate(model, val_fn), live)
+            v = _hold(hist.val, _evaluate(model, val_fn, extra, members), live)
             hist.val.append(v)
             better = [live[i] and v[i] < best[i] for i in range(members)]
             for i in range(members):
@@ -162,7 +177,7 @@ def fit_stacked(model: nn.Module, n_rows: list[int], loss_fn: StackedLossFn, spe
                     continue
                 if better[i]:
                     best[i], since[i], hist.best_each[i] = v[i], 0, epoch
-                else:
+                elif not math.isnan(v[i]):  # NaN: a member without validation rows never stops
                     since[i] += 1
             if snap is not None and any(better):
                 pick = torch.tensor(better)
@@ -183,6 +198,9 @@ def fit_stacked(model: nn.Module, n_rows: list[int], loss_fn: StackedLossFn, spe
                 p[got] = s_[got]
     if val_fn is None:
         hist.best_each = [e - 1 for e in hist.epochs_each]
+    else:  # a member that was never scored (no validation rows) keeps its last epoch
+        hist.best_each = [e - 1 if b < 0 else b for b, e in zip(hist.best_each, hist.epochs_each,
+                                                                strict=True)]
     hist.best_epoch = max(hist.best_each)
     hist.seconds = time.perf_counter() - t0
     if progress_s > 0:
@@ -198,11 +216,27 @@ def _hold(rows: list[list[float]], new: list[float], live: list[bool]) -> list[f
 
 
 @torch.no_grad()
-def _evaluate(model: nn.Module, fn: StackedEvalFn) -> list[float]:
+def _evaluate(model: nn.Module, fn: StackedEvalFn, extra: tuple[torch.Tensor | None, ...],
+              members: int) -> list[float]:
     model.eval()
-    out = fn().detach().cpu().tolist()
+    sel = extra[0] if extra else None
+    out = _spread(fn(*extra).detach().cpu(), sel, members).tolist()
     model.train()
     return out
+
+
+def _live_index(live: list[bool]) -> torch.Tensor | None:
+    """Return the indices of the live members, or None when every member is live."""
+    if all(live):
+        return None
+    return torch.tensor([i for i, a in enumerate(live) if a], dtype=torch.long)
+
+
+def _spread(values: torch.Tensor, sel: torch.Tensor | None, members: int) -> torch.Tensor:
+    """Lay the live members' values (L,) out over all M (zero for the others, which are held)."""
+    if sel is None:
+        return values
+    return values.new_zeros(members).index_put((sel.to(values.device),), values)
 
 
 def _progress(label: str, epoch: int, epochs: int, hist: History, live: list[bool],

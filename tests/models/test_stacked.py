@@ -33,7 +33,12 @@ def _weights(mlps: list[MLP]) -> list[torch.Tensor]:
     return [torch.cat([v.flatten() for v in m.state_dict().values()]) for m in mlps]
 
 
-@pytest.mark.parametrize("cfg", [FULL, UNEVEN], ids=["full-batch", "minibatch-patience"])
+# the reach MLPs' own case: full batch with early stopping (stopped members leave the stack)
+FULL_PATIENCE = MLPConfig(hidden=(8, 6), lr=0.01, epochs=60, patience=3, val_fraction=0.3)
+
+
+@pytest.mark.parametrize("cfg", [FULL, UNEVEN, FULL_PATIENCE],
+                         ids=["full-batch", "minibatch-patience", "full-batch-patience"])
 def test_grouping_gives_the_same_weights(cfg: MLPConfig) -> None:
     xs, ys = _data()
     runs = {g: fit_mlps(xs, ys, cfg, seed=2, device=CPU, label="t", progress_s=0, group=g)
@@ -41,7 +46,8 @@ def test_grouping_gives_the_same_weights(cfg: MLPConfig) -> None:
     ref = _weights(runs[0][0])
     for g in (1, 2):
         for i, (a, b) in enumerate(zip(_weights(runs[g][0]), ref, strict=True)):
-            torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-7, msg=f"group {g} member {i}")
+            # float32 ulps: a batched matmul's grouping rounds differently (up to 5e-7 seen)
+            torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6, msg=f"group {g} member {i}")
         assert runs[g][1].epochs_each == runs[0][1].epochs_each
         np.testing.assert_allclose(runs[g][1].train, runs[0][1].train, rtol=1e-5, atol=1e-7)
     assert not torch.allclose(ref[1], ref[2])  # members are distinct
@@ -199,3 +205,68 @@ def test_a_fold_without_test_trials_gives_train_rows_only() -> None:
     out = R.prediction_rows(member, "gaze_mlp", np.zeros((len(rows), 3)), padded)
     assert out["split"].to_list() == ["train"] * len(rows)
     assert isinstance(out, pl.DataFrame) and out["pred_x"].to_list() == [0.0] * len(rows)
+
+
+@pytest.mark.parametrize("batch_size", [0, 3])
+def test_compact_computes_only_live_members_and_changes_no_weight(batch_size: int) -> None:
+    """compact=True: the loss sees the live members only, once some have stopped; every member's
+    weights, epochs and curves are those of compact=False (which computes all of them)."""
+    rng = np.random.default_rng(1)
+    x = torch.as_tensor(rng.normal(size=(3, 9, 2)), dtype=torch.float32)
+    y = x @ torch.tensor([[1.0], [-2.0]]) + torch.as_tensor(rng.normal(size=(3, 9, 1)) * [[[0.0]],
+                                                          [[3.0]], [[0.1]]], dtype=torch.float32)
+    vx, vy = x.flip(1), y.flip(1)
+
+    class Stack(torch.nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.w = torch.nn.Parameter(torch.zeros(3, 2, 1))
+
+    seen: list[int] = []
+
+    def run(compact: bool) -> tuple[torch.Tensor, object]:
+        model = Stack()
+
+        def mse(live: torch.Tensor | None, xx: torch.Tensor, yy: torch.Tensor,
+                idx: torch.Tensor | None = None) -> torch.Tensor:
+            w = model.w if live is None else model.w[live]
+            if live is not None:
+                xx, yy = xx[live], yy[live]
+            if idx is not None:
+                r = torch.arange(len(xx))[:, None]
+                xx, yy = xx[r, idx], yy[r, idx]
+            return ((torch.bmm(xx, w) - yy) ** 2).mean(dim=(1, 2))
+
+        def loss(idx: torch.Tensor | None, ok: torch.Tensor | None,
+                 live: torch.Tensor | None = None) -> torch.Tensor:
+            if compact:
+                seen.append(3 if live is None else len(live))
+            return mse(live, x, y, idx)
+
+        spec = FitSpec(epochs=80, lr=0.05, batch_size=batch_size, patience=4)
+        hist = fit_stacked(model, [9, 9, 9], loss, spec, seeds=[0, 1, 2],
+                           val_fn=lambda live=None: mse(live, vx, vy), progress_s=0,
+                           compact=compact)
+        return model.w.detach().clone(), hist
+
+    w_all, h_all = run(False)
+    w_live, h_live = run(True)
+    assert len(set(h_all.epochs_each)) > 1  # members stopped at different epochs
+    assert min(seen) < 3  # ... and the compact run stopped computing them
+    torch.testing.assert_close(w_live, w_all, rtol=1e-6, atol=1e-7)
+    assert h_live.epochs_each == h_all.epochs_each and h_live.best_each == h_all.best_each
+    np.testing.assert_allclose(h_live.val, h_all.val, rtol=1e-6)
+
+
+def test_a_member_without_validation_rows_trains_every_epoch_and_keeps_its_last() -> None:
+    from stages.models.reach import validation_rows
+
+    assert [validation_rows(n, 0.1) for n in (0, 1, 2, 5, 30)] == [0, 0, 1, 1, 3]
+    assert validation_rows(30, 0.0) == 0
+    xs, ys = _data(3)
+    xs[2], ys[2] = xs[2][:1], ys[2][:1]  # one row: nothing to hold out
+    _, hist = fit_mlps(xs, ys, FULL_PATIENCE, seed=2, device=CPU, label="t", progress_s=0)
+    assert hist.epochs_each[0] < FULL_PATIENCE.epochs  # the noise member stops early ...
+    assert hist.epochs_each[2] == FULL_PATIENCE.epochs  # ... the unscored one never does
+    assert hist.best_each[2] == FULL_PATIENCE.epochs - 1
+    assert all(np.isnan(row[2]) for row in hist.val)
