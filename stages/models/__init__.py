@@ -28,6 +28,8 @@ Modules:
   participant.
 - `reach_run`: Train one reach model over every member; return its predictions, member MLPs and
   histories.
+- `reach_table`: The reach_predictions table's label and prediction columns, and the seeds drawn
+  per member.
 - `registry`: Model name -> (family, config dataclass, problem): the DVC train/evaluate matrix.
 - `rnn`: GRU and LSTM forecasters: a recurrent cell, a linear read-out to 24 joints (report 3.2.2).
 - `stacked`: Train M independent members at once: each keeps its own seed, rows, Adam state and
@@ -39,6 +41,6 @@ Modules:
 
 __all__ = [
     "baselines", "forecast", "grouped_rnn", "latency", "linear", "loop", "metrics", "mlp",
-    "motion", "motion_eval", "reach", "reach_eval", "reach_run", "registry", "rnn", "stacked",
-    "stacked_forecast", "transformer",
+    "motion", "motion_eval", "reach", "reach_eval", "reach_run", "reach_table", "registry", "rnn",
+    "stacked", "stacked_forecast", "transformer",
 ]

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import itertools
 import multiprocessing as mp
-import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -18,12 +17,11 @@ from stages.core.parallel import parallel_map
 from stages.models.baselines import MinJerkConfig, last_point, min_jerk
 from stages.models.loop import FitSpec, History
 from stages.models.mlp import MLP, MLPConfig, StackedMLP
+from stages.models.reach_table import LABEL, PRED, stable_seed
 from stages.models.stacked import fit_stacked
 
 GAZE = {"onset": ["gaze_roll", "gaze_pitch", "gaze_yaw"],
         "mean": ["gaze_mean_roll", "gaze_mean_pitch", "gaze_mean_yaw"]}
-LABEL = ["label_x", "label_y", "label_z"]
-PRED = ["pred_x", "pred_y", "pred_z"]
 
 
 @dataclass(frozen=True)
@@ -40,11 +38,6 @@ class Member:
     def tag(self) -> str:
         """Return 'protocol/fold/fNNN', the member's path under data/models/<model>/."""
         return f"{self.protocol}/{self.fold}/f{round(self.fraction * 100):03d}"
-
-
-def stable_seed(*parts: object) -> int:
-    """Return a 31-bit seed from the given parts (same parts, same seed, on every machine)."""
-    return zlib.crc32("/".join(map(str, parts)).encode()) & 0x7FFFFFFF
 
 
 def with_keys(df: pl.DataFrame) -> pl.DataFrame:

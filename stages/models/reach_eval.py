@@ -8,7 +8,7 @@ import numpy as np
 import polars as pl
 
 from stages.models.metrics import bootstrap_ci, distances_cm
-from stages.models.reach import LABEL, PRED, stable_seed
+from stages.models.reach_table import LABEL, PRED, stable_seed
 
 
 def _fkey(f: float) -> str:

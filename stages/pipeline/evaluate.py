@@ -12,11 +12,11 @@ from stages.core.errors import ReachcastError
 from stages.core.params import at_least, load_section, param
 from stages.core.perf import PERF_DIR, write_perf
 from stages.core.schema import read_json, read_parquet, write_json
-from stages.models import motion as M
-from stages.models.loop import load_checkpoint, setup_torch
-from stages.models.motion_eval import example_records, setting_metrics
 from stages.models.reach_eval import reach_metrics
-from stages.models.registry import build_forecaster, spec
+from stages.models.registry import spec
+
+# torch is imported by evaluate_motion only: a reach model is scored from its predictions table,
+# and torch's import is about half of such a stage's time
 
 
 @dataclass(frozen=True)
@@ -74,7 +74,13 @@ def evaluate_motion(name: str, model_dir: Path, datasets: Path, ep: EvalParams,
 
     The step latency (wall clock) goes to perf_dir/<name>.latency.json, never into the metrics.
     """
+    from stages.models import motion as M
     from stages.models.latency import step_latency_ms
+    from stages.models.loop import load_checkpoint, setup_torch
+    from stages.models.motion_eval import example_records, setting_metrics
+    from stages.models.registry import build_forecaster
+
+    setup_torch(1)
 
     df = read_parquet(datasets / "hand_motion.parquet")
     splits = read_json(datasets / "splits.json")
@@ -131,7 +137,6 @@ def evaluate_model(name: str, ep: EvalParams, datasets: Path, models_dir: Path,
     model_dir = models_dir / name
     if not (model_dir / "config.json").exists():
         raise ReachcastError(f"{model_dir}: no trained model (run train --model {name} first)")
-    setup_torch(1)
     if s.problem == "reach":
         metrics, plots = evaluate_reach(name, model_dir, ep)
     else:

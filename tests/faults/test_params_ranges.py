@@ -23,7 +23,7 @@ from stages.core.params import Rule, load_section, rule_of
 from stages.core.tf import Extrinsics
 from stages.io.roles import Roles
 from stages.models import registry
-from stages.models.baselines import MinJerkConfig
+from stages.models.baselines import MinJerkConfig, NoConfig
 from stages.models.linear import LinearConfig
 from stages.models.mlp import MLPConfig
 from stages.models.motion import MotionTrainParams
@@ -209,7 +209,7 @@ def test_sections_cover_the_project_params_and_every_model_config() -> None:
             inner = [a for a in (typing.get_args(tp) or (tp,)) if dataclasses.is_dataclass(a)]
             assert not inner or f"{key}.{name}" in SECTIONS, f"{key}.{name} is not in SECTIONS"
     covered = {cls for k, cls in SECTIONS.items() if k.startswith("train.models.")}
-    configs = {s.config for s in registry.MODELS.values()} - {registry.NoConfig}
+    configs = {s.config for s in registry.MODELS.values()} - {NoConfig}
     assert configs == covered
 
 

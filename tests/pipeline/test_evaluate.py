@@ -109,3 +109,23 @@ def test_untrained_model_is_a_clear_error(tmp_path: Path) -> None:
     with pytest.raises(ReachcastError, match="no trained model"):
         evaluate_model("gru", EvalParams(), tmp_path, tmp_path / "models", tmp_path / "m",
                        tmp_path / "p")
+
+
+def test_scoring_a_reach_model_imports_no_torch(evaluated: Path) -> None:
+    """A reach model is scored from its predictions table: its evaluate stage skips torch's import
+    (about half of such a stage's time on 2 cores)."""
+    import os
+    import subprocess
+
+    code = ("import sys\nfrom pathlib import Path\n"
+            "from stages.pipeline.evaluate import EvalParams, evaluate_model\n"
+            "w = Path(sys.argv[1])\n"
+            "evaluate_model('traj_mlp', EvalParams(bootstrap=50, latency_repeats=0),"
+            " w / 'datasets', w / 'models', w / 'metrics-again', w / 'plots-again')\n"
+            "print('torch' in sys.modules, 'scipy.optimize' in sys.modules)")  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-c", code, str(evaluated)], cwd=ROOT, env=env,
+                         check=True, capture_output=True, text=True).stdout.split()
+    assert out == ["False", "False"]
+    assert json.loads((evaluated / "metrics-again" / "traj_mlp.json").read_text())["model"] == \
+        "traj_mlp"
