@@ -193,6 +193,7 @@ def bench_simulate(work: Path, trials: int = SIM_TRIALS) -> dict[str, Any]:
     from stages.io.records import CompressedImage
     from stages.io.roles import Roles
     from stages.pipeline.sample import SampleParams, config
+    from stages.sim.portable import portable_opencv
     from stages.sim.session import SessionSpec, session_streams, simulate_session
 
     params = Path("params.yaml")
@@ -207,12 +208,13 @@ def bench_simulate(work: Path, trials: int = SIM_TRIALS) -> dict[str, Any]:
         ss = session_streams(spec, cfg)
         streams: dict[str, dict[str, float]] = {}  # each stream's messages made alone
         jpegs: list[bytes] = []
-        for name, items in ss.streams.items():
-            start = _cpu_wall()
-            for _log, _topic, rec in items:
-                if isinstance(rec, CompressedImage):
-                    jpegs.append(rec.data)
-            streams[name] = _since(start)
+        with portable_opencv():  # as simulate_session draws (the floor below is the plain one)
+            for name, items in ss.streams.items():
+                start = _cpu_wall()
+                for _log, _topic, rec in items:
+                    if isinstance(rec, CompressedImage):
+                        jpegs.append(rec.data)
+                streams[name] = _since(start)
         flag = [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality]
 
         def floor() -> dict[str, float]:

@@ -26,6 +26,7 @@ from stages.sim import effects, human, lab, layout
 from stages.sim.config import SimConfig
 from stages.sim.frames import face_stream, glove_stream, hand_stream, joint_stream
 from stages.sim.plan import PlanParams, SessionPlan, plan_pose_session, plan_reach_session
+from stages.sim.portable import portable_opencv
 
 NS = 1_000_000_000
 
@@ -234,7 +235,16 @@ def session_streams(spec: SessionSpec, cfg: SimConfig) -> SessionStreams:
 
 
 def simulate_session(spec: SessionSpec, cfg: SimConfig, out_dir: Path) -> dict[str, Any]:
-    """Write out_dir/<name>.mcap and out_dir/truth/<name>.parquet; return a summary."""
+    """Write out_dir/<name>.mcap and out_dir/truth/<name>.parquet; return a summary.
+
+    The same bytes on every x86-64 machine: OpenCV draws with its baseline code on one thread
+    (stages.sim.portable).
+    """
+    with portable_opencv():
+        return _simulate_session(spec, cfg, out_dir)
+
+
+def _simulate_session(spec: SessionSpec, cfg: SimConfig, out_dir: Path) -> dict[str, Any]:
     ss = session_streams(spec, cfg)
     plan, t0, events, truth = ss.plan, ss.t0, ss.events, ss.truth
 

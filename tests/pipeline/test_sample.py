@@ -202,8 +202,10 @@ def test_bad_params_give_one_error_line(tmp_path: Path, capsys: pytest.CaptureFi
 
 # sha256 of p03-reach.mcap (2 trials), clean preset: the bytes of the simulator before the lab
 # preset (commit 6be7f1f) until issue 13's faster rendering (one light-and-noise pass, the face
-# mesh re-rendered only when a warp of the last render is off by 0.5 px) changed them
-CLEAN_P03_SHA256 = "cafd08b35021cb4c66ed2c990cf74be81e6ec57edbb4c282293921d7887aae61"
+# mesh re-rendered only when a warp of the last render is off by 0.5 px) changed them; then
+# OpenCV's baseline code on one thread (stages.sim.portable) made them the same on every CPU:
+# the pin before that (cafd08b3...) held on the machine that wrote it, not on an AVX2-only EPYC
+CLEAN_P03_SHA256 = "258f08bfcfa9b2c7e0076201f2f6edf4a61268e23b9a2933f3a67d537ad31bf4"
 
 
 def test_clean_preset_gives_the_bytes_of_before_the_lab_preset(tmp_path: Path) -> None:
@@ -236,3 +238,28 @@ def test_preset_from_the_command_line(tmp_path: Path, capsys: pytest.CaptureFixt
     assert main([*argv, "--preset", "clean", "--params", str(PARAMS)]) == 0
     truth = pl.read_parquet(tmp_path / "y" / "truth" / "p01-poses.parquet")
     assert not truth.filter(pl.col("stream") == "glove")["dropped"].any()  # clean: no gaps
+
+
+def test_the_bytes_do_not_depend_on_the_callers_opencv(tmp_path: Path) -> None:
+    """OpenCV's SIMD paths and its stripes per thread round differently: the simulator draws with
+    its baseline code on one thread, whatever the caller set, and gives the caller's back."""
+    import hashlib
+
+    import cv2
+
+    p = load_section(SampleParams, "sample", PARAMS)
+    clean = config(replace(p, preset="clean"), Roles())
+    before = cv2.useOptimized(), cv2.getNumThreads()
+    digests = []
+    try:
+        for optimized, threads in ((True, 4), (False, 1)):
+            cv2.setUseOptimized(optimized)
+            cv2.setNumThreads(threads)
+            out = tmp_path / f"{optimized}-{threads}"
+            simulate_session(SessionSpec("p03-reach", "reach", 3, trials=2), clean, out)
+            digests.append(hashlib.sha256((out / "p03-reach.mcap").read_bytes()).hexdigest())
+            assert (cv2.useOptimized(), cv2.getNumThreads()) == (optimized, threads)
+    finally:
+        cv2.setUseOptimized(before[0])
+        cv2.setNumThreads(before[1])
+    assert digests == [CLEAN_P03_SHA256, CLEAN_P03_SHA256]
