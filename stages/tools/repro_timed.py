@@ -1,6 +1,9 @@
 """`make repro`: run `dvc repro` and record how long each stage took.
 
-    python -m stages.tools.repro_timed [-o reports/perf/repro.json] [dvc repro args...]
+    python -m stages.tools.repro_timed [-o reports/perf/repro.json] [-- dvc repro args...]
+
+From scratch in a checkout whose DVC cache already ran the pipeline: delete the outputs and pass
+`-- --no-run-cache`, or DVC restores them from its run cache instead of running the stages.
 
 DVC prints `Running stage 'NAME':` before a stage's command and `Stage 'NAME' didn't change,
 skipping` for one it leaves alone; a stage's time runs from its line to the next such line (or
@@ -98,6 +101,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("-o", "--output", type=Path, default=Path("reports/perf/repro.json"))
     ap.add_argument("dvc_args", nargs=argparse.REMAINDER, help="passed to dvc repro")
     args = ap.parse_args(argv)
+    if args.dvc_args[:1] == ["--"]:  # `repro_timed -- --no-run-cache`: options for dvc repro
+        args.dvc_args = args.dvc_args[1:]
     load = os.getloadavg()[0]
     dvc = Path(sys.executable).parent / "dvc"
     rc, clock, seconds = run_timed([str(dvc) if dvc.exists() else "dvc", "repro",
