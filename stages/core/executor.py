@@ -7,9 +7,10 @@ that ran the work; so a later run, on any executor, finds the same recordings up
 Which executor and how many cores come from the `cluster` section of the params file, which no
 stamp includes: outputs do not depend on where they were computed.
 
-- local: one process per pending recording, at most `cores` at a time, each with its own frame
-  workers, which share `cores` core tokens (stages/core/parallel.py): at most `cores` chunks of
-  frames run at once, and as recordings finish, those still running take over their cores. One
+- local: one process per pending recording, at most `cores` at a time, largest first, each doing
+  its own frames on one core (side_by_side_workers) except the last large one, whose frame
+  workers share the cores with the others through `cores` core tokens (stages/core/parallel.py)
+  and take them over as the others finish: no core idles while the last recording runs. One
   pending recording: the stage's own `workers`, as before.
 - ray: one Ray task per recording on the cluster at `ray_address`, with CPUs
   total // recordings (at most the largest node's), its frame workers set to those CPUs; a task
@@ -40,12 +41,13 @@ import yaml
 
 from stages.core.errors import MissingRoleError, ParamsError, ReachcastError
 from stages.core.incremental import stamp_of, up_to_date, write_stamp
-from stages.core.parallel import core_tokens, parallel_map, resolve_workers
+from stages.core.parallel import core_tokens, holding_core, parallel_map, resolve_workers
 from stages.core.params import at_least, choice, from_dict, load_yaml, positive
 from stages.core.schema import write_json
 
 INSTALL_RAY = "pip install -e '.[ray]' (or `make ray`)"
-TAIL_WORKERS = 4  # frame workers per recording side by side, at most (never more than the cores)
+TAIL_WORKERS = 4  # frame workers of the last large recording side by side (at most the cores)
+BIG_SHARE = 0.25  # a recording of at least this share of the largest's bytes counts as large
 
 
 @dataclass(frozen=True)
@@ -187,18 +189,14 @@ def _run_local(tasks: list[Task], cp: ClusterParams, say: _Progress) -> list[Out
             pending.append(i)
     cores = resolve_workers(cp.cores or None)
     procs = min(len(pending), cores)
-    # Several at once: each recording gets frame workers, and a worker holds one of `cores` core
-    # tokens while it runs a chunk; so no more than `cores` chunks run at a time, and when one
-    # recording is done the others' workers take its cores (no single-core tail: the last of five
-    # recordings on 2 cores used to run alone on one). Frame workers are capped per recording
-    # (TAIL_WORKERS): recordings x workers processes, however many cores.
-    workers = min(cores, max(cores // procs, TAIL_WORKERS)) if procs > 1 else None
-    tokens = core_tokens(cores) if procs > 1 else None
     # Longest first, all submitted at once: with results in order and only `procs` in flight, a
     # recording without the role (done at once) held its slot until the long one before it was
     # yielded, so a folder of reach and pose sessions ran its reach sessions one at a time.
     order = sorted(pending, key=lambda i: (-_size(tasks[i].recording), i))
-    todo = [dataclasses.replace(tasks[i], workers=workers, remote=procs > 1) for i in order]
+    todo = [dataclasses.replace(tasks[i], workers=w, remote=procs > 1)
+            for i, w in zip(order, side_by_side_workers([_size(tasks[i].recording) for i in order],
+                                                        cores, procs), strict=True)]
+    tokens = core_tokens(cores) if procs > 1 else None
     results = parallel_map(_local_one, todo, workers=max(procs, 1), max_pending=len(todo),
                            hand_down=tokens)
     with contextlib.closing(results):  # type: ignore[type-var]  # a generator: it has close()
@@ -206,6 +204,27 @@ def _run_local(tasks: list[Task], cp: ClusterParams, say: _Progress) -> list[Out
             _raise_failed(o)
             outcomes[i] = say(o)
     return [outcomes[i] for i in range(len(tasks))]
+
+
+def side_by_side_workers(sizes: list[int], cores: int, procs: int) -> list[int | None]:
+    """Frame workers per recording (sizes in start order, largest first) when `procs` run at once.
+
+    One recording: None (the stage's own `workers`). Several: cores // procs each (one core: the
+    recording's process does its frames itself, holding a core token), except the last large one
+    (at least BIG_SHARE of the largest), the one that would otherwise run alone at the end: it gets
+    up to TAIL_WORKERS frame workers, which hold a token per chunk, so they share the cores the
+    others still hold and take them as they finish (no idle core at the end). Measured on the
+    sample, frame workers for every recording cost more than they gave (hand_track 50 -> 68 s:
+    each frame crossed processes), so only the last large one has them.
+    """
+    if procs <= 1:
+        return [None] * len(sizes)
+    each = max(1, cores // procs)
+    out: list[int | None] = [each] * len(sizes)
+    big = [i for i, n in enumerate(sizes) if n >= BIG_SHARE * max(sizes)]
+    if big and len(sizes) > procs:
+        out[big[-1]] = max(each, min(cores, TAIL_WORKERS))
+    return out
 
 
 def _size(recording: Path) -> int:
@@ -216,7 +235,11 @@ def _size(recording: Path) -> int:
 
 
 def _local_one(task: Task) -> Outcome:
-    o = run_one(task)
+    if task.workers == 1:  # its frames in this process: it holds a core while it runs
+        with holding_core():
+            o = run_one(task)
+    else:
+        o = run_one(task)
     o.host, o.node = _HOST, str(os.getpid())
     return o
 

@@ -9,6 +9,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
+from contextlib import contextmanager
 from typing import Any, TypeVar
 
 T = TypeVar("T")
@@ -129,6 +130,16 @@ def _worker_init(initializer: Callable[..., Any] | None, initargs: tuple[Any, ..
     _TOKENS, _HOLD = tokens, hold
     if initializer is not None:
         initializer(*initargs)
+
+
+@contextmanager
+def holding_core() -> Iterator[None]:
+    """Hold one of this process's core tokens for the body (a process without tokens: nothing)."""
+    if _TOKENS is None:
+        yield
+        return
+    with _TOKENS:
+        yield
 
 
 def _call(fn: Callable[[T], R], item: T) -> R:

@@ -59,18 +59,21 @@ def test_side_by_side_and_split_frames_give_the_bytes_of_one_at_a_time(
         raw: Path, tmp_path: Path, capfd: pytest.CaptureFixture[str]) -> None:  # fmt: skip
     serial, p1 = stage(tmp_path, raw, "one", cores=1)
     side, p2 = stage(tmp_path, raw, "side", cores=2)  # 4 recordings > 2 cores: a process each
-    split, p8 = stage(tmp_path, raw, "split", cores=8)  # 4 < 8 cores: 4 frame workers each
+    split, p8 = stage(tmp_path, raw, "split", cores=8)  # 4 < 8 cores: 2 frame workers each
     assert side == serial and split == serial
     assert any(k.endswith(".stamp.json") for k in serial) and "_summary.json" in serial
     # where it ran: one at a time here, with the stage's own workers
     one = p1["recordings"]
     assert {r["node"] for r in one.values()} == {str(os.getpid())}
     assert {r["workers"] for r in one.values()} == {None}
-    # two processes, each with 2 frame workers sharing 2 core tokens (no idle core at the end);
-    # then 4 frame workers each (TAIL_WORKERS) sharing 8 tokens
+    # two processes, one frame worker each (the frames in the recording's process), but the last
+    # large recording gets 2, sharing the cores through core tokens (no idle core at the end);
+    # then 8 // 4 = 2 frame workers each (all four start at once: no tail)
     ran = [r for r in p2["recordings"].values() if r["status"] == "ran"]
-    assert {r["workers"] for r in ran} == {2} and str(os.getpid()) not in {r["node"] for r in ran}
-    assert {r["workers"] for r in p8["recordings"].values() if r["status"] == "ran"} == {4}
+    assert {k: r["workers"] for k, r in p2["recordings"].items() if r["status"] == "ran"} == \
+        {"p02-reach.mcap": 1, "p01-reach.mcap": 1, "p00-reach.mcap": 2}
+    assert str(os.getpid()) not in {r["node"] for r in ran}
+    assert {r["workers"] for r in p8["recordings"].values() if r["status"] == "ran"} == {2}
     assert p2["recordings"]["p09-poses.mcap"]["status"] == "without_role"
     assert p2["executor"] == "local" and all(r["retries"] == 0 for r in ran)
     assert all(r["seconds"] > 0 for r in ran)
@@ -132,3 +135,14 @@ def test_an_error_in_a_side_by_side_recording_is_one_line_naming_the_params_give
     err = capsys.readouterr().err.splitlines()
     assert rc == 1 and err == [f"error: {p}:head_pose.chunk_frames: must be >= 1, got 0"]
     assert not list(out.glob("*.stamp.json"))
+
+
+def test_only_the_last_large_recording_gets_frame_workers() -> None:
+    from stages.core.executor import side_by_side_workers
+
+    reach, poses = 450, 19  # MB: the sample's reach and pose sessions, largest first
+    assert side_by_side_workers([reach] * 5 + [poses] * 5, 2, 2) == [1, 1, 1, 1, 2] + [1] * 5
+    assert side_by_side_workers([reach] * 2, 2, 2) == [1, 1]  # both start at once: no tail
+    assert side_by_side_workers([reach] * 20, 16, 16) == [1] * 19 + [4]  # TAIL_WORKERS
+    assert side_by_side_workers([reach] * 6, 16, 4) == [4] * 5 + [4]  # 16 // 4 each already
+    assert side_by_side_workers([reach], 2, 1) == [None]  # one: the stage's own workers
