@@ -192,10 +192,11 @@ def _run_local(tasks: list[Task], cp: ClusterParams, say: _Progress) -> list[Out
     # Longest first, all submitted at once: with results in order and only `procs` in flight, a
     # recording without the role (done at once) held its slot until the long one before it was
     # yielded, so a folder of reach and pose sessions ran its reach sessions one at a time.
-    order = sorted(pending, key=lambda i: (-_size(tasks[i].recording), i))
+    size = {i: _size(tasks[i].recording) for i in pending}
+    order = sorted(pending, key=lambda i: (-size[i], i))
+    plan = side_by_side_workers([size[i] for i in order], cores, procs)
     todo = [dataclasses.replace(tasks[i], workers=w, remote=procs > 1)
-            for i, w in zip(order, side_by_side_workers([_size(tasks[i].recording) for i in order],
-                                                        cores, procs), strict=True)]
+            for i, w in zip(order, plan, strict=True)]
     tokens = core_tokens(cores) if procs > 1 else None
     results = parallel_map(_local_one, todo, workers=max(procs, 1), max_pending=len(todo),
                            hand_down=tokens)
@@ -235,10 +236,8 @@ def _size(recording: Path) -> int:
 
 
 def _local_one(task: Task) -> Outcome:
-    if task.workers == 1:  # its frames in this process: it holds a core while it runs
-        with holding_core():
-            o = run_one(task)
-    else:
+    # its frames in this process: it holds a core while it runs
+    with holding_core() if task.workers == 1 else contextlib.nullcontext():
         o = run_one(task)
     o.host, o.node = _HOST, str(os.getpid())
     return o

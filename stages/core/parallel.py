@@ -9,7 +9,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from typing import Any, TypeVar
 
 T = TypeVar("T")
@@ -144,9 +144,7 @@ def holding_core() -> Iterator[None]:
 
 def _call(fn: Callable[[T], R], item: T) -> R:
     """Run fn(item) in a worker, holding a core token while it runs if this worker must."""
-    if not _HOLD:
-        return fn(item)
-    with _TOKENS:
+    with holding_core() if _HOLD else nullcontext():
         return fn(item)
 
 

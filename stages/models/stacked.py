@@ -151,10 +151,8 @@ def fit_stacked(model: nn.Module, n_rows: list[int], loss_fn: StackedLossFn, spe
                 idx, ok = order[:, s * b:(s + 1) * b], valid[:, s * b:(s + 1) * b]
                 for p in params:
                     p.grad = None
-                if sel is None:
-                    losses = loss_fn(idx, ok, *extra)  # (M,) mean over each member's own rows
-                else:
-                    losses = _spread(loss_fn(idx[sel], ok[sel], sel), sel, members)
+                rows = (idx, ok) if sel is None else (idx[sel], ok[sel])  # the live members'
+                losses = _spread(loss_fn(*rows, *extra), sel, members)  # (M,) own-row means
                 losses.sum().backward()
                 opt.step([a and bool(o) for a, o in zip(live, ok[:, 0].tolist(), strict=True)])
                 total += losses.detach() * ok.sum(dim=1)
