@@ -19,6 +19,7 @@ from stages.core.params import load_section
 from stages.io.roles import Roles
 from stages.kinematics import ur5
 from stages.pipeline.sample import SampleParams, config, simulate
+from stages.sim.config import SimConfig
 from stages.sim.session import SessionSpec, simulate_session
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -208,17 +209,21 @@ def test_bad_params_give_one_error_line(tmp_path: Path, capsys: pytest.CaptureFi
 CLEAN_P03_SHA256 = "258f08bfcfa9b2c7e0076201f2f6edf4a61268e23b9a2933f3a67d537ad31bf4"
 
 
-def test_clean_preset_gives_the_bytes_of_before_the_lab_preset(tmp_path: Path) -> None:
+def clean_p03_sha256(clean: SimConfig, out: Path) -> str:
+    """Simulate p03-reach (2 trials) with `clean` into out; return the sha256 of its MCAP."""
     import hashlib
 
+    simulate_session(SessionSpec("p03-reach", "reach", 3, trials=2), clean, out)
+    return hashlib.sha256((out / "p03-reach.mcap").read_bytes()).hexdigest()
+
+
+def test_clean_preset_gives_the_bytes_of_before_the_lab_preset(tmp_path: Path) -> None:
     p = load_section(SampleParams, "sample", PARAMS)
     assert p.preset == "lab" and config(p, Roles()).lab == p.lab  # lab is the default
     assert config(p, Roles()).exposure_s == p.lab.exposure_s
     clean = config(replace(p, preset="clean"), Roles())
     assert clean.lab is None and clean.exposure_s == p.exposure_s
-    simulate_session(SessionSpec("p03-reach", "reach", 3, trials=2), clean, tmp_path)
-    digest = hashlib.sha256((tmp_path / "p03-reach.mcap").read_bytes()).hexdigest()
-    assert digest == CLEAN_P03_SHA256
+    assert clean_p03_sha256(clean, tmp_path) == CLEAN_P03_SHA256
     truth = pl.read_parquet(tmp_path / "truth" / "p03-reach.parquet")
     cams = truth.filter(pl.col("stream").is_in(["face", "hand"]))
     assert not cams["dropped"].any() and (cams["stamp_error_ns"] == 0).all()
@@ -243,10 +248,6 @@ def test_preset_from_the_command_line(tmp_path: Path, capsys: pytest.CaptureFixt
 def test_the_bytes_do_not_depend_on_the_callers_opencv(tmp_path: Path) -> None:
     """OpenCV's SIMD paths and its stripes per thread round differently: the simulator draws with
     its baseline code on one thread, whatever the caller set, and gives the caller's back."""
-    import hashlib
-
-    import cv2
-
     p = load_section(SampleParams, "sample", PARAMS)
     clean = config(replace(p, preset="clean"), Roles())
     before = cv2.useOptimized(), cv2.getNumThreads()
@@ -255,9 +256,7 @@ def test_the_bytes_do_not_depend_on_the_callers_opencv(tmp_path: Path) -> None:
         for optimized, threads in ((True, 4), (False, 1)):
             cv2.setUseOptimized(optimized)
             cv2.setNumThreads(threads)
-            out = tmp_path / f"{optimized}-{threads}"
-            simulate_session(SessionSpec("p03-reach", "reach", 3, trials=2), clean, out)
-            digests.append(hashlib.sha256((out / "p03-reach.mcap").read_bytes()).hexdigest())
+            digests.append(clean_p03_sha256(clean, tmp_path / f"{optimized}-{threads}"))
             assert (cv2.useOptimized(), cv2.getNumThreads()) == (optimized, threads)
     finally:
         cv2.setUseOptimized(before[0])
