@@ -27,8 +27,10 @@ from stages.sim.config import SimConfig
 from stages.sim.frames import face_stream, glove_stream, hand_stream, joint_stream
 from stages.sim.plan import PlanParams, SessionPlan, plan_pose_session, plan_reach_session
 from stages.sim.portable import portable_opencv
+from stages.sim.prefetch import prefetch
 
 NS = 1_000_000_000
+CAMERA_STREAMS = ("face", "hand")  # the streams that render images
 
 
 @dataclass(frozen=True)
@@ -254,16 +256,25 @@ def _simulate_session(spec: SessionSpec, cfg: SimConfig, out_dir: Path) -> dict[
         for seq, (log, topic, rec) in enumerate(items):
             yield log, rank, seq, topic, rec
 
+    # each camera stream renders in its own thread (stages.sim.prefetch): same bytes, two cores
+    threaded = {k: prefetch(v) for k, v in ss.streams.items() if k in CAMERA_STREAMS}
     # ties in log time go in this order (the rank), then in each stream's own order
-    streams = [keyed(rank, items) for rank, items in enumerate(ss.streams.values())]
+    streams = [
+        keyed(rank, threaded.get(name, items))
+        for rank, (name, items) in enumerate(ss.streams.items())
+    ]
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / f"{spec.name}.mcap"
     tmp = path.with_suffix(".mcap.tmp")
     counts: dict[str, int] = {}
-    with RecordingWriter(tmp) as w:
-        for log, _rank, _seq, topic, rec in heapq.merge(*streams):
-            w.write(topic, rec, log_time=log)
-            counts[topic] = counts.get(topic, 0) + 1
+    try:
+        with RecordingWriter(tmp) as w:
+            for log, _rank, _seq, topic, rec in heapq.merge(*streams):
+                w.write(topic, rec, log_time=log)
+                counts[topic] = counts.get(topic, 0) + 1
+    finally:
+        for gen in threaded.values():
+            gen.close()  # stops a producer thread whose stream was not read to the end
     tmp.replace(path)
     trials = _trial_rows(plan, spec.name, events, t0)
     table = _conform([f.with_columns(pl.lit(spec.name).alias("session")) for f in truth] + [trials])
