@@ -6,7 +6,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from scipy.optimize import least_squares
 
 from stages.core.params import at_least, positive
 from stages.models.forecast import WindowForecaster
@@ -68,6 +67,8 @@ def min_jerk_endpoint(pts: np.ndarray, t_obs: float, cfg: MinJerkConfig) -> np.n
     lo = np.concatenate([np.full(6, -np.inf), [t_obs]])
     hi = np.concatenate([np.full(6, np.inf), [t_hi]])
     theta0[6] = np.clip(theta0[6], t_obs, t_hi)
+    from scipy.optimize import least_squares  # 0.8 s to import: only min_jerk fits need it
+
     sol = least_squares(resid, theta0, bounds=(lo, hi), x_scale="jac", method="trf")
     return sol.x[3:6].copy()
 

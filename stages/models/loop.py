@@ -61,6 +61,16 @@ def bump_versions(params: Sequence[torch.Tensor]) -> None:
         torch.autograd.graph.increment_version(p)
 
 
+def deterministic(warn_only: bool = False) -> None:
+    """Turn on torch's deterministic algorithms, as torch.use_deterministic_algorithms(True).
+
+    The public function also sets TorchInductor's flag, and importing torch._inductor.config for
+    that took 1.5 s of every process's start here (main and each worker of every train and
+    evaluate stage); nothing here compiles with Inductor, so only the ATen flag is set.
+    """
+    torch._C._set_deterministic_algorithms(True, warn_only=warn_only)
+
+
 def setup_torch(threads: int, device: str = "cpu") -> None:
     """Make torch deterministic (bit-exact on CPU; best effort on CUDA) and pin its CPU threads."""
     import os
@@ -69,7 +79,7 @@ def setup_torch(threads: int, device: str = "cpu") -> None:
     if cuda:
         os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")  # deterministic cuBLAS
     # on CUDA a few kernels have no deterministic version: warn instead of failing there
-    torch.use_deterministic_algorithms(True, warn_only=cuda)
+    deterministic(warn_only=cuda)
     if threads > 0:
         torch.set_num_threads(threads)
 

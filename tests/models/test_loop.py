@@ -99,3 +99,26 @@ def test_early_stopping_restores_the_best_epoch() -> None:
     assert hist.epochs_run == hist.best_epoch + 1 + 5
     best_val = min(v[0] for v in hist.val)
     assert abs(((w.detach() - 1.0) ** 2).item() - best_val) < 1e-12
+
+
+def test_setup_torch_is_deterministic_without_importing_the_compilers() -> None:
+    """torch.use_deterministic_algorithms imports torch._inductor.config (1.5 s a process here):
+    setup_torch sets the same ATen flag without it, and no train or evaluate stage pulls in
+    Inductor or Dynamo (torch.optim's Optimizer methods import Dynamo on first call)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, torch\n"
+        "assert not torch.are_deterministic_algorithms_enabled()\n"
+        "import stages.pipeline.train, stages.pipeline.evaluate\n"
+        "from stages.models.loop import setup_torch\n"
+        "setup_torch(1)\n"
+        "assert torch.are_deterministic_algorithms_enabled()\n"
+        "assert not torch.is_deterministic_algorithms_warn_only_enabled()\n"
+        "print(sorted(m for m in ('torch._inductor', 'torch._dynamo', 'scipy.optimize')"
+        " if m in sys.modules))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=Path(__file__).resolve().parents[2], check=True)
+    assert out.stdout.strip() == "[]"
