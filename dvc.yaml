@@ -176,6 +176,7 @@ stages:
       - data/features/head_pose
       - data/features/ee
       - stages/pipeline/reach_dataset.py
+      - stages/core/parallel.py
       - stages/core/trials.py
       - stages/core/timeseries.py
       - schemas/reach.yaml

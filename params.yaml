@@ -159,6 +159,7 @@ reach_dataset:               # stages/pipeline/reach_dataset.py (ReachDatasetPar
   min_gaze_samples: 3        # fewest valid head poses in that window
   label_tolerance_s: 0.02    # as-of tolerance of tool0 at the reach end
   robot_still_m: 0.005       # tool0 farther than this from the label during the reach: robot_moved
+  workers: 0                 # worker processes the sessions are built in; 0: every core (the table does not depend on it)
 
 motion_dataset:              # stages/pipeline/motion_dataset.py (MotionDatasetParams)
   normalization: divide360   # divide360 (the report's) | zscore (fitted on the training split of zscore_fold)

@@ -20,6 +20,7 @@ import numpy as np
 import polars as pl
 
 from stages.core.errors import ParamsError, ReachcastError
+from stages.core.parallel import parallel_map, resolve_workers
 from stages.core.params import at_least, choice, load_section, param, pattern, positive
 from stages.core.schema import empty, write_json, write_table
 from stages.core.timeseries import MIN_SPLINE_POINTS, NS_PER_S, asof_join, fit_spline, window_mean
@@ -80,6 +81,7 @@ class ReachDatasetParams:
     min_gaze_samples: int = at_least(1, default=3)
     label_tolerance_s: float = at_least(0, default=0.02)
     robot_still_m: float = at_least(0, default=0.005)
+    workers: int = at_least(0, default=0)  # sessions built side by side; 0: every core
 
     def refinement(self) -> Refine:
         """Return the minimum-jerk refinement settings."""
@@ -304,6 +306,11 @@ def build_session(s: SessionTables,
     return rows, books
 
 
+def _build_one(job: tuple[SessionTables, ReachDatasetParams]
+               ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    return build_session(*job)
+
+
 def build_reach(
     sessions: list[SessionTables], p: ReachDatasetParams
 ) -> tuple[pl.DataFrame, dict[str, Any]]:
@@ -311,8 +318,11 @@ def build_reach(
     _check(p)
     all_rows: list[dict[str, Any]] = []
     per: dict[str, Any] = {}
-    for s in sorted(sessions, key=lambda x: x.session):
-        rows, books = build_session(s, p)
+    ordered = sorted(sessions, key=lambda x: x.session)
+    # sessions side by side (the minimum-jerk refits are 2/3 of the work); same rows, same order
+    workers = min(p.workers or resolve_workers(0), max(len(ordered), 1))
+    built = parallel_map(_build_one, [(s, p) for s in ordered], workers=workers)
+    for s, (rows, books) in zip(ordered, built, strict=True):
         all_rows.extend(rows)
         per[s.session] = books
     schema = empty("reach").schema

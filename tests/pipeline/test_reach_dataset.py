@@ -248,7 +248,7 @@ def test_robot_moving_during_the_reach_is_flagged():
     assert moved == [True, False] and m["robot_moved"] == 1
 
 
-def test_stage_writes_identical_bytes(tmp_path: Path):
+def test_stage_writes_identical_bytes_whatever_the_workers(tmp_path: Path):
     for name, seed in (("p01-reach", 7), ("p02-reach", 8)):
         s, _ = make_session(name, n_trials=2, seed=seed)
         (tmp_path / "interim" / name).mkdir(parents=True)
@@ -256,10 +256,12 @@ def test_stage_writes_identical_bytes(tmp_path: Path):
         for folder, df in (("hand_track", s.hand), ("head_pose", s.head), ("ee", s.ee)):
             (tmp_path / folder).mkdir(exist_ok=True)
             df.write_parquet(tmp_path / folder / f"{name}.parquet")
-    params = tmp_path / "params.yaml"
-    params.write_text("reach_dataset:\n  n_points: 12\n  fractions: [0.5, 1.0]\n")
     outs = []
-    for k in range(2):
+    for k in range(2):  # in this process, then the two sessions in two worker processes
+        params = tmp_path / f"params{k}.yaml"
+        params.write_text(
+            f"reach_dataset:\n  n_points: 12\n  fractions: [0.5, 1.0]\n  workers: {k + 1}\n"
+        )
         args = argparse.Namespace(
             params=params,
             interim=tmp_path / "interim",
