@@ -92,25 +92,35 @@ def sample_frames(count: int = 2000, seed: int = 0) -> list[str]:
 
 
 def bench_glove(arg: Path | Sequence[str] | None = None, *, repeats: int = 5) -> dict[str, Any]:
-    """Return frames/s of parse + convert (glove.parse_frames) beside a bare json.loads loop."""
+    """Return frames/s of parse + convert (glove.parse_frames) beside bare json.loads and
+    orjson.loads loops (the parser reads frames with orjson, json.loads being the stdlib's)."""
     from stages.pipeline.glove import GloveParams, parse_frames
 
     given = isinstance(arg, Sequence) and not isinstance(arg, str)
     frames = list(arg) if given else sample_frames()  # type: ignore[arg-type]
     p = GloveParams()
 
+    import orjson
+
     def bare() -> None:
         for f in frames:  # parse and discard, as parse_frames does with each document
             json.loads(f)
 
+    def bare_orjson() -> None:  # what rokoko.parse_frame reads frames with
+        for f in frames:
+            orjson.loads(f)
+
     kept, _, drops = parse_frames(frames, p)
-    t_json, t_parse = _best([bare, lambda: parse_frames(frames, p)], repeats)
+    t_json, t_orjson, t_parse = _best([bare, bare_orjson, lambda: parse_frames(frames, p)],
+                                      repeats)
     return {
         "frames": len(frames),
         "frame_bytes_mean": round(float(np.mean([len(f) for f in frames])), 1),
         "parse_convert_frames_per_s": round(len(frames) / t_parse),
         "json_loads_frames_per_s": round(len(frames) / t_json),
+        "orjson_loads_frames_per_s": round(len(frames) / t_orjson),
         "ratio_to_json_loads": round(t_json / t_parse, 3),
+        "ratio_to_orjson_loads": round(t_orjson / t_parse, 3),
         "frames_kept": len(kept),
         "frames_dropped": int(sum(drops.values())),
         "target_ratio": 0.5,

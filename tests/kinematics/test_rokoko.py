@@ -147,3 +147,22 @@ def test_bad_arguments_raise() -> None:
         rokoko.encode_frame(np.zeros(23), timestamp_s=0.0)
     with pytest.raises(rokoko.GloveError):
         rokoko.to_shadow(np.zeros((3, 4)))
+
+
+@pytest.mark.parametrize("text", [
+    '{"a": 0.1, "b": -0.0, "c": 1e-320, "d": 2.2250738585072014e-308, "e": 123456789.123456789}',
+    '{"w": 0.9999999999999999, "x": 1.0000000000000002, "y": 5e-324, "z": 1.7976931348623157e308}',
+    '{"big": 123456789012345678901234567890, "inf": 1e400}',  # orjson refuses: json.loads reads
+    '{"n": NaN, "i": -Infinity}',
+    '{"k": 1, "k": 2, "u": "\\u00e9\\ud83d\\ude00"}',  # duplicate key: the last wins in both
+])
+def test_frames_are_read_as_json_loads_reads_them(text: str) -> None:
+    import math
+
+    want, got = json.loads(text), rokoko._loads(text)
+    assert got.keys() == want.keys()
+    for k, v in want.items():
+        assert type(got[k]) is type(v)
+        assert got[k] == v or (math.isnan(v) and math.isnan(got[k]))
+        if isinstance(v, float):
+            assert math.copysign(1.0, got[k]) == math.copysign(1.0, v)
