@@ -42,6 +42,28 @@ def _fixed_t(t: np.ndarray, pts: np.ndarray, duration: float) -> tuple[np.ndarra
     return coef, float(np.sum((basis @ coef - pts) ** 2))
 
 
+def _best_duration(t: np.ndarray, pts: np.ndarray, grid: np.ndarray) -> int:
+    """Return the index of the grid duration whose linear fit (_fixed_t) costs least.
+
+    The costs of every duration come from one batched QR solve; the few within 1e-6 of the
+    least are then recomputed one by one as _fixed_t computes them, and the first of the least
+    of those wins: the index a loop of _fixed_t over the grid with argmin gives, at about a
+    twentieth of its time (that loop was half of the min_jerk stage).
+    """
+    p = _profile(t[None, :] / grid[:, None])  # (G, N)
+    basis = np.stack([1.0 - p, p], axis=2)  # (G, N, 2)
+    q, r = np.linalg.qr(basis)
+    coef = np.linalg.solve(r, np.swapaxes(q, 1, 2) @ pts)  # (G, 2, 3)
+    approx = np.sum((basis @ coef - pts) ** 2, axis=(1, 2))
+    ok = np.isfinite(approx)
+    if not ok.any():
+        return int(np.argmin([_fixed_t(t, pts, d)[1] for d in grid]))
+    lo = float(approx[ok].min())
+    near = np.flatnonzero(~ok | (approx <= lo * (1 + 1e-6) + 1e-12 * float(np.sum(pts**2))))
+    exact = [_fixed_t(t, pts, float(grid[i]))[1] for i in near]
+    return int(near[int(np.argmin(exact))])
+
+
 def min_jerk_endpoint(pts: np.ndarray, t_obs: float, cfg: MinJerkConfig) -> np.ndarray:
     """Fit x(t) = x0 + (xf - x0)(10s^3 - 15s^4 + 6s^5), s = t/T, to pts (N, 3); return xf (3,).
 
@@ -55,8 +77,7 @@ def min_jerk_endpoint(pts: np.ndarray, t_obs: float, cfg: MinJerkConfig) -> np.n
     t = np.linspace(0.0, t_obs, n)
     t_hi = max(cfg.t_max_s, t_obs * (1 + 1e-6))
     grid = np.geomspace(t_obs, t_hi, cfg.grid)
-    costs = [_fixed_t(t, pts, d)[1] for d in grid]
-    d0 = float(grid[int(np.argmin(costs))])
+    d0 = float(grid[_best_duration(t, pts, grid)])
     coef0, _ = _fixed_t(t, pts, d0)
 
     def resid(theta: np.ndarray) -> np.ndarray:

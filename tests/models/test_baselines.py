@@ -50,3 +50,23 @@ def test_min_jerk_recovers_the_endpoint_from_half_the_reach() -> None:
     assert np.linalg.norm(pts[-1] - xf) > 0.1  # the last point alone is far off
     rows = min_jerk(pts.reshape(1, -1), np.array([t_obs]), MinJerkConfig())
     np.testing.assert_allclose(rows[0], xf, atol=1e-5)
+
+
+def test_the_batched_grid_picks_the_duration_the_loop_picks() -> None:
+    """_best_duration gives the index argmin over a loop of _fixed_t gives, on noisy reaches
+    seen for 5 % to 100 % of their length (short ones make the fits ill-conditioned)."""
+    from stages.models.baselines import _best_duration, _fixed_t, _profile
+
+    rng = np.random.default_rng(3)
+    for k in range(200):
+        dur = rng.uniform(0.6, 1.8)
+        t_obs = dur * rng.uniform(0.05, 1.0)
+        t = np.linspace(0.0, t_obs, 20)
+        x0, xf = rng.normal(0, 0.3, 3), rng.normal(0, 0.3, 3)
+        noise = rng.normal(0, 10 ** rng.uniform(-5, -2), (20, 3))
+        pts = x0 + np.outer(_profile(t / dur), xf - x0) + noise
+        if k % 50 == 0:
+            pts[:] = pts[0]  # a hand that does not move: every duration fits alike
+        grid = np.geomspace(t_obs, max(3.0, t_obs * (1 + 1e-6)), 60)
+        want = int(np.argmin([_fixed_t(t, pts, d)[1] for d in grid]))
+        assert _best_duration(t, pts, grid) == want
