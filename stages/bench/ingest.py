@@ -232,7 +232,8 @@ def bench_simulate(work: Path, trials: int = SIM_TRIALS) -> dict[str, Any]:
 
         before = floor()
         start = _cpu_wall()
-        summary = simulate_session(spec, cfg, work / "short")
+        # one core: the camera threads (for a session with a core idle beside it) add CPU time
+        summary = simulate_session(spec, cfg, work / "short", threads=False)
         cameras = (cfg.roles.face_image, cfg.roles.hand_image)
         images = sum(c for t, c in summary["messages"].items() if t in cameras)
         session = _since(start)

@@ -29,6 +29,10 @@ _U32 = {"<": struct.Struct("<I").unpack_from, ">": struct.Struct(">I").unpack_fr
 _I32 = {"<": struct.Struct("<i").unpack_from, ">": struct.Struct(">i").unpack_from}
 
 
+# (cdr, endianness, offset) -> (bytes, strings) of the last string array decoded there
+_LAST_STRINGS: dict[tuple[bool, str, int], tuple[bytes, tuple[str, ...]]] = {}
+
+
 class _Buf:
     """A read cursor over one payload: CDR (aligned, 4-byte encapsulation header) or ROS 1."""
 
@@ -91,7 +95,21 @@ class _Buf:
         return str(self.d[p:end], "utf-8")
 
     def strings(self) -> tuple[str, ...]:
-        return tuple(self.string() for _ in range(self.u32()))
+        # a stream repeats its string arrays (JointState names in every message): where the
+        # bytes at the same offset equal the last array's, so does the array (a fifth of ingest)
+        key = (self.cdr, self.e, self.p)
+        last = _LAST_STRINGS.get(key)
+        if last is not None:
+            raw, value = last
+            if self.d[self.p : self.p + len(raw)] == raw:
+                self.p += len(raw)
+                return value
+        start = self.p
+        value = tuple(self.string() for _ in range(self.u32()))
+        if len(_LAST_STRINGS) >= 64:
+            _LAST_STRINGS.clear()
+        _LAST_STRINGS[key] = (bytes(self.d[start : self.p]), value)
+        return value
 
     def f64s(self, n: int) -> tuple[float, ...]:
         if n == 0:

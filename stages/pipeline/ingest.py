@@ -193,10 +193,21 @@ def _frame(rows: list[tuple[Any, ...]], table: str) -> pl.DataFrame:
 
 
 class _Compact:
-    """Store rows as tuples and share repeated values, so memory grows slowly with messages."""
+    """Store rows as tuples and share repeated values, so memory grows slowly with messages.
+
+    Only the String and List[String] columns of a table are looked at (`shared`): the others
+    hold numbers, and asking each of their values whether it is a string was a tenth of ingest.
+    """
 
     def __init__(self) -> None:
         self.seen: dict[Any, Any] = {}
+        self._plans: dict[str, tuple[tuple[str, ...], frozenset[int]]] = {}
+
+    def plan(self, role: str, columns: list[str], dtypes: dict[str, str]) -> None:
+        """Say which columns of `role`'s rows are strings or lists of strings."""
+        shared = frozenset(i for i, c in enumerate(columns)
+                           if dtypes[c] in ("String", "List[String]"))
+        self._plans[role] = (tuple(columns), shared)
 
     def share(self, v: Any) -> Any:
         if isinstance(v, str):
@@ -206,8 +217,10 @@ class _Compact:
             return self.seen.setdefault(key, v)
         return v
 
-    def row(self, row: dict[str, Any], columns: list[str]) -> tuple[Any, ...]:
-        return tuple(self.share(row[c]) for c in columns)
+    def row(self, role: str, row: dict[str, Any]) -> tuple[Any, ...]:
+        columns, shared = self._plans[role]
+        share = self.share
+        return tuple(share(row[c]) if i in shared else row[c] for i, c in enumerate(columns))
 
 
 def _finish(name: str, r: _Role, gap_factor: float) -> tuple[pl.DataFrame, dict[str, Any]]:
@@ -249,10 +262,10 @@ def ingest(path: Path, roles: Roles, p: IngestParams) -> tuple[dict[str, pl.Data
     """Read one recording; return {role: table} and its manifest (pure apart from reading)."""
     by_topic = {topic: role for role, topic in roles.by_role().items()}
     collected: dict[str, _Role] = {}
-    columns_of = {
-        role: [c.name for c in load_schema(t).columns] for role, (t, _) in ROLE_TABLES.items()
-    }
     compact = _Compact()
+    for role, (table, _) in ROLE_TABLES.items():
+        cols = load_schema(table).columns
+        compact.plan(role, [c.name for c in cols], {c.name: c.dtype for c in cols})
     other: Counter[str] = Counter()
     undecodable: dict[str, dict[str, Any]] = {}
     with open_recording(path) as rec:
@@ -288,9 +301,9 @@ def ingest(path: Path, roles: Roles, p: IngestParams) -> tuple[dict[str, pl.Data
                 r.out_of_order += 1
             r.last_time = t if r.last_time is None else max(r.last_time, t)
             crc, size = zlib.crc32(raw.data), len(raw.data)
-            columns = columns_of[by_topic[raw.topic]]
+            role = by_topic[raw.topic]
             for part, row in enumerate(rows):  # a TFMessage gives several rows
-                r.rows.append(compact.row(row, columns))
+                r.rows.append(compact.row(role, row))
                 r.keys.append((row["time_ns"], crc, size, part))
         salvage = rec.salvage
     for ch in channels:

@@ -236,17 +236,24 @@ def session_streams(spec: SessionSpec, cfg: SimConfig) -> SessionStreams:
     return out
 
 
-def simulate_session(spec: SessionSpec, cfg: SimConfig, out_dir: Path) -> dict[str, Any]:
+def simulate_session(
+    spec: SessionSpec, cfg: SimConfig, out_dir: Path, *, threads: bool = True
+) -> dict[str, Any]:
     """Write out_dir/<name>.mcap and out_dir/truth/<name>.parquet; return a summary.
 
     The same bytes on every x86-64 machine: OpenCV draws with its baseline code on one thread
-    (stages.sim.portable).
+    (stages.sim.portable). With `threads`, each camera stream renders in its own thread
+    (stages.sim.prefetch): the same bytes; a session alone on 2 cores took a third less wall
+    time and 8 % more CPU time, and the whole sample (2 sessions side by side, 5 with cameras)
+    took as long as with threads only for the fifth one (206 s against 204).
     """
     with portable_opencv():
-        return _simulate_session(spec, cfg, out_dir)
+        return _simulate_session(spec, cfg, out_dir, threads)
 
 
-def _simulate_session(spec: SessionSpec, cfg: SimConfig, out_dir: Path) -> dict[str, Any]:
+def _simulate_session(
+    spec: SessionSpec, cfg: SimConfig, out_dir: Path, threads: bool
+) -> dict[str, Any]:
     ss = session_streams(spec, cfg)
     plan, t0, events, truth = ss.plan, ss.t0, ss.events, ss.truth
 
@@ -257,7 +264,7 @@ def _simulate_session(spec: SessionSpec, cfg: SimConfig, out_dir: Path) -> dict[
             yield log, rank, seq, topic, rec
 
     # each camera stream renders in its own thread (stages.sim.prefetch): same bytes, two cores
-    threaded = {k: prefetch(v) for k, v in ss.streams.items() if k in CAMERA_STREAMS}
+    threaded = {k: prefetch(v) for k, v in ss.streams.items() if threads and k in CAMERA_STREAMS}
     # ties in log time go in this order (the rank), then in each stream's own order
     streams = [
         keyed(rank, threaded.get(name, items))

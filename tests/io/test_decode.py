@@ -137,3 +137,22 @@ def test_random_payloads_raise_only_decode_errors(msgtype: str, cdr: bool, data:
     assert dec is not None
     with contextlib.suppress(DECODE_ERRORS):
         dec(b"\x00\x01\x00\x00" + data if cdr else data, 0)
+
+
+def test_repeated_string_arrays_decode_as_their_own_bytes() -> None:
+    """The decoder reuses the last string array decoded at an offset when the bytes there are
+    the same: every message still gives its own names, whatever came before it."""
+    from stages.io.writer import serialize_cdr
+
+    dec = decoder_for("cdr", "sensor_msgs/msg/JointState")
+    assert dec is not None
+    names = [("a", "bb", "ccc"), ("a", "bb", "ccd"), ("a", "bb"), ("a", "bb", "ccc", "d"),
+             ("a", "bb", "ccc"), (), ("a", "bb", "ccc")]
+    for i, n in enumerate(names * 2):
+        rec = JointState(S + i, S + i, n, tuple(float(k) for k in range(len(n))), (), ())
+        got = dec(serialize_cdr(rec), S + i)
+        assert isinstance(got, JointState) and got.name == n and got.position == rec.position
+    bad = bytearray(serialize_cdr(JointState(S, S, ("a", "bb", "ccc"), (), (), ())))
+    bad[-20:] = b"\xff" * 20  # the same names, then a broken length: still an error
+    with pytest.raises(DECODE_ERRORS):
+        dec(bytes(bad), S)

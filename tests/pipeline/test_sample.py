@@ -209,11 +209,11 @@ def test_bad_params_give_one_error_line(tmp_path: Path, capsys: pytest.CaptureFi
 CLEAN_P03_SHA256 = "258f08bfcfa9b2c7e0076201f2f6edf4a61268e23b9a2933f3a67d537ad31bf4"
 
 
-def clean_p03_sha256(clean: SimConfig, out: Path) -> str:
+def clean_p03_sha256(clean: SimConfig, out: Path, threads: bool = True) -> str:
     """Simulate p03-reach (2 trials) with `clean` into out; return the sha256 of its MCAP."""
     import hashlib
 
-    simulate_session(SessionSpec("p03-reach", "reach", 3, trials=2), clean, out)
+    simulate_session(SessionSpec("p03-reach", "reach", 3, trials=2), clean, out, threads=threads)
     return hashlib.sha256((out / "p03-reach.mcap").read_bytes()).hexdigest()
 
 
@@ -262,3 +262,9 @@ def test_the_bytes_do_not_depend_on_the_callers_opencv(tmp_path: Path) -> None:
         cv2.setUseOptimized(before[0])
         cv2.setNumThreads(before[1])
     assert digests == [CLEAN_P03_SHA256, CLEAN_P03_SHA256]
+
+
+def test_camera_threads_give_the_same_bytes(tmp_path: Path) -> None:
+    clean = config(replace(load_section(SampleParams, "sample", PARAMS), preset="clean"), Roles())
+    assert clean_p03_sha256(clean, tmp_path / "plain", threads=False) == CLEAN_P03_SHA256
+
