@@ -9,6 +9,7 @@ import struct
 from pathlib import Path
 
 import pytest
+import zstandard
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message
@@ -195,3 +196,38 @@ def test_truncated_storage_file_inside_a_rosbag2_folder(tmp_path: Path) -> None:
     assert s.lost_time_ranges == [(chunk.message_start_time, chunk.message_end_time)]
     assert s.truncated and "wbag_2.mcap: file ends inside" in (s.reason or "")
     assert s.messages_read == n and s.bytes_unread > 0
+
+
+def _piecewise(data: bytes, size: int) -> bytes | str:
+    """What the piecewise zstd reader alone gives: the bytes, or the ChunkError key."""
+    from stages.io import chunks
+
+    try:
+        return bytes(chunks._fill(chunks._zstd(data), size, "zstd"))
+    except chunks.ChunkError as err:
+        return err.key
+    except zstandard.ZstdError:
+        return "bad_compression"
+
+
+def test_zstd_chunks_read_in_one_call_as_piecewise() -> None:
+    """A chunk that is one zstd frame of its declared size is decompressed in one call; every
+    other chunk (data after the frame, a corrupt or a short frame) goes to the piecewise reader,
+    so each gives the bytes or the refusal it gave before."""
+    from stages.io import chunks
+
+    payload = bytes(range(256)) * 4000 + b"tail"
+    frame = zstandard.ZstdCompressor().compress(payload)
+    corrupt = frame[:40] + bytes(b ^ 0x5A for b in frame[40:80]) + frame[80:]
+    cases = [(frame, len(payload)), (frame + frame, len(payload)), (frame + b"junk", len(payload)),
+             (corrupt, len(payload)), (frame[:-9], len(payload))]
+    for data, size in cases:
+        want = _piecewise(data, size)
+        try:
+            got: bytes | str = bytes(chunks.decompress("zstd", data, size))
+        except chunks.ChunkError as err:
+            got = err.key
+        assert got == want, (len(data), want if isinstance(want, str) else len(want))
+    assert bytes(chunks.decompress("zstd", frame, len(payload))) == payload
+    assert chunks._zstd_whole(frame, len(payload)) == payload  # the one-call path ran
+    assert chunks._zstd_whole(frame + b"junk", len(payload)) is None
