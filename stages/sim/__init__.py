@@ -19,6 +19,8 @@ Modules:
   time.
 - `plan`: Session timelines: what the robot, the head, the hand and the glove do, and when.
 - `portable`: OpenCV's results the same on every x86-64 CPU while the simulator draws.
+- `prefetch`: Run a stream's frame generator in a background thread, so one session uses two
+  cores.
 - `render`: Camera model and image degradation, and the two renderers usable without a session.
 - `robot`: The UR5: tool0 targets, IK, minimum-jerk joint-space moves, joint states at 125 Hz.
 - `session`: Simulate one session: plan it, render its frames, write the MCAP and the truth table.
@@ -26,5 +28,5 @@ Modules:
 
 __all__ = [
     "composite", "config", "effects", "face", "frames", "glove", "human", "lab", "layout",
-    "marker", "motion", "plan", "portable", "render", "robot", "session",
+    "marker", "motion", "plan", "portable", "prefetch", "render", "robot", "session",
 ]
