@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import orjson
 
 # UR5 DH parameters (metres, rad) of the reference loop; Rz(pi) maps the DH base to base_link.
 _D = (0.089159, 0.0, 0.0, 0.10915, 0.09465, 0.0823)
@@ -99,8 +100,6 @@ def bench_glove(arg: Path | Sequence[str] | None = None, *, repeats: int = 5) ->
     given = isinstance(arg, Sequence) and not isinstance(arg, str)
     frames = list(arg) if given else sample_frames()  # type: ignore[arg-type]
     p = GloveParams()
-
-    import orjson
 
     def bare() -> None:
         for f in frames:  # parse and discard, as parse_frames does with each document

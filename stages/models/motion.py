@@ -17,7 +17,7 @@ from stages.core.parallel import parallel_map
 from stages.core.params import at_least, param
 from stages.kinematics.rokoko import SHADOW_JOINTS
 from stages.models.forecast import Forecaster, next_step_l1, pad_sequences, rollout
-from stages.models.loop import FitSpec, History, deterministic, fit
+from stages.models.loop import FitSpec, History, fit, setup_torch
 from stages.models.stacked import fit_stacked, member_history
 from stages.models.stacked_forecast import StackedForecaster
 
@@ -135,9 +135,8 @@ def _fit_stack(job: tuple[Any, ...]) -> list[tuple[dict[str, torch.Tensor], Hist
     from stages.models.registry import build_forecaster, config_dict
 
     family, cfg, members, device_name, label = job
-    if mp.parent_process() is not None:  # a CPU worker process: set it up as setup_torch does
-        deterministic()
-        torch.set_num_threads(1)
+    if mp.parent_process() is not None:  # a CPU worker process: one thread, deterministic
+        setup_torch(1)
     device = torch.device(device_name)
     models = []
     for _, _, seed, _ in members:

@@ -15,7 +15,7 @@ import torch
 from stages.core.errors import ReachcastError
 from stages.core.parallel import parallel_map
 from stages.models.baselines import MinJerkConfig, last_point, min_jerk
-from stages.models.loop import FitSpec, History, deterministic
+from stages.models.loop import FitSpec, History, setup_torch
 from stages.models.mlp import MLP, MLPConfig, StackedMLP
 from stages.models.reach_table import LABEL, PRED, stable_seed
 from stages.models.stacked import fit_stacked
@@ -159,9 +159,8 @@ def validation_rows(n: int, fraction: float) -> int:
 def _fit_chunk(job: tuple[Any, ...]) -> tuple[list[MLP], History]:
     """Train one stack of members (runs in a worker process when workers > 1)."""
     xs, ys, cfg, seeds, device_name, label, monitor, progress_s, anchor, center = job
-    if mp.parent_process() is not None:  # a CPU worker process: set it up as setup_torch does
-        deterministic()
-        torch.set_num_threads(1)
+    if mp.parent_process() is not None:  # a CPU worker process: one thread, deterministic
+        setup_torch(1)
     device = torch.device(device_name)
     tr_x, tr_y, va_x, va_y = [], [], [], []
     for x, y, s in zip(xs, ys, seeds, strict=True):

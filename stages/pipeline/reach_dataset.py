@@ -320,7 +320,7 @@ def build_reach(
     per: dict[str, Any] = {}
     ordered = sorted(sessions, key=lambda x: x.session)
     # sessions side by side (the minimum-jerk refits are 2/3 of the work); same rows, same order
-    workers = min(p.workers or resolve_workers(0), max(len(ordered), 1))
+    workers = min(resolve_workers(p.workers), max(len(ordered), 1))
     built = parallel_map(_build_one, [(s, p) for s in ordered], workers=workers)
     for s, (rows, books) in zip(ordered, built, strict=True):
         all_rows.extend(rows)
