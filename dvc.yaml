@@ -22,7 +22,6 @@ stages:
       - stages/core/params.py
       - stages/io/base.py
       - stages/io/decode.py
-      - stages/runner.py
       - stages/core/__init__.py
       - stages/io/__init__.py
     params:
@@ -55,7 +54,6 @@ stages:
       - schemas/tf_static.yaml
       - stages/cli.py
       - stages/core/code_deps.py
-      - stages/runner.py
     params:
       - dataset.raw_dir
       - roles
@@ -188,8 +186,6 @@ stages:
       - stages/io/base.py
       - stages/io/decode.py
       - stages/io/records.py
-      - stages/io/roles.py
-      - stages/runner.py
       - stages/core/__init__.py
       - stages/io/__init__.py
     params:
@@ -223,8 +219,6 @@ stages:
       - stages/io/base.py
       - stages/io/decode.py
       - stages/io/records.py
-      - stages/io/roles.py
-      - stages/runner.py
       - stages/core/__init__.py
       - stages/io/__init__.py
       - stages/kinematics/__init__.py
@@ -255,8 +249,6 @@ stages:
       - stages/io/base.py
       - stages/io/decode.py
       - stages/io/records.py
-      - stages/io/roles.py
-      - stages/runner.py
       - stages/core/__init__.py
       - stages/io/__init__.py
     params:
@@ -284,8 +276,6 @@ stages:
       - stages/io/decode.py
       - stages/io/records.py
       - stages/kinematics/rokoko.py
-      - stages/io/roles.py
-      - stages/runner.py
       - stages/core/__init__.py
       - stages/io/__init__.py
       - stages/kinematics/__init__.py
@@ -320,8 +310,6 @@ stages:
       - stages/io/decode.py
       - stages/io/records.py
       - stages/kinematics/rokoko.py
-      - stages/io/roles.py
-      - stages/runner.py
       - stages/core/__init__.py
       - stages/io/__init__.py
       - stages/kinematics/__init__.py
@@ -357,8 +345,6 @@ stages:
       - stages/io/decode.py
       - stages/io/records.py
       - stages/kinematics/rokoko.py
-      - stages/io/roles.py
-      - stages/runner.py
       - stages/core/__init__.py
       - stages/io/__init__.py
       - stages/kinematics/__init__.py
@@ -391,8 +377,6 @@ stages:
       - stages/io/decode.py
       - stages/io/records.py
       - stages/kinematics/rokoko.py
-      - stages/io/roles.py
-      - stages/runner.py
       - stages/core/__init__.py
       - stages/io/__init__.py
       - stages/kinematics/__init__.py
@@ -424,8 +408,6 @@ stages:
       - stages/io/decode.py
       - stages/io/records.py
       - stages/kinematics/rokoko.py
-      - stages/io/roles.py
-      - stages/runner.py
       - stages/core/perf.py
       - stages/core/__init__.py
       - stages/io/__init__.py
@@ -468,9 +450,6 @@ stages:
       - stages/io/base.py
       - stages/io/decode.py
       - stages/io/records.py
-      - stages/core/schema.py
-      - stages/io/roles.py
-      - stages/runner.py
       - stages/core/__init__.py
       - stages/io/__init__.py
       - stages/report/__init__.py

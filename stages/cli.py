@@ -12,8 +12,8 @@ from typing import Any
 
 from stages.core.errors import ReachcastError, printable
 
-# command -> module; each module defines configure(parser) and run(args) -> int, except the
-# per-recording table stages, which declare STAGE (stages/runner.py) and have neither.
+# command -> module; each module defines run(args) -> int, except the per-recording commands,
+# whose module declares STAGE (stages/runner.py) or run_recording(recording, output, params)
 COMMANDS: dict[str, str] = {
     "simulate": "stages.pipeline.sample",
     "inspect": "stages.tools.inspect_recording",
@@ -53,20 +53,96 @@ HELP: dict[str, str] = {
 }
 
 
-def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
-    """Build the parser; only the module of the command in `argv` is imported (fast start)."""
-    args = list(sys.argv[1:] if argv is None else argv)
-    chosen = next((a for a in args if not a.startswith("-")), None)
+# Each command's arguments (besides --params) are declared here rather than in its module, so
+# that parsing, usage errors and `--help` import nothing but argparse: a stage module pulls in
+# polars, numpy, OpenCV, pinocchio, scipy or torch, 0.3 to 5 s before its first line of work.
+
+
+def _recording_arguments(parser: argparse.ArgumentParser) -> None:
+    """The per-recording table commands: one recording and the output table."""
+    parser.add_argument("recording", type=Path, help="MCAP file or bag")
+    parser.add_argument("-o", "--output", type=Path, required=True, help="OUT.parquet")
+
+
+def _simulate_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("out_dir", type=Path, help="output folder (e.g. data/raw/sample)")
+    parser.add_argument("--participants", type=int, help="number of participants")
+    parser.add_argument(
+        "--trials", type=int, help="reaching trials in all (split over participants)"
+    )
+    parser.add_argument("--seed", type=int, help="random seed")
+    parser.add_argument("--workers", type=int, help="worker processes (0: one per core)")
+    parser.add_argument("--small", action="store_true", help="a tiny preset for tests")
+    parser.add_argument("--preset", choices=("lab", "clean"), help="override sample.preset")
+
+
+def _inspect_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("recording", type=Path)
+    parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+
+def _ingest_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("recording", type=Path)
+    parser.add_argument("-o", "--output", type=Path, required=True, help="output folder")
+
+
+def _roles_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("recording", type=Path, help="MCAP file or bag")
+
+
+def _report_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--root", type=Path, default=Path("."),
+                        help="repository root holding reports/ and data/ (default .)")
+    parser.add_argument("-o", "--output", type=Path, default=None,
+                        help="page to write (default ROOT/reports/index.html)")
+    parser.add_argument("--against", metavar="REV", default=None,
+                        help="git revision whose reports/metrics/*.json to compare against")
+
+
+def _annotate_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("recording", type=Path, help="MCAP file or bag (the session)")
+    parser.add_argument("-o", "--output", type=Path, required=True, help="OUT.mcap")
+    parser.add_argument("--no-images", dest="images", action="store_false",
+                        help="leave the camera frames out (overlays stay)")
+    parser.add_argument("--models", type=Path, default=Path("data/models"),
+                        help="folder of <model>/predictions.parquet (default data/models; "
+                        "skipped when absent)")  # fmt: skip
+    parser.add_argument("--forecaster", default=None,
+                        help="motion model whose 500 ms forecast to plot (default: the first of "
+                        "gru, lstm, stable_var, var, transformer trained under --models)")
+    parser.add_argument("--datasets", type=Path, default=Path("data/datasets"),
+                        help="folder of hand_motion.norm.json and splits.json (default "
+                        "data/datasets)")  # fmt: skip
+
+
+ARGUMENTS: dict[str, Callable[[argparse.ArgumentParser], None]] = {
+    "simulate": _simulate_arguments,
+    "inspect": _inspect_arguments,
+    "ingest": _ingest_arguments,
+    "head-pose": _recording_arguments,
+    "hand-track": _recording_arguments,
+    "ee-labels": _recording_arguments,
+    "glove": _recording_arguments,
+    "roles": _roles_arguments,
+    "report": _report_arguments,
+    "annotate": _annotate_arguments,
+}
+
+
+def configure(command: str, parser: argparse.ArgumentParser) -> None:
+    """Add `command`'s own arguments (every command also takes --params) to parser."""
+    ARGUMENTS[command](parser)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Build the parser of every command without importing any command's module (ARGUMENTS);
+    main imports the chosen one once the arguments have parsed."""
     parser = argparse.ArgumentParser(prog="reachcast", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name, modname in COMMANDS.items():
+    for name in COMMANDS:
         p = sub.add_parser(name, help=HELP.get(name, ""), description=HELP.get(name, ""))
         p.add_argument("--params", default="params.yaml", help="params file (default params.yaml)")
-        if name != chosen:
-            continue
-        mod = importlib.import_module(modname)
-        _configure(mod, p)
-        p.set_defaults(_module=mod)
+        configure(name, p)
     return parser
 
 
@@ -108,10 +184,12 @@ def guarded(fn: Callable[[], int | None]) -> int:
 
 
 def _configure(module: Any, parser: argparse.ArgumentParser) -> None:
-    if hasattr(module, "STAGE"):
-        from stages import runner
-
-        runner.configure(parser)
+    """Add a stage module's arguments: its command's (ARGUMENTS), else its own configure."""
+    spec = getattr(module, "__spec__", None)  # under `python -m`, __name__ is "__main__"
+    name = spec.name if spec is not None else module.__name__
+    command = next((c for c, m in COMMANDS.items() if m == name), None)
+    if command is not None:
+        configure(command, parser)
     else:
         module.configure(parser)
 
@@ -190,9 +268,9 @@ def stage_main(module: Any, prog: str, argv: Sequence[str] | None = None) -> int
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script."""
-    parser = build_parser(argv)
-    args = parser.parse_args(argv)
-    return guarded(lambda: run_command(args._module, args))
+    args = build_parser().parse_args(argv)
+    module = importlib.import_module(COMMANDS[args.command])
+    return guarded(lambda: run_command(module, args))
 
 
 if __name__ == "__main__":

@@ -10,7 +10,6 @@ and the all-or-nothing write.
 
 from __future__ import annotations
 
-import argparse
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,9 +47,3 @@ class RecordingStage:
         write_json(metrics, metrics_path(output))
         print(f"{self.summary(df, metrics, p)} -> {output}")
         return metrics
-
-
-def configure(parser: argparse.ArgumentParser) -> None:
-    """The arguments of every table stage: one recording and the output table."""
-    parser.add_argument("recording", type=Path, help="MCAP file or bag")
-    parser.add_argument("-o", "--output", type=Path, required=True, help="OUT.parquet")

@@ -22,7 +22,7 @@ def test_help_line_is_the_module_docstring(command: str) -> None:
 
 
 def _imported(*argv: str) -> set[str]:
-    code = ("import sys\nfrom stages import cli\ntry:\n    cli.build_parser(sys.argv[1:])"
+    code = ("import sys\nfrom stages import cli\ntry:\n    cli.build_parser()"
             ".parse_args(sys.argv[1:])\nexcept SystemExit:\n    pass\n"
             "print(' '.join(sys.modules))")  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -36,8 +36,34 @@ def test_help_imports_no_stage() -> None:
     assert not _imported("--help") & stage_modules
 
 
-def test_a_command_imports_only_its_own_stage() -> None:
-    got = _imported("inspect", "--help") & set(COMMANDS.values())
-    assert got == {"stages.tools.inspect_recording"}
-    assert "torch" not in _imported("glove", "--help")  # nothing heavy a command does not use
-    assert "argparse" in _imported("--help")
+HEAVY = {"numpy", "polars", "pyarrow", "cv2", "scipy", "torch", "pinocchio", "mcap", "yaml"}
+
+
+@pytest.mark.parametrize("command", sorted(COMMANDS))
+def test_a_commands_help_imports_no_stage_and_no_heavy_library(command: str) -> None:
+    got = _imported(command, "--help")
+    assert "argparse" in got
+    assert not got & set(COMMANDS.values())
+    assert not {m.partition(".")[0] for m in got} & HEAVY
+
+
+@pytest.mark.parametrize("command", sorted(COMMANDS))
+def test_every_module_argument_is_declared_in_the_cli(command: str) -> None:
+    """A command module no longer declares its own arguments: the CLI's table is the one place."""
+    assert not hasattr(importlib.import_module(COMMANDS[command]), "configure")
+
+
+def test_a_usage_error_needs_no_stage(tmp_path: Path) -> None:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-m", "stages.cli", "ingest", "rec.mcap"], cwd=tmp_path,
+                         env=env, capture_output=True, text=True)  # fmt: skip
+    assert out.returncode == 2
+    assert "the following arguments are required: -o/--output" in out.stderr
+
+
+def test_a_command_module_run_with_python_m_takes_the_commands_arguments(tmp_path: Path) -> None:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-m", "stages.pipeline.report", "--help"], cwd=tmp_path,
+                         env=env, capture_output=True, text=True)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert "--against REV" in out.stdout

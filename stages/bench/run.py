@@ -27,6 +27,7 @@ BENCHES: dict[str, str] = {
     "models_latency": "stages.bench.models:bench_latency",
     "training": "stages.bench.training:bench_training",  # per-step solo vs stacked; every fit
     "dvc_noop": "stages.bench.ingest:bench_dvc_noop",
+    "cli_start": "stages.bench.cli:bench_cli_start",  # each command's --help, beside python's start
     "growth_incremental": "stages.bench.growth:bench_incremental",
     "growth_memory": "stages.bench.growth:bench_memory",
     "executor": "stages.bench.executor:bench_executor",  # head pose: 1 vs 2 processes, Ray

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -367,12 +366,6 @@ def ingest_to(recording: Path, out_dir: Path, roles: Roles, p: IngestParams) -> 
     tables, manifest = ingest(recording, roles, p)
     write_outputs(tables, manifest, out_dir)
     return manifest
-
-
-def configure(parser: argparse.ArgumentParser) -> None:
-    """Add the ingest command's arguments."""
-    parser.add_argument("recording", type=Path)
-    parser.add_argument("-o", "--output", type=Path, required=True, help="output folder")
 
 
 def run_recording(recording: Path, output: Path, params_path: str | Path) -> None:

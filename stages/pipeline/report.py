@@ -160,16 +160,6 @@ def load_params(path: str | Path) -> ReportParams:
     return load_section(ReportParams, "report", path)
 
 
-def configure(parser: argparse.ArgumentParser) -> None:
-    """Add the report command's arguments."""
-    parser.add_argument("--root", type=Path, default=Path("."),
-                        help="repository root holding reports/ and data/ (default .)")
-    parser.add_argument("-o", "--output", type=Path, default=None,
-                        help="page to write (default ROOT/reports/index.html)")
-    parser.add_argument("--against", metavar="REV", default=None,
-                        help="git revision whose reports/metrics/*.json to compare against")
-
-
 def run(args: argparse.Namespace) -> int:
     """Gather the inputs under --root and write the page."""
     p = load_params(args.params)

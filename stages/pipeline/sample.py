@@ -128,19 +128,6 @@ def _one_thread() -> None:
     cv2.setNumThreads(1)
 
 
-def configure(parser: argparse.ArgumentParser) -> None:
-    """Add the simulate command's arguments."""
-    parser.add_argument("out_dir", type=Path, help="output folder (e.g. data/raw/sample)")
-    parser.add_argument("--participants", type=int, help="number of participants")
-    parser.add_argument(
-        "--trials", type=int, help="reaching trials in all (split over participants)"
-    )
-    parser.add_argument("--seed", type=int, help="random seed")
-    parser.add_argument("--workers", type=int, help="worker processes (0: one per core)")
-    parser.add_argument("--small", action="store_true", help="a tiny preset for tests")
-    parser.add_argument("--preset", choices=("lab", "clean"), help="override sample.preset")
-
-
 def run(args: argparse.Namespace) -> int:
     """Simulate the sample into args.out_dir."""
     p = load_section(SampleParams, "sample", args.params)

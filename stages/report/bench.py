@@ -33,6 +33,15 @@ AREAS: dict[str, list[Row]] = {
     "First run": [
         Row("dvc repro of the default sample, from scratch", "repro.total_s", "s",
             target="repro.target_s", higher_is_better=False, target_of="ours"),
+        Row("reachcast --help", "cli_start.top_level_help_s", "s", "cli_start.python_floor_s",
+            "python -c pass", target="cli_start.target_s", higher_is_better=False,
+            target_of="ours"),
+        Row("slowest command's start (COMMAND --help)", "cli_start.slowest_command_help_s", "s",
+            "cli_start.python_floor_s", "python -c pass", target="cli_start.target_s",
+            higher_is_better=False, target_of="ours"),
+        Row("heaviest stage module's import (paid once a command runs)",
+            "cli_start.heaviest_stage_import_s", "s", "cli_start.python_floor_s",
+            "python -c pass", higher_is_better=False),
     ],
     "Simulating the sample": [
         Row("simulator per camera image, whole session (CPU)", "simulate.session_ms_per_image",

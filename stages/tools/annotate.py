@@ -364,23 +364,6 @@ def annotate(recording: Path, out: Path, params: str, *, images: bool = True,
             "forecast": f"{fc.model} ({fc.setting})" if fc is not None else None}  # fmt: skip
 
 
-def configure(parser: argparse.ArgumentParser) -> None:
-    """Add the command's arguments."""
-    parser.add_argument("recording", type=Path, help="MCAP file or bag (the session)")
-    parser.add_argument("-o", "--output", type=Path, required=True, help="OUT.mcap")
-    parser.add_argument("--no-images", dest="images", action="store_false",
-                        help="leave the camera frames out (overlays stay)")
-    parser.add_argument("--models", type=Path, default=Path("data/models"),
-                        help="folder of <model>/predictions.parquet (default data/models; "
-                        "skipped when absent)")  # fmt: skip
-    parser.add_argument("--forecaster", default=None,
-                        help="motion model whose 500 ms forecast to plot (default: the first of "
-                        "gru, lstm, stable_var, var, transformer trained under --models)")
-    parser.add_argument("--datasets", type=Path, default=Path("data/datasets"),
-                        help="folder of hand_motion.norm.json and splits.json (default "
-                        "data/datasets)")  # fmt: skip
-
-
 def run(args: argparse.Namespace) -> int:
     """`reachcast annotate SESSION -o OUT.mcap [--no-images] [--forecaster NAME]`."""
     summary = annotate(args.recording, args.output, args.params, images=args.images,

@@ -92,12 +92,6 @@ def format_report(info: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def configure(parser: argparse.ArgumentParser) -> None:
-    """Add the inspect command's arguments."""
-    parser.add_argument("recording", type=Path)
-    parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
-
-
 def run(args: argparse.Namespace) -> int:
     """Print the summary of one recording."""
     info = inspect_recording(args.recording)

@@ -222,11 +222,6 @@ def camera_frames(path: Path, g: Guess) -> None:
                     break
 
 
-def configure(parser: argparse.ArgumentParser) -> None:
-    """Add the command's arguments."""
-    parser.add_argument("recording", type=Path, help="MCAP file or bag")
-
-
 def run(args: argparse.Namespace) -> int:
     """`reachcast roles RECORDING`: print a roles: block for params.yaml."""
     g = guess_roles(topics_of(args.recording))

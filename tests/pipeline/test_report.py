@@ -12,6 +12,7 @@ from pathlib import Path
 import polars as pl
 import pytest
 
+from stages import cli
 from stages.cli import main
 from stages.pipeline import report
 from stages.plots.scatter3d import SCRIPT, project
@@ -137,7 +138,7 @@ def build(root: Path, *extra: str) -> str:
     """Run the report command's module on `root` and return the page."""
     parser = argparse.ArgumentParser()
     parser.add_argument("--params")
-    report.configure(parser)
+    cli.configure("report", parser)
     args = parser.parse_args(["--params", str(root / "params.yaml"), "--root", str(root), *extra])
     assert report.run(args) == 0
     return (root / "reports" / "index.html").read_text()

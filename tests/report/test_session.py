@@ -12,6 +12,7 @@ import numpy as np
 import polars as pl
 import pytest
 
+from stages import cli
 from stages.core.errors import MissingRoleError
 from stages.io.roles import Roles
 from stages.pipeline import ee_labels, glove, hand_track, head_pose, ingest, report
@@ -60,7 +61,7 @@ def build(root: Path) -> str:
     """Run the report command on root; return the index page."""
     parser = argparse.ArgumentParser()
     parser.add_argument("--params")
-    report.configure(parser)
+    cli.configure("report", parser)
     args = parser.parse_args(["--params", str(root / "params.yaml"), "--root", str(root)])
     assert report.run(args) == 0
     return (root / "reports" / "index.html").read_text()
