@@ -184,22 +184,61 @@ def _pad_members(seqs: list[list[np.ndarray]], device: torch.device
     return out_x.to(device), out_m.to(device)
 
 
+# What one more member adds to a stack's step, as a share of one member's step alone: `make
+# bench` (training, step_gru / step_var / step_stable_var) measured a stack of five stepping in
+# 1.5-1.8x one member's time on CPU, so 0.15 to 0.2 a member; the stacks are balanced with it.
+MEMBER_STEP_COST = 0.15
+
+
+def stack_cost(sizes: list[int], batch_size: int) -> float:
+    """A stack's cost per epoch, in one member's steps: its largest member's steps (a stack steps
+    as often as its largest member needs), times the per-step growth with its member count."""
+    steps = max(-(-n // batch_size) if batch_size > 0 else 1 for n in sizes)
+    return steps * (1.0 + MEMBER_STEP_COST * (len(sizes) - 1))
+
+
 def stack_groups(jobs: list[tuple[list[np.ndarray], list[np.ndarray], int, str]], stacks: int,
-                 group: int = 0) -> list[list[int]]:
+                 group: int = 0, batch_size: int = 0) -> list[list[int]]:
     """Return which jobs train together: members with and without validation apart, then
-    `group` members a stack (0: `stacks` stacks balanced by size, largest first)."""
+    `group` members a stack (0: `stacks` stacks, balanced by stack_cost).
+
+    Balancing takes the members largest first and puts each in the stack whose cost then leaves
+    the costliest stack cheapest (fewer members on a tie): with the default sample's five GRU
+    settings on two workers the largest trains beside the smallest, the middle three together
+    (105 ms an epoch for the slower stack, against 125 ms for round-robin stacks).
+    """
     out = []
     for has_val in (True, False):
         ids = sorted((i for i, j in enumerate(jobs) if bool(j[1]) == has_val),
-                     key=lambda i: (-sum(len(s) for s in jobs[i][0]), i))
+                     key=lambda i: (-len(jobs[i][0]), i))
         if not ids:
             continue
         if group > 0:
             out += [ids[k: k + group] for k in range(0, len(ids), group)]
-        else:
-            n = max(1, min(stacks, len(ids)))
-            out += [ids[k::n] for k in range(n)]
+            continue
+        sizes = {i: len(jobs[i][0]) for i in ids}
+        out += _balance(ids, sizes, max(1, min(stacks, len(ids))), batch_size)
     return out
+
+
+def _balance(ids: list[int], sizes: dict[int, int], stacks: int, batch_size: int
+             ) -> list[list[int]]:
+    """Deal ids (largest first) into `stacks` stacks, each to where the costliest stack ends
+    cheapest."""
+    bins: list[list[int]] = [[] for _ in range(stacks)]
+
+    def cost(b: list[int]) -> float:
+        return stack_cost([sizes[i] for i in b], batch_size) if b else 0.0
+
+    for i in ids:
+        costs = [cost(b) for b in bins]
+
+        def after(k: int, i: int = i, costs: list[float] = costs) -> tuple[float, int, int]:
+            rest = [c for j, c in enumerate(costs) if j != k]
+            return max([cost([*bins[k], i]), *rest]), len(bins[k]), k
+
+        bins[min(range(stacks), key=after)].append(i)
+    return [b for b in bins if b]
 
 
 def train_settings(family: str, cfg: Any, jobs: list[tuple[list[np.ndarray], list[np.ndarray],
@@ -213,7 +252,7 @@ def train_settings(family: str, cfg: Any, jobs: list[tuple[list[np.ndarray], lis
     result is the same either way.
     """
     n = max(1, workers if device.type == "cpu" else 1)
-    groups = stack_groups(jobs, n, group or GROUP.get(family, 0))
+    groups = stack_groups(jobs, n, group or GROUP.get(family, 0), cfg.batch_size)
     full = [(family, cfg, [jobs[i] for i in g], str(device),
              f"{family}[{','.join(jobs[i][3].split(':')[-1] for i in g)}]") for g in groups]
     if len(full) == 1 or n == 1:

@@ -12,7 +12,7 @@ from torch import nn
 
 from stages.models.grouped_rnn import grouped_rnn
 from stages.models.linear import LinearConfig
-from stages.models.motion import train_forecaster, train_settings
+from stages.models.motion import stack_cost, stack_groups, train_forecaster, train_settings
 from stages.models.registry import build_forecaster, config_dict
 from stages.models.rnn import RNNConfig
 from stages.models.stacked_forecast import MemberDropout, StackedForecaster
@@ -166,3 +166,28 @@ def test_bench_times_each_setting_alone_against_the_stack(tiny_datasets: Path) -
     assert got["stacked_speedup"] == pytest.approx(
         got["epoch_alone_ms"] / got["epoch_stacked_ms"], rel=0.02)
     assert forecaster_step_times(tiny_datasets, "lstm", epochs=1)["trains_as"] == "stacks of 1"
+
+
+def _sized_jobs(sizes: tuple[int, ...], val: bool = True) -> list[tuple[list, list, int, str]]:
+    return [([np.zeros(1)] * n, [np.zeros(1)] if val else [], 0, f"s{n}") for n in sizes]
+
+
+def test_stacks_are_balanced_by_their_cost() -> None:
+    # the default sample's five GRU settings (training sequences per setting), batches of 5
+    jobs = _sized_jobs((14, 29, 43, 58, 72))
+    groups = stack_groups(jobs, 2, batch_size=5)
+    assert groups == [[4, 0], [3, 2, 1]]  # the largest beside the smallest
+    assert sorted(i for g in groups for i in g) == list(range(5))
+    worst = max(stack_cost([len(jobs[i][0]) for i in g], 5) for g in groups)
+    round_robin = [[4, 2, 0], [3, 1]]  # the previous rule
+    assert worst < max(stack_cost([len(jobs[i][0]) for i in g], 5) for g in round_robin)
+    assert stack_cost([72], 5) == 15 and stack_cost([72, 14], 5) == pytest.approx(15 * 1.15)
+
+
+def test_stack_groups_keep_validation_apart_and_honour_a_fixed_group() -> None:
+    jobs = _sized_jobs((10, 20), val=False) + _sized_jobs((30, 40, 50))
+    groups = stack_groups(jobs, 2, batch_size=5)
+    assert all(len({bool(jobs[i][1]) for i in g}) == 1 for g in groups)
+    assert sorted(i for g in groups for i in g) == list(range(5))
+    assert stack_groups(jobs, 2, group=1, batch_size=5) == [[4], [3], [2], [1], [0]]
+    assert stack_groups(_sized_jobs((5, 5, 5, 5)), 2, batch_size=5) == [[0, 2], [1, 3]]
