@@ -38,8 +38,11 @@ def load_train_params(path: str | Path) -> TrainParams:
 
 
 def train_model(name: str, tp: TrainParams, datasets: Path, models_dir: Path,
-                where: str = "params.yaml", perf_dir: Path | None = None) -> Path:
+                where: str = "params.yaml", perf_dir: Path | None = None, group: int = 0) -> Path:
     """Train model `name` on datasets/*, write models_dir/name/ and return that folder.
+
+    `group` > 0: a forecaster's settings train `group` to a stack (0: the family's default,
+    stages.models.motion); only float rounding depends on it (stages.tools.stack_spread).
 
     The training time goes to perf_dir/<name>.train.json (None: nowhere), not to the model folder,
     so the same data and params give the same bytes in models_dir/name/.
@@ -81,7 +84,7 @@ def train_model(name: str, tp: TrainParams, datasets: Path, models_dir: Path,
             jobs = [(M.sequences(df, st.train), M.sequences(df, st.val),
                      stable_seed(tp.seed, name, st.tag), f"{name}:{st.tag}") for st in sts]
             results = M.train_settings(s.family, cfg, jobs, device=device,
-                                       workers=tp.motion.workers)
+                                       workers=tp.motion.workers, group=group)
             for i, (st, (state, h)) in enumerate(zip(sts, results, strict=True)):
                 states[i] = state
                 history[st.tag] = {"train": [float(f"{v[0]:.6g}") for v in h.train],

@@ -1,2 +1,2 @@
 """Tools around the pipeline, not stages of it: annotate, inspect, roles, search,
-determinism, a timed `dvc repro`."""
+determinism, a timed `dvc repro`, and the stacking spread of a forecaster's metrics."""
