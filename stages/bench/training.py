@@ -143,8 +143,25 @@ def forecaster_step_times(datasets: Path, family: str, *, epochs: int = 3) -> di
         "epoch_stacked_cpu_ms": round(stacked[1] / epochs * 1e3, 2),
         "stacked_speedup": round(wall_alone / stacked[0], 2),
         "trains_as": (f"stacks of {M.GROUP[family]}" if family in M.GROUP
-                      else "one stack per worker"),
+                      else "stacks balanced by cost, one per worker"),
     }
+    if family not in M.GROUP:  # the stacks of 2 workers: by cost against round-robin
+        balanced = M.stack_groups(jobs, 2, batch_size=cfg.batch_size)
+        by_size = sorted(range(len(jobs)), key=lambda i: (-len(jobs[i][0]), i))
+        round_robin = [by_size[k::2] for k in range(2)]
+        plans = {"balanced": balanced, "round_robin": round_robin}
+        best = {(k, i): float("inf") for k, gs in plans.items() for i in range(len(gs))}
+        for _ in range(3):  # interleaved rounds, each stack's shortest (load hits all alike)
+            for (k, i) in best:
+                best[k, i] = min(best[k, i], timed(len(plans[k][i]), plans[k][i])[0])
+        # each stack on its own core: the slower one is the wall time of 2 workers
+        slowest = {k: max(best[k, i] for i in range(len(gs))) / epochs * 1e3
+                   for k, gs in plans.items()}
+        out.update({"stacks_balanced": balanced, "stacks_round_robin": round_robin,
+                    "slowest_stack_epoch_ms_balanced": round(slowest["balanced"], 2),
+                    "slowest_stack_epoch_ms_round_robin": round(slowest["round_robin"], 2),
+                    "balanced_over_round_robin": round(slowest["balanced"]
+                                                       / slowest["round_robin"], 3)})
     return out
 
 

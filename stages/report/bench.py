@@ -111,6 +111,10 @@ AREAS: dict[str, list[Row]] = {
               target_of="ours") for m in ("var", "stable_var", "gru", "lstm", "transformer")),
         Row("training, all 13 models", "training.train_total_s", "s", target=180.0,
             higher_is_better=False, target_of="ours"),
+        Row("GRU's slower stack per epoch, stacks balanced by cost (2 workers)",
+            "training.step_gru.slowest_stack_epoch_ms_balanced", "ms",
+            "training.step_gru.slowest_stack_epoch_ms_round_robin", "round-robin stacks",
+            "training.step_gru.balanced_over_round_robin", higher_is_better=False),
     ],
 }
 
