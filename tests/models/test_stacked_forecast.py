@@ -161,10 +161,15 @@ def test_bench_times_each_setting_alone_against_the_stack(tiny_datasets: Path) -
 
     assert set(FORECASTERS) == {"var", "stable_var", "gru", "lstm", "transformer"}
     got = forecaster_step_times(tiny_datasets, "gru", epochs=1)
-    assert got["settings"] == 2 and got["trains_as"] == "one stack per worker"
+    assert got["settings"] == 2 and got["trains_as"] == "stacks balanced by cost, one per worker"
     assert got["solo_step_ms"] > 0 and got["stack_step_ms"] > 0
     assert got["stacked_speedup"] == pytest.approx(
         got["epoch_alone_ms"] / got["epoch_stacked_ms"], rel=0.02)
+    for plan in ("stacks_balanced", "stacks_round_robin"):  # every setting in one stack of 2
+        assert sorted(i for g in got[plan] for i in g) == [0, 1]
+    assert got["balanced_over_round_robin"] == pytest.approx(
+        got["slowest_stack_epoch_ms_balanced"] / got["slowest_stack_epoch_ms_round_robin"],
+        rel=0.05)  # both rounded
     assert forecaster_step_times(tiny_datasets, "lstm", epochs=1)["trains_as"] == "stacks of 1"
 
 
