@@ -2,8 +2,10 @@
 
     python -m stages.tools.repro_timed [-o reports/perf/repro.json] [-- dvc repro args...]
 
-From scratch in a checkout whose DVC cache already ran the pipeline: delete the outputs and pass
-`-- --no-run-cache`, or DVC restores them from its run cache instead of running the stages.
+From scratch in a checkout whose DVC cache already ran the pipeline: delete the outputs, pass
+`-- --no-run-cache`, and clear the run-cache (`.dvc/cache/runs`): DVC 3.67 still restored the
+stages an earlier run had recorded under --no-run-cache. A stage DVC restores ("is cached -
+skipping run") is counted, and a record with any is not from scratch (`make bench` refuses it).
 
 DVC prints `Running stage 'NAME':` before a stage's command and `Stage 'NAME' didn't change,
 skipping` for one it leaves alone; a stage's time runs from its line to the next such line (or
@@ -26,6 +28,9 @@ from typing import IO, Any
 
 RUNNING = re.compile(r"^Running stage '([^']+)'")
 SKIPPED = re.compile(r"^Stage '([^']+)' didn't change, skipping")
+# a stage DVC restored from its run-cache instead of running (even under --no-run-cache when an
+# earlier run recorded the same stage): its outputs were not computed, so the run is not fresh
+RESTORED = re.compile(r"^Stage '([^']+)' is cached - skipping run")
 
 
 class StageClock:
@@ -34,18 +39,21 @@ class StageClock:
     def __init__(self, now: float) -> None:
         self.ran: dict[str, float] = {}
         self.skipped: list[str] = []
+        self.restored: list[str] = []
         self._current: str | None = None
         self._since = now
 
     def line(self, text: str, now: float) -> None:
         """Note one line of DVC's output, seen at time `now`."""
-        run, skip = RUNNING.match(text), SKIPPED.match(text)
-        if run or skip:
+        run, skip, restored = RUNNING.match(text), SKIPPED.match(text), RESTORED.match(text)
+        if run or skip or restored:
             self.close(now)
         if run:
             self._current, self._since = run.group(1), now
         elif skip:
             self.skipped.append(skip.group(1))
+        elif restored:
+            self.restored.append(restored.group(1))
 
     def close(self, now: float) -> None:
         """End the stage that is running, if any."""
@@ -87,7 +95,8 @@ def record(rc: int, clock: StageClock, seconds: float, args: list[str],
         "total_s": seconds,
         "stages_run": len(clock.ran),
         "stages_skipped": len(clock.skipped),
-        "from_scratch": rc == 0 and not clock.skipped and bool(clock.ran),
+        "stages_restored_from_run_cache": len(clock.restored),
+        "from_scratch": rc == 0 and not clock.skipped and not clock.restored and bool(clock.ran),
         "stage_s": dict(sorted(clock.ran.items(), key=lambda kv: -kv[1])),
         "cpus": os.cpu_count(),
         "load_average_1min_at_start": round(load_at_start, 2),
@@ -111,7 +120,8 @@ def main(argv: list[str] | None = None) -> int:
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(rec, indent=2) + "\n")
     print(f"repro: {seconds:.0f} s, {len(clock.ran)} stage(s) run, {len(clock.skipped)} "
-          f"unchanged; per stage in {args.output}", file=sys.stderr)
+          f"unchanged, {len(clock.restored)} restored from the run-cache; per stage in "
+          f"{args.output}", file=sys.stderr)
     return rc
 
 

@@ -33,9 +33,11 @@ def test_clock_attributes_time_between_stage_lines() -> None:
     clock.line("Running stage 'train@gru':", 5.5)
     clock.line("Stage 'report' didn't change, skipping", 7.0)
     clock.line("Updating lock file 'dvc.lock'", 7.2)
+    clock.line("Stage 'evaluate@gru' is cached - skipping run, checking out outputs", 8.0)
     clock.close(9.0)
     assert clock.ran == {"sample": 4.5, "train@gru": 1.5}
     assert clock.skipped == ["report"]
+    assert clock.restored == ["evaluate@gru"]
 
 
 def _dvc(repo: Path, *args: str) -> None:
