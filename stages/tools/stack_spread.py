@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from stages.core.params import load_section
+from stages.core.schema import read_json
 from stages.models import motion as M
 from stages.models.registry import spec
 from stages.pipeline.evaluate import EvalParams, evaluate_model
@@ -36,18 +37,19 @@ def _means(metrics: dict[str, Any], protocol: str) -> dict[str, float]:
 
 def spread(model: str, params: Path, datasets: Path, protocol: str = "seed") -> dict[str, Any]:
     """Train and evaluate `model` per stacking; return each one's means and the range."""
-    if spec(model).problem != "motion" or not spec(model).torch:
+    s = spec(model)
+    if s.problem != "motion" or not s.torch:
         raise SystemExit(f"error: {model} is not a trained forecaster")
     tp = load_train_params(params)
     ep = load_section(EvalParams, "evaluate", params)
-    n = len(M.settings(json.loads((datasets / "splits.json").read_text()), tp.motion.protocols))
+    n = len(M.settings(read_json(datasets / "splits.json"), tp.motion.protocols))
     out: dict[str, Any] = {"model": model, "protocol": protocol, "stackings": {}}
     for label, group in (("default", 0), ("alone", 1), ("one stack", n)):
         with tempfile.TemporaryDirectory(prefix="stack-spread-") as tmp:
             work = Path(tmp)
             train_model(model, tp, datasets, work / "models", str(params), group=group)
             evaluate_model(model, ep, datasets, work / "models", work, work / "plots")
-            got = _means(json.loads((work / f"{model}.json").read_text()), protocol)
+            got = _means(read_json(work / f"{model}.json"), protocol)
         out["stackings"][label] = got
         print(f"stack_spread {model} {label}: " +
               ", ".join(f"{k} {v:.4f}" for k, v in got.items()), file=sys.stderr, flush=True)
