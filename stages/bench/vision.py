@@ -158,43 +158,56 @@ def bench_hand_track(work: Path, n: int = 600, repeats: int = 3) -> dict[str, An
     }
 
 
-def bench_face_runtimes(
-    pairs: list[tuple[np.ndarray, face.Roi]], repeats: int = 2
-) -> dict[str, Any]:
-    """The landmark model on cv2.dnn and on LiteRT, same (image, tracked crop) pairs.
+COMPARED_RUNTIMES = ("cv2", "litert", "openvino")
 
-    Landmarks per wall second and per CPU-second (this process only: robust to other load), and
-    the largest landmark (px) and face-score disagreement over the pairs.
+
+def bench_face_runtimes(
+    pairs: list[tuple[np.ndarray, face.Roi]], repeats: int = 3
+) -> dict[str, Any]:
+    """The landmark model on cv2.dnn, LiteRT and OpenVINO, same (image, tracked crop) pairs.
+
+    Landmarks per wall second and per CPU-second (this process only: robust to other load; the
+    best of `repeats` interleaved rounds), each runtime's largest landmark (px) and face-score
+    disagreement with cv2.dnn over the pairs, and which runtime `auto` picks: the fastest that
+    agrees within 0.5 px.
     """
     cv2.setNumThreads(1)
-    trackers = {rt: face.FaceTracker(runtime=rt) for rt in ("cv2", "litert")}
+    rts = [rt for rt in COMPARED_RUNTIMES if rt == "cv2" or face._installed(rt)]
+    trackers = {rt: face.FaceTracker(runtime=rt) for rt in rts}
 
     def loop(rt: str) -> Any:
         return lambda: [trackers[rt].landmarks_in(img, roi) for img, roi in pairs]
 
-    wall, cpu = [float("inf")] * 2, [float("inf")] * 2
+    wall = dict.fromkeys(rts, float("inf"))
+    cpu = dict.fromkeys(rts, float("inf"))
     for _ in range(repeats):
-        for j, rt in enumerate(("cv2", "litert")):
+        for rt in rts:
             w, c = _timed(loop(rt))
-            wall[j], cpu[j] = min(wall[j], w), min(cpu[j], c)
-    px, score = 0.0, 0.0
+            wall[rt], cpu[rt] = min(wall[rt], w), min(cpu[rt], c)
+    px = dict.fromkeys(rts, 0.0)
+    score = dict.fromkeys(rts, 0.0)
     for img, roi in pairs:
-        (a, sa), (b, sb) = (trackers[rt].landmarks_in(img, roi) for rt in ("cv2", "litert"))
-        px = max(px, float(np.abs(a[:, :2] - b[:, :2]).max()))
-        score = max(score, abs(sa - sb))
+        ref, s_ref = trackers["cv2"].landmarks_in(img, roi)
+        for rt in rts[1:]:
+            lm, s_rt = trackers[rt].landmarks_in(img, roi)
+            px[rt] = max(px[rt], float(np.abs(lm[:, :2] - ref[:, :2]).max()))
+            score[rt] = max(score[rt], abs(s_rt - s_ref))
     n = len(pairs)
-    return {
-        "crops": n,
-        "cv2_landmarks_per_s": round(n / wall[0], 1),
-        "litert_landmarks_per_s": round(n / wall[1], 1),
-        "cv2_landmarks_per_cpu_second": round(n / cpu[0], 1),
-        "litert_landmarks_per_cpu_second": round(n / cpu[1], 1),
-        "litert_over_cv2_cpu": round(cpu[0] / cpu[1], 3),
-        "max_landmark_disagreement_px": round(px, 6),  # bar: 0.5 px
-        "max_face_score_disagreement": round(score, 6),
-        "agree_within_0_5_px": px <= 0.5,
-        "chosen": face.resolve_runtime("auto"),
-    }
+    out: dict[str, Any] = {"crops": n, "compared": rts}
+    for rt in rts:
+        out[f"{rt}_landmarks_per_s"] = round(n / wall[rt], 1)
+        out[f"{rt}_landmarks_per_cpu_second"] = round(n / cpu[rt], 1)
+        if rt != "cv2":
+            out[f"{rt}_over_cv2_cpu"] = round(cpu["cv2"] / cpu[rt], 3)
+            out[f"{rt}_max_landmark_disagreement_px"] = round(px[rt], 6)  # bar: 0.5 px
+            out[f"{rt}_max_face_score_disagreement"] = round(score[rt], 6)
+    if "litert" in rts and "openvino" in rts:
+        out["openvino_over_litert_cpu"] = round(cpu["litert"] / cpu["openvino"], 3)
+    agreeing = [rt for rt in rts if px[rt] <= 0.5]
+    out["agree_within_0_5_px"] = len(agreeing) == len(rts)
+    out["fastest_agreeing"] = min(agreeing, key=lambda rt: cpu[rt])
+    out["chosen"] = face.resolve_runtime("auto")
+    return out
 
 
 SAMPLE = Path("data/raw/sample")  # the default sample (`dvc repro sample`)

@@ -40,7 +40,7 @@ class HeadPoseParams:
     intrinsics: tuple[float, ...] | None = param(None, gt=0, length=4)  # [fx, fy, cx, cy] px
     focal_range: tuple[float, float] = param((0.1, 20.0), gt=0, length=2)  # fx, fy / max(w, h)
     max_image_pixels: int = at_least(1, 4096 * 4096)  # larger frames: dropped, image_too_large
-    runtime: str = choice(*face.RUNTIMES)  # auto (LiteRT if installed) | cv2 | litert
+    runtime: str = choice(*face.RUNTIMES)  # auto (fastest installed) | cv2 | litert | openvino
     camera_frame: str = "camera_a_optical"  # the face camera's frame in /tf_static or /tf
     base_frame: str = "base_link"  # frame the camera's pose is recorded in (metrics)
     extrinsics: tf.Extrinsics | None = None  # camera_frame's pose in base_frame, if not in tf
@@ -241,7 +241,7 @@ def head_pose(path: Path, p: HeadPoseParams, roles: Roles) -> tuple[pl.DataFrame
         "median_reproj_err_px": (
             round(float(np.nanmedian(df["reproj_err_px"].to_numpy())), 4) if found else None
         ),
-        "runtime": runtime,  # what ran the models: litert | cv2
+        "runtime": runtime,  # what ran the models: openvino | litert | cv2
         "intrinsics_source": source,
         "extrinsics_source": camera_pose["source"],  # tf_static | tf | params | null
         "camera_pose": camera_pose,  # T_base_camera; angles and head_* stay in the camera frame

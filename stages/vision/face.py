@@ -1,6 +1,7 @@
 """Face landmarks (MediaPipe FaceMesh V2), BlazeFace re-detection, head pose by PnP.
 
-Both TFLite models run on LiteRT (`ai-edge-litert`) or on cv2.dnn (`runtime`: see RUNTIMES).
+Both TFLite models run on OpenVINO (`openvino`), LiteRT (`ai-edge-litert`) or cv2.dnn
+(`runtime`: see RUNTIMES).
 Images are BGR uint8 arrays; landmark coordinates are image pixels (x right, y down). Head pose
 follows stages.core.geometry: R = Rz(roll) Ry(yaw) Rx(pitch) in the camera optical frame.
 """
@@ -10,10 +11,13 @@ from __future__ import annotations
 import importlib.util
 import os
 import sys
+import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import cache
+from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -75,10 +79,12 @@ def _anchors() -> np.ndarray:
     return np.stack([(xs.ravel() + 0.5) / n, (ys.ravel() + 0.5) / n], axis=1)
 
 
-# auto: LiteRT when installed (about 1.6x cv2.dnn's landmark rate here, same landmarks within
-# 1e-3 px: stages/bench/vision.py), else cv2.dnn
-RUNTIMES = ("auto", "cv2", "litert")
+# auto: the fastest installed runtime whose landmarks agree (stages/bench/vision.py measures all
+# three on the same crops): OpenVINO, then LiteRT, then cv2.dnn
+RUNTIMES = ("auto", "cv2", "litert", "openvino")
 LITERT_PIN = "ai-edge-litert==2.3.0"
+OPENVINO_PIN = "openvino==2026.5.1"
+_PACKAGES = {"litert": ("ai_edge_litert", LITERT_PIN), "openvino": ("openvino", OPENVINO_PIN)}
 
 
 def litert_installed() -> bool:
@@ -86,16 +92,26 @@ def litert_installed() -> bool:
     return importlib.util.find_spec("ai_edge_litert") is not None
 
 
+def openvino_installed() -> bool:
+    """Return whether OpenVINO (the `openvino` package) can be imported."""
+    return importlib.util.find_spec("openvino") is not None
+
+
+def _installed(runtime: str) -> bool:
+    return {"litert": litert_installed, "openvino": openvino_installed}[runtime]()
+
+
 def resolve_runtime(runtime: str, *, key: str = "head_pose.runtime") -> str:
-    """Return "cv2" or "litert" for a RUNTIMES name; raise ParamsError if it cannot run here."""
+    """Return "cv2", "litert" or "openvino" for a RUNTIMES name; ParamsError if it cannot run."""
     if runtime not in RUNTIMES:
         raise ParamsError(f"{key} must be one of {', '.join(RUNTIMES)}, got {runtime!r}")
     if runtime == "auto":
-        return "litert" if litert_installed() else "cv2"
-    if runtime == "litert" and not litert_installed():
+        return next((rt for rt in ("openvino", "litert") if _installed(rt)), "cv2")
+    if runtime in _PACKAGES and not _installed(runtime):
+        pin = _PACKAGES[runtime][1]
         raise ParamsError(
-            f"{key} is litert but ai-edge-litert is not installed "
-            f"(pip install -c requirements.lock {LITERT_PIN}, or set {key}: cv2)"
+            f"{key} is {runtime} but {pin.split('==')[0]} is not installed "
+            f"(pip install -c requirements.lock {pin}, or set {key}: cv2)"
         )
     return runtime
 
@@ -119,7 +135,9 @@ class Model:
 
     def __init__(self, blob: bytes, runtime: str) -> None:
         self.runtime = resolve_runtime(runtime)
-        if self.runtime == "litert":
+        if self.runtime == "openvino":
+            self._req, self._ov_in, self._ov_outs = _openvino_request(blob)
+        elif self.runtime == "litert":
             from ai_edge_litert.interpreter import Interpreter
 
             with _stderr_to_devnull():  # LiteRT logs "INFO: Created ... XNNPACK delegate" in C
@@ -134,6 +152,13 @@ class Model:
 
     def __call__(self, rgb: np.ndarray, scale: float, offset: float = 0.0) -> dict[str, np.ndarray]:
         """Run on rgb (H, W, 3) uint8 fed as float32 rgb / scale - offset; outputs by name."""
+        if self.runtime == "openvino":
+            x = self._ov_in.data[0]  # the request's own input buffer
+            np.divide(rgb, np.float32(scale), out=x, dtype=np.float32)
+            if offset:
+                np.subtract(x, np.float32(offset), out=x)
+            self._req.infer()
+            return {name: self._req.get_output_tensor(i).data.copy() for name, i in self._ov_outs}
         if self.runtime == "litert":
             x = self._itp.tensor(self._in)()[0]  # LiteRT's own input buffer: no extra copy
             np.divide(rgb, np.float32(scale), out=x, dtype=np.float32)
@@ -147,6 +172,38 @@ class Model:
             blob = blob - offset
         self._net.setInput(blob.transpose(2, 0, 1)[None])  # cv2.dnn takes NCHW
         return dict(zip(self._names, self._net.forward(self._names), strict=True))
+
+
+def _openvino_request(blob: bytes) -> tuple[Any, Any, list[tuple[str, int]]]:
+    """Compile a TFLite model on OpenVINO's CPU plugin: one thread, float32, batch 1.
+
+    Returns (infer request, its input tensor, [(output name, output index)]). OpenVINO reads
+    TFLite from a file only, so the blob goes through a temporary file.
+    """
+    import openvino as ov
+
+    core = ov.Core()
+    with tempfile.TemporaryDirectory(prefix="reachcast-ov-") as tmp:
+        path = Path(tmp) / "model.tflite"
+        path.write_bytes(blob)
+        model = core.read_model(str(path))
+        shape = model.inputs[0].get_partial_shape()
+        if shape[0].is_dynamic:  # the landmark model's batch is dynamic: fix it at 1 (1.3x)
+            model.reshape([1, *(d.get_length() for d in list(shape)[1:])])
+        compiled = core.compile_model(
+            model,
+            "CPU",
+            {
+                "INFERENCE_NUM_THREADS": 1,  # one core per worker, as LiteRT
+                "NUM_STREAMS": 1,
+                "INFERENCE_PRECISION_HINT": "f32",  # never bf16/f16 where the CPU has them
+                "PERFORMANCE_HINT": "LATENCY",
+                "ENABLE_CPU_PINNING": False,  # the workers share the machine's cores
+            },
+        )
+    req = compiled.create_infer_request()
+    outs = [(o.get_any_name(), i) for i, o in enumerate(compiled.outputs)]
+    return req, req.get_input_tensor(), outs
 
 
 def _nms(boxes: np.ndarray, scores: np.ndarray, iou_thr: float) -> list[int]:

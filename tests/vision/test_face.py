@@ -26,7 +26,7 @@ def test_nms_keeps_best_of_overlapping() -> None:
     assert keep == [1, 2]
 
 
-@pytest.mark.parametrize("runtime", ["cv2", "litert"])
+@pytest.mark.parametrize("runtime", ["cv2", "litert", "openvino"])
 def test_detects_the_astronaut_and_finds_nothing_on_a_blank_image(runtime: str) -> None:
     img = cv2.cvtColor(data.astronaut(), cv2.COLOR_RGB2BGR)
     tracker = face.FaceTracker(runtime=runtime)

@@ -1,4 +1,5 @@
-"""The face models on LiteRT against cv2.dnn: same landmarks and detections, runtime choice."""
+"""The face models on LiteRT and OpenVINO against cv2.dnn: same landmarks and detections, runtime
+choice."""
 
 from __future__ import annotations
 
@@ -17,9 +18,9 @@ from stages.vision import face
 
 
 @pytest.fixture(scope="module")
-def trackers() -> tuple[face.FaceTracker, face.FaceTracker]:
-    """Return (cv2.dnn tracker, LiteRT tracker)."""
-    return face.FaceTracker(runtime="cv2"), face.FaceTracker(runtime="litert")
+def trackers() -> dict[str, face.FaceTracker]:
+    """Return a tracker on each runtime: cv2.dnn, LiteRT, OpenVINO."""
+    return {rt: face.FaceTracker(runtime=rt) for rt in ("cv2", "litert", "openvino")}
 
 
 def _frames() -> list[np.ndarray]:
@@ -33,50 +34,73 @@ def _frames() -> list[np.ndarray]:
     return [cv2.cvtColor(data.astronaut(), cv2.COLOR_RGB2BGR), *sim]
 
 
-def test_landmarks_agree_within_half_a_pixel(trackers) -> None:
-    cv, lite = trackers
-    assert (cv.runtime, lite.runtime) == ("cv2", "litert")
+@pytest.mark.parametrize("runtime", ["litert", "openvino"])
+def test_landmarks_agree_within_half_a_pixel(trackers, runtime: str) -> None:
+    cv, other = trackers["cv2"], trackers[runtime]
+    assert (cv.runtime, other.runtime) == ("cv2", runtime)
     worst = 0.0
     for img in _frames():
         cv.reset()
         lm, _, _ = cv.step(img)
         assert lm is not None and cv.roi is not None
         a, score_a = cv.landmarks_in(img, cv.roi)  # the same crop on both runtimes
-        b, score_b = lite.landmarks_in(img, cv.roi)
+        b, score_b = other.landmarks_in(img, cv.roi)
         assert score_a > 0.9 and abs(score_a - score_b) < 1e-3
         worst = max(worst, float(np.abs(a[:, :2] - b[:, :2]).max()))
     assert worst < 0.5, f"landmarks differ by up to {worst:.4f} px"
 
 
-def test_tracking_from_detection_agrees(trackers) -> None:
+@pytest.mark.parametrize("runtime", ["litert", "openvino"])
+def test_tracking_from_detection_agrees(trackers, runtime: str) -> None:
     """A whole step (detector, crop refinement, landmarks) ends on the same mesh on both."""
-    cv, lite = trackers
+    cv, other = trackers["cv2"], trackers[runtime]
     img = _frames()[0]
-    da, db = cv.detect(img), lite.detect(img)
+    da, db = cv.detect(img), other.detect(img)
     assert len(da) == len(db) == 1
     np.testing.assert_allclose(db[0].box, da[0].box, atol=0.5)
     cv.reset()
-    lite.reset()
-    (a, _, red_a), (b, _, red_b) = cv.step(img), lite.step(img)
+    other.reset()
+    (a, _, red_a), (b, _, red_b) = cv.step(img), other.step(img)
     assert red_a and red_b and a is not None and b is not None
     assert np.abs(a[:, :2] - b[:, :2]).max() < 0.5
 
 
-def test_auto_picks_litert_when_installed(monkeypatch) -> None:
-    assert face.litert_installed()
-    assert face.resolve_runtime("auto") == "litert"
+def test_openvino_gives_the_same_bytes_run_to_run(trackers) -> None:
+    """A fresh OpenVINO model gives bit-identical landmarks (one thread, float32)."""
+    img = _frames()[1]
+    roi = face.Roi(320.0, 240.0, 300.0, 0.1)
+    a, sa = trackers["openvino"].landmarks_in(img, roi)
+    b, sb = face.FaceTracker(runtime="openvino").landmarks_in(img, roi)
+    assert np.array_equal(a, b) and sa == sb
+
+
+def test_auto_picks_the_fastest_installed(monkeypatch) -> None:
+    assert face.litert_installed() and face.openvino_installed()
+    assert face.resolve_runtime("auto") == "openvino"
     assert face.resolve_runtime("cv2") == "cv2"
+    assert face.resolve_runtime("litert") == "litert"
+    monkeypatch.setattr(face, "openvino_installed", lambda: False)
+    assert face.resolve_runtime("auto") == "litert"
     monkeypatch.setattr(face, "litert_installed", lambda: False)
     assert face.resolve_runtime("auto") == "cv2"
 
 
-def test_litert_asked_for_but_not_installed_is_one_error(monkeypatch, tmp_path: Path) -> None:
-    monkeypatch.setattr(face, "litert_installed", lambda: False)
-    with pytest.raises(ParamsError, match=r"head_pose\.runtime is litert but ai-edge-litert is"):
-        face.FaceTracker(runtime="litert")
-    with pytest.raises(ParamsError, match=r"pip install -c requirements.lock ai-edge-litert=="):
-        hp.head_pose(tmp_path / "never_opened.mcap", hp.HeadPoseParams(runtime="litert"), Roles())
-    with pytest.raises(ParamsError, match="must be one of auto, cv2, litert, got 'onnx'"):
+@pytest.mark.parametrize(
+    ("runtime", "package", "flag"),
+    [
+        ("litert", "ai-edge-litert", "litert_installed"),
+        ("openvino", "openvino", "openvino_installed"),
+    ],
+)
+def test_runtime_asked_for_but_not_installed_is_one_error(
+    monkeypatch, tmp_path: Path, runtime: str, package: str, flag: str
+) -> None:
+    monkeypatch.setattr(face, flag, lambda: False)
+    with pytest.raises(ParamsError, match=rf"head_pose\.runtime is {runtime} but {package} is"):
+        face.FaceTracker(runtime=runtime)
+    with pytest.raises(ParamsError, match=rf"pip install -c requirements.lock {package}=="):
+        hp.head_pose(tmp_path / "never_opened.mcap", hp.HeadPoseParams(runtime=runtime), Roles())
+    with pytest.raises(ParamsError, match="must be one of auto, cv2, litert, openvino, got 'onnx'"):
         face.resolve_runtime("onnx")
 
 
