@@ -373,7 +373,9 @@ def profile_head_pose(recs: list[Path], rows: int) -> dict[str, Any]:
     for label, where, name in _PARTS:
         ct = sum(v[3] for (f, _l, fn), v in stats.items() if fn == name and f.endswith(where))
         out[label] = round(1e3 * ct / rows, 3)
-    invoke = sum(v[2] for (_f, _l, fn), v in stats.items() if "Invoke" in fn or "'forward'" in fn)
+    # the runtimes' own calls: LiteRT's Invoke, cv2.dnn's forward, OpenVINO's infer
+    invoke = sum(v[2] for (_f, _l, fn), v in stats.items()
+                 if "Invoke" in fn or "'forward'" in fn or "_pyopenvino.infer" in fn)
     out["other: tracking, rows, Python"] = round(1e3 * profiled / rows - sum(out.values()), 3)
     tasks: list[list[Any]] = []
     for rec in recs:
