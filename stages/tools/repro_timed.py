@@ -2,10 +2,11 @@
 
     python -m stages.tools.repro_timed [-o reports/perf/repro.json] [-- dvc repro args...]
 
-From scratch in a checkout whose DVC cache already ran the pipeline: delete the outputs, pass
-`-- --no-run-cache`, and clear the run-cache (`.dvc/cache/runs`): DVC 3.67 still restored the
-stages an earlier run had recorded under --no-run-cache. A stage DVC restores ("is cached -
-skipping run") is counted, and a record with any is not from scratch (`make bench` refuses it).
+From scratch in a checkout whose DVC cache already ran the pipeline: pass `-- --force
+--no-run-cache`. Deleting the outputs is not enough, nor is clearing the run-cache
+(`.dvc/cache/runs`): DVC 3.67 checks a stage whose dvc.lock entry matches out of its cache ("is
+cached - skipping run") under --no-run-cache too; only --force runs every stage. A stage DVC
+restores is counted, and a record with any is not from scratch (`make bench` refuses it).
 
 DVC prints `Running stage 'NAME':` before a stage's command and `Stage 'NAME' didn't change,
 skipping` for one it leaves alone; a stage's time runs from its line to the next such line (or
