@@ -53,3 +53,31 @@ def test_tree_cpu_counts_the_workers_of_a_pool(tmp_path: Path) -> None:
     tree, own = bv._tree_cpu_s() - c0, time.process_time() - own0
     assert tree >= 0.8 * inline  # the workers' factorials are counted
     assert own < 0.5 * inline  # this process did not do them itself
+
+
+def test_face_runtimes_compares_all_three_on_the_same_crops(monkeypatch) -> None:
+    """Every installed runtime is timed and checked against cv2.dnn; auto's pick is reported."""
+    from stages.sim import render
+    from stages.vision import face
+
+    rng = np.random.default_rng(3)
+    img = render.face_image(5.0, -10.0, 15.0, distance_m=0.65, rng=rng, noise_sigma=2.0)
+    tracker = face.FaceTracker(runtime="cv2")
+    lm, _, _ = tracker.step(img)
+    assert lm is not None and tracker.roi is not None
+    out = bv.bench_face_runtimes([(img, tracker.roi)] * 2, repeats=1)
+    assert out["compared"] == ["cv2", "litert", "openvino"]
+    for rt in ("litert", "openvino"):
+        assert 0 <= out[f"{rt}_max_landmark_disagreement_px"] < 0.5
+        assert out[f"{rt}_landmarks_per_cpu_second"] > 0
+    assert out["agree_within_0_5_px"] is True
+    assert out["fastest_agreeing"] in out["compared"]
+    assert out["chosen"] == "openvino"
+    assert math.isclose(out["openvino_over_litert_cpu"],
+                        out["openvino_landmarks_per_cpu_second"]
+                        / out["litert_landmarks_per_cpu_second"], rel_tol=0.02)
+    # without OpenVINO installed, the bench compares the two others and auto takes LiteRT
+    monkeypatch.setattr(face, "openvino_installed", lambda: False)
+    out = bv.bench_face_runtimes([(img, tracker.roi)], repeats=1)
+    assert out["compared"] == ["cv2", "litert"] and out["chosen"] == "litert"
+    assert "openvino_over_litert_cpu" not in out
