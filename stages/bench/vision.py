@@ -172,7 +172,7 @@ def bench_face_runtimes(
     agrees within 0.5 px.
     """
     cv2.setNumThreads(1)
-    rts = [rt for rt in COMPARED_RUNTIMES if rt == "cv2" or face._installed(rt)]
+    rts = [rt for rt in COMPARED_RUNTIMES if rt == "cv2" or face.runtime_installed(rt)]
     trackers = {rt: face.FaceTracker(runtime=rt) for rt in rts}
 
     def loop(rt: str) -> Any:

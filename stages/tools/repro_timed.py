@@ -29,8 +29,8 @@ from typing import IO, Any
 
 RUNNING = re.compile(r"^Running stage '([^']+)'")
 SKIPPED = re.compile(r"^Stage '([^']+)' didn't change, skipping")
-# a stage DVC restored from its run-cache instead of running (even under --no-run-cache when an
-# earlier run recorded the same stage): its outputs were not computed, so the run is not fresh
+# a stage DVC checked out of its cache instead of running (its dvc.lock entry matched; under
+# --no-run-cache too, unless --force): its outputs were not computed, so the run is not fresh
 RESTORED = re.compile(r"^Stage '([^']+)' is cached - skipping run")
 
 
@@ -96,7 +96,7 @@ def record(rc: int, clock: StageClock, seconds: float, args: list[str],
         "total_s": seconds,
         "stages_run": len(clock.ran),
         "stages_skipped": len(clock.skipped),
-        "stages_restored_from_run_cache": len(clock.restored),
+        "stages_restored_from_cache": len(clock.restored),
         "from_scratch": rc == 0 and not clock.skipped and not clock.restored and bool(clock.ran),
         "stage_s": dict(sorted(clock.ran.items(), key=lambda kv: -kv[1])),
         "cpus": os.cpu_count(),
@@ -121,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(rec, indent=2) + "\n")
     print(f"repro: {seconds:.0f} s, {len(clock.ran)} stage(s) run, {len(clock.skipped)} "
-          f"unchanged, {len(clock.restored)} restored from the run-cache; per stage in "
+          f"unchanged, {len(clock.restored)} restored from the cache; per stage in "
           f"{args.output}", file=sys.stderr)
     return rc
 

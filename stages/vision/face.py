@@ -84,7 +84,7 @@ def _anchors() -> np.ndarray:
 RUNTIMES = ("auto", "cv2", "litert", "openvino")
 LITERT_PIN = "ai-edge-litert==2.3.0"
 OPENVINO_PIN = "openvino==2026.5.1"
-_PACKAGES = {"litert": ("ai_edge_litert", LITERT_PIN), "openvino": ("openvino", OPENVINO_PIN)}
+_PINS = {"litert": LITERT_PIN, "openvino": OPENVINO_PIN}  # the runtimes that need a package
 
 
 def litert_installed() -> bool:
@@ -97,7 +97,8 @@ def openvino_installed() -> bool:
     return importlib.util.find_spec("openvino") is not None
 
 
-def _installed(runtime: str) -> bool:
+def runtime_installed(runtime: str) -> bool:
+    """Return whether a runtime of _PINS ("litert", "openvino") can be imported."""
     return {"litert": litert_installed, "openvino": openvino_installed}[runtime]()
 
 
@@ -106,9 +107,9 @@ def resolve_runtime(runtime: str, *, key: str = "head_pose.runtime") -> str:
     if runtime not in RUNTIMES:
         raise ParamsError(f"{key} must be one of {', '.join(RUNTIMES)}, got {runtime!r}")
     if runtime == "auto":
-        return next((rt for rt in ("openvino", "litert") if _installed(rt)), "cv2")
-    if runtime in _PACKAGES and not _installed(runtime):
-        pin = _PACKAGES[runtime][1]
+        return next((rt for rt in ("openvino", "litert") if runtime_installed(rt)), "cv2")
+    if runtime in _PINS and not runtime_installed(runtime):
+        pin = _PINS[runtime]
         raise ParamsError(
             f"{key} is {runtime} but {pin.split('==')[0]} is not installed "
             f"(pip install -c requirements.lock {pin}, or set {key}: cv2)"
@@ -153,18 +154,13 @@ class Model:
     def __call__(self, rgb: np.ndarray, scale: float, offset: float = 0.0) -> dict[str, np.ndarray]:
         """Run on rgb (H, W, 3) uint8 fed as float32 rgb / scale - offset; outputs by name."""
         if self.runtime == "openvino":
-            x = self._ov_in.data[0]  # the request's own input buffer
-            np.divide(rgb, np.float32(scale), out=x, dtype=np.float32)
-            if offset:
-                np.subtract(x, np.float32(offset), out=x)
+            _fill_input(self._ov_in.data[0], rgb, scale, offset)  # the request's own buffer
             self._req.infer()
             return {name: self._req.get_output_tensor(i).data.copy() for name, i in self._ov_outs}
         if self.runtime == "litert":
-            x = self._itp.tensor(self._in)()[0]  # LiteRT's own input buffer: no extra copy
-            np.divide(rgb, np.float32(scale), out=x, dtype=np.float32)
-            if offset:
-                np.subtract(x, np.float32(offset), out=x)
-            del x  # LiteRT refuses to run while a view of its buffers is alive
+            # LiteRT's own input buffer (no extra copy); the view is gone before invoke, as
+            # LiteRT refuses to run while a view of its buffers is alive
+            _fill_input(self._itp.tensor(self._in)()[0], rgb, scale, offset)
             self._itp.invoke()
             return {name: self._itp.get_tensor(i) for name, i in self._outs}
         blob = rgb.astype(np.float32) / scale  # the same float32 values as above
@@ -172,6 +168,13 @@ class Model:
             blob = blob - offset
         self._net.setInput(blob.transpose(2, 0, 1)[None])  # cv2.dnn takes NCHW
         return dict(zip(self._names, self._net.forward(self._names), strict=True))
+
+
+def _fill_input(x: np.ndarray, rgb: np.ndarray, scale: float, offset: float) -> None:
+    """Write rgb / scale - offset into a runtime's float32 input buffer x, in place."""
+    np.divide(rgb, np.float32(scale), out=x, dtype=np.float32)
+    if offset:
+        np.subtract(x, np.float32(offset), out=x)
 
 
 def _openvino_request(blob: bytes) -> tuple[Any, Any, list[tuple[str, int]]]:
