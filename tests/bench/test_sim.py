@@ -26,6 +26,10 @@ def test_bench_simulate_reports_the_ratio_to_the_jpeg_floor(
     assert cams["face"] + cams["hand"] == pytest.approx(
         out["camera_streams_ms_per_image"], abs=2e-3
     )
-    assert out["camera_streams_ms_per_image"] < session  # the glove stream and writing come on top
-    assert out["ratio_camera_streams"] > out["ratio"] and out["ratio_target"] == 0.5
+    # the camera streams are timed apart from the session, so on a shared machine either may come
+    # out larger: check the arithmetic, not an order between two timings
+    assert out["ratio_camera_streams"] == pytest.approx(
+        floor / out["camera_streams_ms_per_image"], abs=2e-3
+    )
+    assert out["camera_streams_ms_per_image"] > floor and out["ratio_target"] == 0.5
     assert (tmp_path / "short" / "p01-reach.mcap").stat().st_size > 1_000_000
