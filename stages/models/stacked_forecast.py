@@ -122,29 +122,43 @@ class StackedForecaster(nn.Module):
         return F.layer_norm(h, h.shape[-1:], eps=eps) * w.view(shape) + b.view(shape)
 
     def _transformer(self, first: TransformerForecaster, win: torch.Tensor) -> torch.Tensor:
-        """nn.TransformerEncoderLayer (norm_first, ReLU) per member over windows (M,B,T,K,F)."""
+        """nn.TransformerEncoderLayer (norm_first, ReLU) per member over windows (M,B,T,K,F).
+
+        As TransformerForecaster.predict_window: the read-out takes the newest token only, so the
+        last layer computes its query, attention, feed-forward and residual for that token alone.
+        """
         m, b, t, k, _ = win.shape
         h = self._linear(win, "embed") + self.w("pos")[:, None, None]  # (M, B, T, K, d)
-        for j, layer in enumerate(first.encoder.layers):
+        layers = first.encoder.layers
+        for j, layer in enumerate(layers):
             pre = f"encoder.layers.{j}"
             attn = layer.self_attn
             heads, d = attn.num_heads, attn.embed_dim
+            kq = 1 if j == len(layers) - 1 else k  # tokens whose output is needed
             z = self._norm(h, f"{pre}.norm1", layer.norm1.eps)
-            qkv = torch.baddbmm(self.w(f"{pre}.self_attn.in_proj_bias").unsqueeze(1),
-                                z.reshape(m, -1, d),
-                                self.w(f"{pre}.self_attn.in_proj_weight").transpose(1, 2))
-            q, kk, v = qkv.view(m, b, t, k, 3, heads, d // heads).permute(4, 0, 1, 2, 5, 3, 6)
+            w_in, b_in = (self.w(f"{pre}.self_attn.in_proj_{n}") for n in ("weight", "bias"))
+            if kq == k:
+                qkv = torch.baddbmm(b_in.unsqueeze(1), z.reshape(m, -1, d), w_in.transpose(1, 2))
+                q, kk, v = qkv.view(m, b, t, k, 3, heads, d // heads).permute(4, 0, 1, 2, 5, 3, 6)
+            else:  # the newest token's query; keys and values of all k
+                q = torch.baddbmm(b_in[:, None, :d], z[..., -1, :].reshape(m, -1, d),
+                                  w_in[:, :d].transpose(1, 2))
+                q = q.view(m, b, t, 1, heads, d // heads).permute(0, 1, 2, 4, 3, 5)
+                kv = torch.baddbmm(b_in[:, None, d:], z.reshape(m, -1, d),
+                                   w_in[:, d:].transpose(1, 2))
+                kk, v = kv.view(m, b, t, k, 2, heads, d // heads).permute(4, 0, 1, 2, 5, 3, 6)
             if attn.dropout > 0 and self.training:  # member masks on the attention weights
                 scores = torch.matmul(q, kk.transpose(-1, -2)) / math.sqrt(d // heads)
                 probs = self.drop(torch.softmax(scores, dim=-1), attn.dropout, True)
                 ctx = torch.matmul(probs, v)
             else:  # the fused kernel nn.MultiheadAttention uses
-                flat = (m * b * t, heads, k, d // heads)
-                ctx = F.scaled_dot_product_attention(q.reshape(flat), kk.reshape(flat),
-                                                     v.reshape(flat)).view(q.shape)
-            ctx = ctx.permute(0, 1, 2, 4, 3, 5).reshape(m, b, t, k, d)
+                ctx = F.scaled_dot_product_attention(
+                    q.reshape(m * b * t, heads, kq, d // heads),
+                    kk.reshape(m * b * t, heads, k, d // heads),
+                    v.reshape(m * b * t, heads, k, d // heads)).view(q.shape)
+            ctx = ctx.permute(0, 1, 2, 4, 3, 5).reshape(m, b, t, kq, d)
             sa = self._linear(ctx, f"{pre}.self_attn.out_proj")
-            h = h + self.drop(sa, layer.dropout1.p, self.training)
+            h = h[..., k - kq:, :] + self.drop(sa, layer.dropout1.p, self.training)
             z = self._norm(h, f"{pre}.norm2", layer.norm2.eps)
             ff = self.drop(torch.relu(self._linear(z, f"{pre}.linear1")), layer.dropout.p,
                            self.training)

@@ -46,5 +46,18 @@ class TransformerForecaster(WindowForecaster):
         self.read = nn.Linear(d_model, n_features)
 
     def predict_window(self, w: torch.Tensor) -> torch.Tensor:
-        h = self.encoder(self.embed(w) + self.pos)  # (N, K, d)
-        return self.read(h[:, -1])
+        """Encode window w (N, K, F) and read the newest token.
+
+        Only the newest token is read, so the last layer (nn.TransformerEncoderLayer's norm-first
+        forward, written out) attends from that token alone: the same output as the full layer's
+        newest row, without the K - 1 queries, feed-forwards and residuals nobody reads.
+        """
+        h = self.embed(w) + self.pos  # (N, K, d)
+        *inner, last = self.encoder.layers
+        for layer in inner:
+            h = layer(h)
+        z = last.norm1(h)
+        sa = last.self_attn(z[:, -1:], z, z, need_weights=False)[0]
+        h = h[:, -1] + last.dropout1(sa[:, 0])
+        ff = last.linear2(last.dropout(last.activation(last.linear1(last.norm2(h)))))
+        return self.read(h + last.dropout2(ff))
