@@ -4,7 +4,7 @@
 runs `reachcast head-pose REC -o OUT/<session>.parquet` for each recording whose bytes, params
 sections or code (its import closure) changed since its last run (stamps,
 stages/core/incremental.py); recordings without the stage's role (say, no face camera) are listed
-as skipped in OUT/_summary.json, and an error is raised only when no recording has the role.
+as without the role in OUT/_summary.json, and an error is raised only when no recording has the role.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import importlib
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +23,7 @@ from stages.core.errors import ReachcastError
 from stages.core.incremental import prune
 from stages.core.params import load_section, load_yaml
 from stages.core.recordings import DatasetParams, find_recordings, ignored_entries, session_name
-from stages.core.schema import write_json
+from stages.core.schema import read_json, write_json
 
 
 def code_version(command: str, extra: list[str] | None = None) -> str:
@@ -83,21 +84,36 @@ def run_all(
     have = [session_name(r) for r in recs if r.name not in missing]
     # a shard only knows its own recordings, so only a whole run prunes outputs of removed ones
     removed = prune(out_dir, have, suffix=suffix) if count == 1 else []
+    for name in removed:
+        print(f"{command}: removed {out_dir / name} (its recording is no longer in {raw_dir})",
+              file=sys.stderr)
     if recs and not have:
         first = next(iter(missing.values()))
         raise ReachcastError(f"{command}: no recording in {raw_dir} has the needed role ({first})")
+    # _summary.json is a DVC output: only what the recordings and params decide goes in, so a
+    # from-scratch run, an incremental one and a sharded one write the same bytes. What this run
+    # did (ran, up to date, removed) is on stdout and in the perf record, outside the hashes.
     summary = {
         "command": command,
         "recordings": len(recs),
-        "ran": sorted(done["ran"]),
-        "up_to_date": sorted(done["skipped"]),
         "without_role": dict(sorted(missing.items())),
-        "removed": removed,
         "ignored_entries": ignored_entries(raw_dir),
     }
     if count == 1:
         write_json(summary, out_dir / "_summary.json")
-    return summary
+        if perf is not None and removed:
+            _note_removed(perf, removed)
+    return {**summary, "ran": sorted(done["ran"]), "up_to_date": sorted(done["skipped"]),
+            "removed": removed}
+
+
+def _note_removed(perf: Path, removed: list[str]) -> None:
+    """Add the outputs this run removed (their recordings are gone) to its perf record."""
+    try:
+        record = read_json(perf) if perf.is_file() else {}
+        write_json({**record, "removed": removed}, perf)
+    except (OSError, ValueError, ReachcastError) as err:  # the record is extra: only warn
+        print(f"warning: {perf}: cannot record the removed outputs ({err})", file=sys.stderr)
 
 
 def work_one(rec: Path, out: Path, params_path: str, command: str) -> None:

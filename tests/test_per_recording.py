@@ -34,9 +34,11 @@ def test_adding_one_recording_runs_only_that_one(tmp_path: Path) -> None:
     assert second["ran"] == ["c.mcap"] and second["up_to_date"] == ["a.mcap", "b.mcap"]
     assert (out / "a" / "manifest.json").read_bytes() == manifest_a
     (raw / "b.mcap").unlink()
-    third = run_all("ingest", out, params, ["roles", "ingest"], code, suffix="")
+    perf = tmp_path / "perf"
+    third = run_all("ingest", out, params, ["roles", "ingest"], code, suffix="", perf_dir=perf)
     assert not (out / "b").exists() and "b" in third["removed"]
     assert json.loads((out / "_summary.json").read_text())["recordings"] == 2
+    assert "b" in json.loads((perf / "ingest.json").read_text())["removed"]  # on record
 
 
 def test_stage_without_role_everywhere_is_an_error(tmp_path: Path) -> None:
@@ -60,3 +62,31 @@ def test_shards_cover_every_recording_once_and_a_whole_run_then_skips(tmp_path: 
     assert sorted(ran) == ["a.mcap", "b.mcap", "c.mcap"]
     whole = run_all(*args)
     assert whole["ran"] == [] and whole["up_to_date"] == ["a.mcap", "b.mcap", "c.mcap"]
+
+
+def test_the_summary_is_the_same_bytes_from_scratch_incremental_and_sharded(
+    tmp_path: Path,
+) -> None:
+    """_summary.json is a DVC output: what this run did stays out of it (stdout, perf)."""
+    raw = tmp_path / "raw"
+    raw.mkdir()
+    for name in ("a", "b", "c"):
+        _write(raw / f"{name}.mcap", cameras=False)
+    (raw / "._a.mcap").write_bytes(b"\x00\x05\x16\x07")  # an ignored entry, listed
+    params = _params(tmp_path, raw)
+
+    def summary(out: Path, shard: tuple[int, int] = (0, 1)) -> bytes:
+        args = ("ingest", out, params, ["roles", "ingest"], ["stages/pipeline/ingest.py"], "")
+        run_all(*args, shard=shard)
+        f = out / "_summary.json"
+        return f.read_bytes() if f.exists() else b""  # a shard writes none
+
+    scratch = summary(tmp_path / "scratch")
+    assert summary(tmp_path / "scratch") == scratch  # every recording up to date this time
+    sharded = tmp_path / "sharded"
+    summary(sharded, shard=(0, 2))
+    summary(sharded, shard=(1, 2))
+    assert summary(sharded) == scratch
+    got = json.loads(scratch)
+    assert got["recordings"] == 3 and got["ignored_entries"] == ["._a.mcap"]
+    assert not {"ran", "up_to_date", "removed"} & set(got)

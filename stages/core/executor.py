@@ -184,7 +184,8 @@ def _run_local(tasks: list[Task], cp: ClusterParams, say: _Progress) -> list[Out
     pending: list[int] = []
     for i, t in enumerate(tasks):
         if up_to_date(t.out, t.stamp or {}):
-            outcomes[i] = say(Outcome(t.recording.name, "up_to_date", _HOST, str(os.getpid())))
+            outcomes[i] = say(Outcome(t.recording.name, "up_to_date", host=_HOST,
+                                         node=str(os.getpid())))
         else:
             pending.append(i)
     cores = resolve_workers(cp.cores or None)

@@ -92,9 +92,7 @@ def test_a_second_run_finds_every_recording_up_to_date(raw: Path, tmp_path: Path
     before = files(out)
     again = run_all(*HEAD_POSE[:1], out, params, HEAD_POSE[1])
     assert again["ran"] == [] and len(again["up_to_date"]) == 3
-    after = files(out)
-    assert after.pop("_summary.json") != before.pop("_summary.json")  # "ran" is now empty
-    assert after == before
+    assert files(out) == before  # _summary.json included: what a run did is not in it
 
 
 def test_ray_not_installed_is_one_error_line(raw: Path, tmp_path: Path,
