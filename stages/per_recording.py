@@ -4,7 +4,7 @@
 runs `reachcast head-pose REC -o OUT/<session>.parquet` for each recording whose bytes, params
 sections or code (its import closure) changed since its last run (stamps,
 stages/core/incremental.py); recordings without the stage's role (say, no face camera) are listed
-as without the role in OUT/_summary.json, and an error is raised only when no recording has the role.
+in OUT/_summary.json, and an error is raised only when no recording has the role.
 """
 
 from __future__ import annotations
