@@ -54,6 +54,21 @@ def _context(preload: list[str]) -> multiprocessing.context.BaseContext:
     return ctx
 
 
+def start_forkserver(preload: list[str]) -> None:
+    """Start the worker processes' forkserver now, importing `preload` (module names) there.
+
+    A stage that will make a pool calls this before its own heavy imports: the forkserver then
+    imports torch beside this process rather than after it, when the first pool starts (about
+    1.5 s a stage on this machine). Later pools of any preload use the running server; with
+    spawn (no forkserver) this does nothing.
+    """
+    ctx = _context([*preload, __name__])
+    if ctx.get_start_method() == "forkserver":
+        from multiprocessing import forkserver
+
+        forkserver.ensure_running()
+
+
 def parallel_map(
     fn: Callable[[T], R],
     items: Iterable[T],

@@ -10,6 +10,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from stages.core.parallel import start_forkserver
+
+if __name__ == "__main__":  # the training workers' imports (torch) run beside this process's
+    start_forkserver(["stages.models.motion", "stages.models.reach"])
+
 from stages.core.params import at_least, choice, load_section
 from stages.core.perf import PERF_DIR, write_perf
 from stages.core.schema import read_json, read_parquet, write_json, write_table

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import math
 import operator
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
@@ -81,3 +84,24 @@ def test_without_tokens_nested_pools_are_not_bounded() -> None:
     got = list(parallel_map(recording, [("a", 2), ("b", 2)], workers=2))
     rows = [r for rec in got for r in rec]
     assert most_at_once([(r[3], r[4]) for r in rows]) > 2
+
+
+def test_start_forkserver_preloads_the_named_modules_for_later_pools(tmp_path: Path) -> None:
+    """The workers of a later pool fork from a server that already imported the modules."""
+    (tmp_path / "probe.py").write_text(
+        "import sys\n\ndef loaded(name):\n    return name in sys.modules\n")
+    driver = tmp_path / "driver.py"
+    driver.write_text(
+        "import sys\n"
+        "from stages.core.parallel import parallel_map, start_forkserver\n"
+        "if __name__ == '__main__':\n"
+        "    if sys.argv[1] == 'early':\n"
+        "        start_forkserver(['wave'])\n"
+        "    import probe\n"
+        "    print(list(parallel_map(probe.loaded, ['wave', 'wave'], workers=2)))\n")
+    root = Path(__file__).resolve().parents[2]
+    env = {"PYTHONPATH": f"{tmp_path}:{root}", "PATH": "/usr/bin:/bin"}
+    got = {how: subprocess.run([sys.executable, str(driver), how], capture_output=True,
+                               text=True, env=env, timeout=120, check=True).stdout.strip()
+           for how in ("early", "late")}
+    assert got == {"early": "[True, True]", "late": "[False, False]"}
