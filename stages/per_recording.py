@@ -22,6 +22,7 @@ from stages.core.code_deps import ROOT, closure
 from stages.core.errors import ReachcastError
 from stages.core.incremental import prune
 from stages.core.params import load_section, load_yaml
+from stages.core.perf import write_perf
 from stages.core.recordings import DatasetParams, find_recordings, ignored_entries, session_name
 from stages.core.schema import read_json, write_json
 
@@ -111,9 +112,10 @@ def _note_removed(perf: Path, removed: list[str]) -> None:
     """Add the outputs this run removed (their recordings are gone) to its perf record."""
     try:
         record = read_json(perf) if perf.is_file() else {}
-        write_json({**record, "removed": removed}, perf)
-    except (OSError, ValueError, ReachcastError) as err:  # the record is extra: only warn
+    except ReachcastError as err:  # the record is extra: only warn
         print(f"warning: {perf}: cannot record the removed outputs ({err})", file=sys.stderr)
+        return
+    write_perf({**record, "removed": removed}, perf)
 
 
 def work_one(rec: Path, out: Path, params_path: str, command: str) -> None:

@@ -43,7 +43,7 @@ from stages.core.errors import MissingRoleError, ParamsError, ReachcastError
 from stages.core.incremental import stamp_of, up_to_date, write_stamp
 from stages.core.parallel import core_tokens, holding_core, parallel_map, resolve_workers
 from stages.core.params import at_least, choice, from_dict, load_yaml, positive
-from stages.core.schema import write_json
+from stages.core.perf import write_perf
 
 INSTALL_RAY = "pip install -e '.[ray]' (or `make ray`)"
 TAIL_WORKERS = 4  # frame workers of the last large recording side by side (at most the cores)
@@ -420,7 +420,4 @@ def _write_perf(path: Path, label: str, cp: ClusterParams, outcomes: list[Outcom
     record = {**stats, "stage": label, "executor": cp.executor, "wall_s": round(wall_s, 3),
               "task_s": round(sum(o.seconds for o in outcomes), 3),
               "recordings": {o.recording: o.perf() for o in outcomes}}
-    try:
-        write_json(record, path)
-    except (OSError, ReachcastError) as err:  # timings are extra: a failure only warns
-        print(f"warning: {path}: cannot write timings ({err})", file=sys.stderr)
+    write_perf(record, path)  # timings are extra: a failure only warns

@@ -137,16 +137,12 @@ class StackedForecaster(nn.Module):
             kq = 1 if j == len(layers) - 1 else k  # tokens whose output is needed
             z = self._norm(h, f"{pre}.norm1", layer.norm1.eps)
             w_in, b_in = (self.w(f"{pre}.self_attn.in_proj_{n}") for n in ("weight", "bias"))
-            if kq == k:
-                qkv = torch.baddbmm(b_in.unsqueeze(1), z.reshape(m, -1, d), w_in.transpose(1, 2))
-                q, kk, v = qkv.view(m, b, t, k, 3, heads, d // heads).permute(4, 0, 1, 2, 5, 3, 6)
-            else:  # the newest token's query; keys and values of all k
-                q = torch.baddbmm(b_in[:, None, :d], z[..., -1, :].reshape(m, -1, d),
-                                  w_in[:, :d].transpose(1, 2))
-                q = q.view(m, b, t, 1, heads, d // heads).permute(0, 1, 2, 4, 3, 5)
-                kv = torch.baddbmm(b_in[:, None, d:], z.reshape(m, -1, d),
-                                   w_in[:, d:].transpose(1, 2))
-                kk, v = kv.view(m, b, t, k, 2, heads, d // heads).permute(4, 0, 1, 2, 5, 3, 6)
+            # queries of the kq newest tokens; keys and values of all k
+            q = torch.baddbmm(b_in[:, None, :d], z[..., k - kq:, :].reshape(m, -1, d),
+                              w_in[:, :d].transpose(1, 2))
+            q = q.view(m, b, t, kq, heads, d // heads).permute(0, 1, 2, 4, 3, 5)
+            kv = torch.baddbmm(b_in[:, None, d:], z.reshape(m, -1, d), w_in[:, d:].transpose(1, 2))
+            kk, v = kv.view(m, b, t, k, 2, heads, d // heads).permute(4, 0, 1, 2, 5, 3, 6)
             if attn.dropout > 0 and self.training:  # member masks on the attention weights
                 scores = torch.matmul(q, kk.transpose(-1, -2)) / math.sqrt(d // heads)
                 probs = self.drop(torch.softmax(scores, dim=-1), attn.dropout, True)
