@@ -77,6 +77,7 @@ ingest:
 head_pose:                   # stages/pipeline/head_pose.py (HeadPoseParams)
   workers: 0                 # worker processes; 0: every core
   chunk_frames: 64           # frames per task; tracking restarts per chunk (output independent of workers)
+  landmark_batch: 4          # chunks tracked side by side per task, their crops one model batch (same results)
   track_score: 0.5           # FaceMesh face score below which tracking is lost and the detector runs
   detect_score: 0.6          # BlazeFace detection score threshold
   jump_deg: 15.0             # temporal-consistency flag threshold, degrees from the neighbours' median

@@ -26,6 +26,9 @@ from stages.core.perf import write_perf
 from stages.core.recordings import DatasetParams, find_recordings, ignored_entries, session_name
 from stages.core.schema import read_json, write_json
 
+# params that change how fast a stage runs, never its outputs (each has a test of that)
+SPEED_ONLY = frozenset({"workers", "landmark_batch"})
+
 
 def code_version(command: str, extra: list[str] | None = None) -> str:
     """Return a digest of the code `command` runs: its import closure, as the stage's deps list.
@@ -68,8 +71,9 @@ def run_all(
     raw_dir = load_section(DatasetParams, "dataset", params_path).raw_dir
     index, count = shard
     recs = [r for i, r in enumerate(find_recordings(raw_dir)) if i % count == index]
-    # `workers` changes how fast, not what: it stays out of the stamp (outputs do not depend on it)
-    config = {s: _without_workers(params.get(s)) for s in sections}
+    # SPEED_ONLY keys change how fast, not what: they stay out of the stamp (outputs do not
+    # depend on them, tests check it), so changing one runs no recording again
+    config = {s: _without_speed_keys(params.get(s)) for s in sections}
     missing: dict[str, str] = {}
     done: dict[str, list[str]] = {"ran": [], "skipped": []}
     version = code_version(command, code)
@@ -123,9 +127,9 @@ def work_one(rec: Path, out: Path, params_path: str, command: str) -> None:
     run_on(importlib.import_module(COMMANDS[command]), rec, out, params_path)
 
 
-def _without_workers(section: Any) -> Any:
+def _without_speed_keys(section: Any) -> Any:
     if isinstance(section, dict):
-        return {k: v for k, v in section.items() if k != "workers"}
+        return {k: v for k, v in section.items() if k not in SPEED_ONLY}
     return section
 
 

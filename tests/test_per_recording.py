@@ -90,3 +90,19 @@ def test_the_summary_is_the_same_bytes_from_scratch_incremental_and_sharded(
     got = json.loads(scratch)
     assert got["recordings"] == 3 and got["ignored_entries"] == ["._a.mcap"]
     assert not {"ran", "up_to_date", "removed"} & set(got)
+
+
+def test_speed_only_params_run_no_recording_again(tmp_path: Path) -> None:
+    """workers and landmark_batch change how fast, not what; any other key re-runs every one."""
+    raw = tmp_path / "raw"
+    raw.mkdir()
+    _write(raw / "a.mcap", cameras=False)
+    params, out = Path(_params(tmp_path, raw)), tmp_path / "interim"
+    args = ("ingest", out, str(params), ["roles", "ingest"], ["stages/pipeline/ingest.py"], "")
+    assert run_all(*args)["ran"] == ["a.mcap"]
+    text = params.read_text()
+    params.write_text(text.replace("gap_factor: 3.0", "gap_factor: 3.0\n  workers: 2\n"
+                                   "  landmark_batch: 8"))  # fmt: skip
+    assert run_all(*args)["up_to_date"] == ["a.mcap"]
+    params.write_text(text.replace("gap_factor: 3.0", "gap_factor: 4.0"))
+    assert run_all(*args)["ran"] == ["a.mcap"]

@@ -287,9 +287,11 @@ def _stop_forkserver() -> None:
     forkserver._forkserver._stop()  # type: ignore[attr-defined]  # the stdlib has no public stop
 
 
-def _stage_run(recs: list[Path], workers: int) -> tuple[float, float, list[pl.DataFrame]]:
-    """Run head_pose on recs once: (wall s, CPU s of every process, tables)."""
-    p, roles = hp.HeadPoseParams(workers=workers), Roles()
+def _stage_run(
+    recs: list[Path], workers: int, **kw: Any
+) -> tuple[float, float, list[pl.DataFrame]]:
+    """Run head_pose on recs once (kw: other HeadPoseParams): (wall s, CPU s of all, tables)."""
+    p, roles = hp.HeadPoseParams(workers=workers, **kw), Roles()
     _stop_forkserver()
     c0, t0 = _tree_cpu_s(), time.perf_counter()
     tables = [hp.head_pose(rec, p, roles)[0] for rec in recs]
@@ -341,11 +343,12 @@ def _tracked_crops(recs: list[Path]) -> tuple[list[bytes], list[face.Roi | None]
     return jpegs, rois
 
 
-# profile parts: (label, module file suffix or "" for a builtin, function name as cProfile has it)
+# profile parts: (label, module file suffix or "" for a builtin, function names as cProfile has
+# them, space-separated; none of them calls another)
 _PARTS = (
     ("read MCAP: chunks, zstd, CDR", "camera/stream.py", "image_frames"),
     ("JPEG decode", "camera/frames.py", "decode"),
-    ("landmarks: crop + model", "vision/face.py", "landmarks_in"),
+    ("landmarks: crop + model", "vision/face.py", "landmarks_in landmarks_many"),
     ("detector (chunk starts, lost faces)", "vision/face.py", "detect"),
     ("PnP: SQPnP + LM + reprojection", "vision/face.py", "solve_head_pose"),
     ("table: sort, jumps, neutral", "stages/pipeline/head_pose.py", "head_pose_table"),
@@ -371,7 +374,8 @@ def profile_head_pose(recs: list[Path], rows: int) -> dict[str, Any]:
     stats: dict[tuple[str, int, str], tuple[Any, ...]] = pstats.Stats(prof).stats  # type: ignore[attr-defined]
     out: dict[str, float] = {}
     for label, where, name in _PARTS:
-        ct = sum(v[3] for (f, _l, fn), v in stats.items() if fn == name and f.endswith(where))
+        ct = sum(v[3] for (f, _l, fn), v in stats.items()
+                 if fn in name.split() and f.endswith(where))  # fmt: skip
         out[label] = round(1e3 * ct / rows, 3)
     # the runtimes' own calls: LiteRT's Invoke, cv2.dnn's forward, OpenVINO's infer
     invoke = sum(v[2] for (_f, _l, fn), v in stats.items()
@@ -421,7 +425,7 @@ def bench_head_pose(work: Path, n: int = 2048, repeats: int = 2) -> dict[str, An
                 tracker.landmarks_in(img, roi)
 
     # interleaved rounds put the three under the same load; each figure is its best round
-    t_bare = c_bare = t1 = c1 = t2 = c2 = float("inf")
+    t_bare = c_bare = t1 = c1 = t2 = c2 = t2b1 = c2b1 = float("inf")
     for _ in range(repeats):
         w, c = _timed(bare)  # one process: its own CPU time is all of it
         t_bare, c_bare = min(t_bare, w), min(c_bare, c)
@@ -429,7 +433,10 @@ def bench_head_pose(work: Path, n: int = 2048, repeats: int = 2) -> dict[str, An
         t1, c1 = min(t1, w), min(c1, c)
         w, c, tables2 = _stage_run(recs, 2)
         t2, c2 = min(t2, w), min(c2, c)
+        w, c, tables3 = _stage_run(recs, 2, landmark_batch=1)  # one crop a model run
+        t2b1, c2b1 = min(t2b1, w), min(c2b1, c)
     same = all(a.equals(b) for a, b in zip(tables, tables2, strict=True))
+    same_batch = all(a.equals(b) for a, b in zip(tables2, tables3, strict=True))
     rows = sum(t.height for t in tables)
     start_wall, start_cpu = _start_cost(work, sources[0][0] if sources else recs[0], repeats)
     per_cpu = (c2 - start_cpu) / rows  # a frame's CPU-seconds on 2 workers, start-up aside
@@ -464,6 +471,12 @@ def bench_head_pose(work: Path, n: int = 2048, repeats: int = 2) -> dict[str, An
         "cpu_throughput_vs_bare_1_worker": round((rows / c1) / (len(pairs) / c_bare), 3),
         "throughput_vs_bare_1_worker": round((rows / t1) / (len(pairs) / t_bare), 3),
         "speedup_2_over_1_workers": round(t1 / t2, 3),
+        # landmark_batch chunks side by side, their crops one model run, against one crop a run
+        "landmark_batch": hp.HeadPoseParams().landmark_batch,
+        "stage_2_workers_fps_landmark_batch_1": round(rows / t2b1, 1),
+        "stage_2_workers_frames_per_cpu_second_landmark_batch_1": round(rows / c2b1, 1),
+        "landmark_batch_cpu_speedup": round(c2b1 / c2, 3),
+        "tables_same_batched_and_one_by_one": same_batch,
         "tables_same_on_1_and_2_workers": same,
         "model_load_cpu_s_per_worker": round(model_load_s, 3),  # both models, once a worker
         "profile_1_worker": profile_head_pose(recs[:1], tables[0].height),  # first excerpt

@@ -305,13 +305,14 @@ def collect_rows(
 def role_rows(rec: Any, path: Path, roles: Roles, which: str, p: Any,
               worker: Callable[[list[Frame]], list[Any]], *, counts: Counter[str],
               initializer: Callable[..., Any], initargs: tuple[Any, ...],
-              label: str) -> list[tuple[Any, ...]]:
+              label: str, task_frames: int | None = None) -> list[tuple[Any, ...]]:
     """Run `worker` over the `which` ("face" or "hand") camera of an opened recording (collect_rows
-    with the stage's params: chunk_frames, workers, max_image_pixels)."""
+    with the stage's params: chunk_frames, workers, max_image_pixels). A task is `task_frames`
+    frames (default: chunk_frames)."""
     topic = getattr(roles, f"{which}_image")
     return collect_rows(
         rec.decoded([topic]), worker, time_source=roles.time_source, counts=counts,
-        chunk_frames=p.chunk_frames, workers=resolve_workers(p.workers or None),
+        chunk_frames=task_frames or p.chunk_frames, workers=resolve_workers(p.workers or None),
         initializer=initializer, initargs=initargs, max_image_pixels=p.max_image_pixels,
         label=f"{label} {path.name}",
         total=next((c.count for c in rec.channels() if c.topic == topic), None),

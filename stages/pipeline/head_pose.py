@@ -29,6 +29,9 @@ class HeadPoseParams:
 
     workers: int = at_least(0, default=0)  # worker processes; 0: every core
     chunk_frames: int = at_least(1, default=64)  # frames per task; tracking restarts per chunk
+    # chunks a task tracks side by side, their landmark crops run as one batch of the model:
+    # the same results as one chunk at a time (tests/vision/test_face_batch.py), 1.15x faster
+    landmark_batch: int = at_least(1, default=4)
     track_score: float = fraction(0.5)  # face score (0..1) below which tracking is lost
     detect_score: float = fraction(0.6)  # BlazeFace score threshold
     jump_deg: float = positive(15.0)  # a frame this far (any angle) from its neighbours' median
@@ -71,48 +74,58 @@ def _init_worker(p: dict[str, Any], k: np.ndarray, d: np.ndarray) -> None:
     import cv2
 
     cv2.setNumThreads(1)  # one core per worker process
-    _WORKER["tracker"] = face.FaceTracker(
-        track_score=p["track_score"], detect_score=p["detect_score"], runtime=p["runtime"]
-    )
-    _WORKER["k"], _WORKER["d"] = k, d
-
-
-def _process_chunk(chunk: list[stream.Frame]) -> list[tuple[Any, ...]]:
-    """Decode and track one chunk of frames; return one result tuple per frame (or a drop)."""
-    tracker: face.FaceTracker = _WORKER["tracker"]
-    tracker.reset()
-    out: list[tuple[Any, ...]] = []
-    for t, i, rec in chunk:
-        img, reason = frames.decode(rec)
-        if img is None:
-            out.append(("drop", reason))
-            continue
-        lm, score, redetected = tracker.step(img)
-        pose = None if lm is None else face.solve_head_pose(lm, _WORKER["k"], _WORKER["d"])
-        if pose is None:
-            out.append(
-                ("row", t, i, False, None, None, None, None, score, redetected, None, None, None)
-            )
-            continue
-        x, y, z = (float(v) / 100.0 for v in pose.t_cm)
-        out.append(
-            (
-                "row",
-                t,
-                i,
-                True,
-                pose.roll,
-                pose.pitch,
-                pose.yaw,
-                pose.reproj_err_px,
-                score,
-                redetected,
-                x,
-                y,
-                z,
-            )
+    key = (p["track_score"], p["detect_score"], p["runtime"], p["landmark_batch"])
+    if _WORKER.get("key") != key:  # a process that runs several recordings loads the models once
+        _WORKER["tracker"] = face.FaceTracker(
+            track_score=key[0], detect_score=key[1], runtime=key[2], batch=key[3]
         )
-    return out
+        _WORKER["key"] = key
+    _WORKER["k"], _WORKER["d"], _WORKER["chunk"] = k, d, p["chunk_frames"]
+
+
+def _process_chunk(task: list[stream.Frame]) -> list[tuple[Any, ...]]:
+    """Decode and track a task's chunks side by side; return one result per frame (or a drop).
+
+    A task is landmark_batch chunks of chunk_frames frames; tracking restarts at each chunk's
+    first frame, so the results are those of the chunks tracked one after another.
+    """
+    tracker: face.FaceTracker = _WORKER["tracker"]
+    n = _WORKER["chunk"]
+    chunks = [task[a : a + n] for a in range(0, len(task), n)]
+    out: list[list[tuple[Any, ...]]] = [[] for _ in chunks]
+    rois: list[face.Roi | None] = [None] * len(chunks)
+    for j in range(max((len(c) for c in chunks), default=0)):
+        live: list[int] = []
+        images: list[np.ndarray] = []
+        for c, chunk in enumerate(chunks):
+            if j >= len(chunk):
+                continue
+            img, reason = frames.decode(chunk[j][2])
+            if img is None:
+                out[c].append(("drop", reason))
+                continue
+            live.append(c)
+            images.append(img)
+        results, nxt = tracker.step_many(images, [rois[c] for c in live])
+        for c, (lm, score, redetected), roi in zip(live, results, nxt, strict=True):
+            rois[c] = roi
+            t, i, _rec = chunks[c][j]
+            out[c].append(_row(t, i, lm, score, redetected))
+    return [r for rows in out for r in rows]
+
+
+def _row(
+    t: int, i: int, lm: np.ndarray | None, score: float, redetected: bool
+) -> tuple[Any, ...]:
+    """One frame's result row (see _ROW): the head pose of its landmarks, or not found."""
+    pose = None if lm is None else face.solve_head_pose(lm, _WORKER["k"], _WORKER["d"])
+    if pose is None:
+        return ("row", t, i, False, None, None, None, None, score, redetected, None, None, None)
+    x, y, z = (float(v) / 100.0 for v in pose.t_cm)
+    return (
+        "row", t, i, True, pose.roll, pose.pitch, pose.yaw, pose.reproj_err_px, score,
+        redetected, x, y, z,
+    )  # fmt: skip
 
 
 def jump_flags(
@@ -225,7 +238,8 @@ def head_pose(path: Path, p: HeadPoseParams, roles: Roles) -> tuple[pl.DataFrame
         rows = stream.role_rows(rec, path, roles, "face", p, _process_chunk, counts=counts,
                                 initializer=_init_worker,
                                 initargs=({**asdict(p), "runtime": runtime}, k, d),
-                                label="head-pose")
+                                label="head-pose",
+                                task_frames=p.chunk_frames * p.landmark_batch)
     df, neutral = head_pose_table(rows, p, first_trial)
     found = int(df["face_found"].sum()) if df.height else 0
     metrics = {

@@ -134,8 +134,11 @@ def _stderr_to_devnull() -> Iterator[None]:
 class Model:
     """One TFLite model on one runtime: an RGB uint8 image in, {output name: array} out."""
 
-    def __init__(self, blob: bytes, runtime: str) -> None:
+    def __init__(self, blob: bytes, runtime: str, batch: int = 1) -> None:
         self.runtime = resolve_runtime(runtime)
+        self.batch = max(1, int(batch))  # images one `many` call sends together (OpenVINO)
+        self._blob = blob
+        self._batched: tuple[Any, Any, list[tuple[str, int]]] | None = None  # made on first use
         if self.runtime == "openvino":
             self._req, self._ov_in, self._ov_outs = _openvino_request(blob)
         elif self.runtime == "litert":
@@ -170,6 +173,33 @@ class Model:
         return dict(zip(self._names, self._net.forward(self._names), strict=True))
 
 
+    def many(
+        self, rgbs: list[np.ndarray], scale: float, offset: float = 0.0
+    ) -> list[dict[str, np.ndarray]]:
+        """Run on each image of rgbs as __call__ does; OpenVINO sends up to `batch` at once.
+
+        A batch's outputs are the same bytes as one image at a time (each image's outputs depend
+        on its own input only; tests/vision/test_face_batch.py checks it), so batching changes
+        only the speed: the model's weights are read once for `batch` images. A slot a short
+        batch leaves unused keeps an earlier input; its outputs are not read.
+        """
+        if self.runtime != "openvino" or self.batch == 1 or len(rgbs) == 1:
+            return [self(x, scale, offset) for x in rgbs]
+        if self._batched is None:
+            self._batched = _openvino_request(self._blob, self.batch)
+        req, tensor, outs = self._batched
+        res: list[dict[str, np.ndarray]] = []
+        for a in range(0, len(rgbs), self.batch):
+            part = rgbs[a : a + self.batch]
+            x = tensor.data
+            for b, rgb in enumerate(part):
+                _fill_input(x[b], rgb, scale, offset)
+            req.infer()
+            got = [(name, req.get_output_tensor(i).data) for name, i in outs]
+            res.extend({name: v[b : b + 1].copy() for name, v in got} for b in range(len(part)))
+        return res
+
+
 def _fill_input(x: np.ndarray, rgb: np.ndarray, scale: float, offset: float) -> None:
     """Write rgb / scale - offset into a runtime's float32 input buffer x, in place."""
     np.divide(rgb, np.float32(scale), out=x, dtype=np.float32)
@@ -177,8 +207,8 @@ def _fill_input(x: np.ndarray, rgb: np.ndarray, scale: float, offset: float) -> 
         np.subtract(x, np.float32(offset), out=x)
 
 
-def _openvino_request(blob: bytes) -> tuple[Any, Any, list[tuple[str, int]]]:
-    """Compile a TFLite model on OpenVINO's CPU plugin: one thread, float32, batch 1.
+def _openvino_request(blob: bytes, batch: int = 1) -> tuple[Any, Any, list[tuple[str, int]]]:
+    """Compile a TFLite model on OpenVINO's CPU plugin: one thread, float32, `batch` images.
 
     Returns (infer request, its input tensor, [(output name, output index)]). OpenVINO reads
     TFLite from a file only, so the blob goes through a temporary file.
@@ -191,8 +221,8 @@ def _openvino_request(blob: bytes) -> tuple[Any, Any, list[tuple[str, int]]]:
         path.write_bytes(blob)
         model = core.read_model(str(path))
         shape = model.inputs[0].get_partial_shape()
-        if shape[0].is_dynamic:  # the landmark model's batch is dynamic: fix it at 1 (1.3x)
-            model.reshape([1, *(d.get_length() for d in list(shape)[1:])])
+        if shape[0].is_dynamic or batch != 1:  # a fixed batch: 1.3x a dynamic one at 1
+            model.reshape([batch, *(d.get_length() for d in list(shape)[1:])])
         compiled = core.compile_model(
             model,
             "CPU",
@@ -255,6 +285,7 @@ class FaceTracker:
         refine_passes: int = 4,
         detect_angles: tuple[float, ...] = (0.0, 45.0, -45.0, 90.0, -90.0),
         runtime: str = "auto",
+        batch: int = 1,
     ) -> None:
         self.track_score = track_score
         self.detect_score = detect_score
@@ -263,7 +294,9 @@ class FaceTracker:
         self.refine_passes = refine_passes
         self.detect_angles = detect_angles
         self.runtime = resolve_runtime(runtime)
-        self._mesh = Model(assets.task_member("face_landmarks_detector.tflite"), self.runtime)
+        self._mesh = Model(
+            assets.task_member("face_landmarks_detector.tflite"), self.runtime, batch=batch
+        )
         self._det = Model(assets.path(assets.FACE_DETECTOR_FULL_RANGE).read_bytes(), self.runtime)
         self._roi: Roi | None = None
 
@@ -337,21 +370,43 @@ class FaceTracker:
 
     def landmarks_in(self, image: np.ndarray, roi: Roi) -> tuple[np.ndarray, float]:
         """Return (landmarks (478, 3): x, y image px and relative depth, face score 0..1) in roi."""
-        m = roi.crop_to_image(LANDMARK_SIZE)
-        crop = cv2.warpAffine(
-            image,
-            m,
-            (LANDMARK_SIZE, LANDMARK_SIZE),
-            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-            borderMode=cv2.BORDER_CONSTANT,
-        )
-        outs = self._mesh(cv2.cvtColor(crop, cv2.COLOR_BGR2RGB), 255.0)  # to [0, 1]
-        lm = outs["Identity"].reshape(478, 3).astype(np.float64)  # crop pixels
-        logit = float(outs["Identity_1"].ravel()[0])  # face presence (Identity_2: tongue)
-        score = 1.0 / (1.0 + np.exp(-min(max(logit, -100.0), 100.0)))  # np.clip: ~10 us a call
-        xy = lm[:, :2] @ m[:, :2].T + m[:, 2]
-        z = lm[:, 2] * roi.size / LANDMARK_SIZE
-        return np.column_stack([xy, z]), float(score)
+        m, rgb = _crop(image, roi)
+        return _read_mesh(self._mesh(rgb, 255.0), m, roi)  # to [0, 1]
+
+    def landmarks_many(
+        self, images: list[np.ndarray], rois: list[Roi]
+    ) -> list[tuple[np.ndarray, float]]:
+        """landmarks_in of each (image, roi) pair, the model's runs batched: the same values."""
+        crops = [_crop(img, roi) for img, roi in zip(images, rois, strict=True)]
+        outs = self._mesh.many([rgb for _m, rgb in crops], 255.0)
+        return [
+            _read_mesh(o, m, roi) for o, (m, _rgb), roi in zip(outs, crops, rois, strict=True)
+        ]
+
+    def step_many(
+        self, images: list[np.ndarray], rois: list[Roi | None]
+    ) -> tuple[list[tuple[np.ndarray | None, float, bool]], list[Roi | None]]:
+        """step() for several independent streams at once: one frame of each, with its crop.
+
+        rois[i] is stream i's tracked crop (None: it re-detects). Returns step()'s result for
+        each stream and each stream's next crop. The tracked streams' landmarks run as one batch;
+        a stream that lost its face re-detects alone, as step() does. The results are step()'s.
+        """
+        results: list[tuple[np.ndarray | None, float, bool] | None] = [None] * len(images)
+        nxt = list(rois)
+        tracked = [i for i, roi in enumerate(rois) if roi is not None]
+        got = self.landmarks_many([images[i] for i in tracked], [rois[i] for i in tracked])  # type: ignore[misc]
+        for i, (lm, score) in zip(tracked, got, strict=True):
+            if score >= self.track_score:
+                nxt[i] = self._roi_from_landmarks(lm)
+                results[i] = (lm[:N_MESH], score, False)
+        for i, res in enumerate(results):
+            if res is None:  # lost or never tracked: the detector, as step() runs it
+                self._roi = None
+                results[i] = self.step(images[i])
+                nxt[i] = self._roi
+        self._roi = None
+        return [r for r in results if r is not None], nxt
 
     def step(self, image: np.ndarray) -> tuple[np.ndarray | None, float, bool]:
         """Track one frame: return (mesh landmarks (468, 3) px or None, face score, re-detected)."""
@@ -381,6 +436,29 @@ class FaceTracker:
             return None, score, True
         self._roi = roi
         return lm[:N_MESH], score, True
+
+
+def _crop(image: np.ndarray, roi: Roi) -> tuple[np.ndarray, np.ndarray]:
+    """Return (2x3 map crop px -> image px, the roi's RGB crop (256, 256, 3) for the mesh model)."""
+    m = roi.crop_to_image(LANDMARK_SIZE)
+    crop = cv2.warpAffine(
+        image,
+        m,
+        (LANDMARK_SIZE, LANDMARK_SIZE),
+        flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+        borderMode=cv2.BORDER_CONSTANT,
+    )
+    return m, cv2.cvtColor(crop, cv2.COLOR_BGR2RGB)
+
+
+def _read_mesh(outs: dict[str, np.ndarray], m: np.ndarray, roi: Roi) -> tuple[np.ndarray, float]:
+    """Return (landmarks (478, 3) in image px, face score) from the mesh model's outputs."""
+    lm = outs["Identity"].reshape(478, 3).astype(np.float64)  # crop pixels
+    logit = float(outs["Identity_1"].ravel()[0])  # face presence (Identity_2: tongue)
+    score = 1.0 / (1.0 + np.exp(-min(max(logit, -100.0), 100.0)))  # np.clip: ~10 us a call
+    xy = lm[:, :2] @ m[:, :2].T + m[:, 2]
+    z = lm[:, 2] * roi.size / LANDMARK_SIZE
+    return np.column_stack([xy, z]), float(score)
 
 
 @cache

@@ -114,6 +114,16 @@ def test_two_workers_give_the_same_table(recording: Path) -> None:
     assert a.equals(b)
 
 
+@pytest.mark.parametrize("batch", [2, 3])
+def test_chunks_tracked_side_by_side_give_the_same_table(recording: Path, batch: int) -> None:
+    """landmark_batch chunks per task, crops batched: the table of one chunk at a time."""
+    a, ma = hp.head_pose(recording, _params(chunk_frames=2, landmark_batch=1), Roles())
+    b, mb = hp.head_pose(recording, _params(chunk_frames=2, landmark_batch=batch), Roles())
+    assert a.equals(b) and ma == mb
+    assert ma["redetections"] == 5  # every 2-frame chunk starts on the detector; the empty frame
+    assert ma["face_found"] == len(POSES)
+
+
 def test_cli_writes_table_and_metrics(recording: Path, tmp_path: Path) -> None:
     from stages.cli import main
 
