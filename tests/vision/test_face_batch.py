@@ -46,8 +46,13 @@ def test_batched_model_runs_give_the_bytes_of_single_runs(tracker: face.FaceTrac
     assert tracker._mesh._batched is not None  # the batched request did run
 
 
-def test_step_many_matches_each_stream_tracked_alone(tracker: face.FaceTracker) -> None:
-    """Streams of different lengths, one losing its face for a frame: step()'s results."""
+@pytest.mark.parametrize("runtime", ["openvino", "litert", "cv2"])
+def test_step_many_matches_each_stream_tracked_alone(runtime: str) -> None:
+    """Streams of different lengths, two losing their face for a frame: step()'s results.
+
+    LiteRT and cv2.dnn run a batch's crops one at a time; OpenVINO as one batch.
+    """
+    tracker = face.FaceTracker(runtime=runtime, batch=4)
     faces = _frames(2, POSES)
     empty = render.plain_background()
     streams = [
