@@ -22,6 +22,7 @@ import polars as pl
 from stages.core.errors import ParamsError, ReachcastError
 from stages.core.parallel import parallel_map, resolve_workers
 from stages.core.params import at_least, choice, load_section, param, pattern, positive
+from stages.core.progress import Progress
 from stages.core.schema import empty, write_json, write_table
 from stages.core.timeseries import MIN_SPLINE_POINTS, NS_PER_S, asof_join, fit_spline, window_mean
 from stages.core.trials import (
@@ -322,9 +323,11 @@ def build_reach(
     # sessions side by side (the minimum-jerk refits are 2/3 of the work); same rows, same order
     workers = min(resolve_workers(p.workers), max(len(ordered), 1))
     built = parallel_map(_build_one, [(s, p) for s in ordered], workers=workers)
-    for s, (rows, books) in zip(ordered, built, strict=True):
-        all_rows.extend(rows)
-        per[s.session] = books
+    with Progress("reach_dataset", total=len(ordered), unit="session") as bar:
+        for s, (rows, books) in zip(ordered, built, strict=True):
+            all_rows.extend(rows)
+            per[s.session] = books
+            bar.update(1)
     schema = empty("reach").schema
     df = pl.DataFrame(all_rows, schema=schema) if all_rows else empty("reach")
     df = df.sort(["session", "trial", "fraction"])

@@ -6,7 +6,7 @@ import argparse
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, replace
 from multiprocessing import get_context
 from pathlib import Path
@@ -21,6 +21,7 @@ from stages.core.params import (
     param,
     positive,
 )
+from stages.core.progress import Progress
 from stages.io.roles import Roles
 from stages.sim.config import SimConfig
 from stages.sim.lab import LabParams
@@ -106,26 +107,64 @@ def config(p: SampleParams, roles: Roles) -> SimConfig:
 
 
 def simulate(p: SampleParams, roles: Roles, out_dir: Path) -> list[dict[str, Any]]:
-    """Simulate every session into out_dir (in worker processes); return their summaries."""
+    """Simulate every session into out_dir (in worker processes); return their summaries.
+
+    Progress goes to stderr (stages.core.progress): camera images written and their rate, and a
+    line as each session ends.
+    """
     specs = sessions(p)
     cfg = config(p, roles)
     workers = p.workers or os.cpu_count() or 1
     workers = min(workers, len(specs))
     # heavy (camera) sessions first so the pool finishes together
     order = sorted(range(len(specs)), key=lambda i: (specs[i].kind != "reach", -specs[i].trials, i))
-    if workers <= 1:
-        return [simulate_session(specs[i], cfg, out_dir) for i in order]
-    ctx = get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_one_thread) as pool:
-        futures = {i: pool.submit(simulate_session, specs[i], cfg, out_dir) for i in order}
-        return [futures[i].result() for i in range(len(specs))]
+    out: dict[int, dict[str, Any]] = {}
+    with Progress("simulate", unit="image") as bar:
+
+        def ended(i: int, summary: dict[str, Any]) -> None:
+            out[i] = summary
+            print(f"simulate: [{len(out)}/{len(specs)}] {specs[i].name} written "
+                  f"({sum(summary['messages'].values())} messages)", file=sys.stderr)  # fmt: skip
+
+        if workers <= 1:
+            for i in order:
+                ended(i, simulate_session(specs[i], cfg, out_dir, on_image=bar.update))
+            return [out[i] for i in range(len(specs))]
+        ctx = get_context("spawn")
+        images = ctx.Value("q", 0)  # camera images the workers have written
+        with ProcessPoolExecutor(
+            workers, mp_context=ctx, initializer=_init_worker, initargs=(images,)
+        ) as pool:
+            futures = {pool.submit(_one_session, specs[i], cfg, out_dir): i for i in order}
+            pending = set(futures)
+            while pending:
+                done, pending = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
+                bar.update(images.value - bar.n)
+                for fut in sorted(done, key=lambda f: futures[f]):
+                    ended(futures[fut], fut.result())  # a worker's error is raised here
+    return [out[i] for i in range(len(specs))]
 
 
-def _one_thread() -> None:
-    """Keep a worker's OpenCV on one thread: the workers already use every core."""
+_IMAGES: Any = None  # the shared count of camera images written (in each worker process)
+
+
+def _init_worker(images: Any) -> None:
+    """Keep a worker's OpenCV on one thread (the workers already use every core); keep the count."""
     import cv2
 
+    global _IMAGES
     cv2.setNumThreads(1)
+    _IMAGES = images
+
+
+def _count_image() -> None:
+    with _IMAGES.get_lock():
+        _IMAGES.value += 1
+
+
+def _one_session(spec: SessionSpec, cfg: SimConfig, out_dir: Path) -> dict[str, Any]:
+    """simulate_session in a worker, counting its camera images into the shared count."""
+    return simulate_session(spec, cfg, out_dir, on_image=_count_image)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -150,7 +189,8 @@ def run(args: argparse.Namespace) -> int:
     total = sum(s["bytes"] for s in summaries)
     for s in summaries:
         n = sum(s["messages"].values())
-        print(f"{s['session']}: {s['duration_s']:.1f} s, {n} messages, {s['bytes'] / 1e6:.1f} MB")
+        size = s["bytes"] / 1e6  # the session's length in recorded time, not how long it took
+        print(f"{s['session']}: {s['duration_s']:.1f} s recorded, {n} messages, {size:.1f} MB")
     print(
         f"simulated {len(summaries)} sessions into {args.out_dir} in {wall:.1f} s "
         f"({total / 1e6:.1f} MB)",

@@ -10,7 +10,7 @@ from __future__ import annotations
 import heapq
 import json
 import zlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,7 +20,7 @@ import polars as pl
 
 from stages.core.geometry import matrix_to_quat
 from stages.core.schema import load_schema, write_table
-from stages.io.records import Record, Text, TFMessage, Transform
+from stages.io.records import CompressedImage, Record, Text, TFMessage, Transform
 from stages.io.writer import RecordingWriter
 from stages.sim import effects, human, lab, layout
 from stages.sim.config import SimConfig
@@ -237,9 +237,16 @@ def session_streams(spec: SessionSpec, cfg: SimConfig) -> SessionStreams:
 
 
 def simulate_session(
-    spec: SessionSpec, cfg: SimConfig, out_dir: Path, *, threads: bool = True
+    spec: SessionSpec,
+    cfg: SimConfig,
+    out_dir: Path,
+    *,
+    threads: bool = True,
+    on_image: Callable[[], None] | None = None,
 ) -> dict[str, Any]:
     """Write out_dir/<name>.mcap and out_dir/truth/<name>.parquet; return a summary.
+
+    `on_image` is called after each camera image is written (progress; it changes nothing).
 
     The same bytes on every x86-64 machine: OpenCV draws with its baseline code on one thread
     (stages.sim.portable). With `threads`, each camera stream renders in its own thread
@@ -248,11 +255,15 @@ def simulate_session(
     took as long as with threads only for the fifth one (206 s against 204).
     """
     with portable_opencv():
-        return _simulate_session(spec, cfg, out_dir, threads)
+        return _simulate_session(spec, cfg, out_dir, threads, on_image)
 
 
 def _simulate_session(
-    spec: SessionSpec, cfg: SimConfig, out_dir: Path, threads: bool
+    spec: SessionSpec,
+    cfg: SimConfig,
+    out_dir: Path,
+    threads: bool,
+    on_image: Callable[[], None] | None,
 ) -> dict[str, Any]:
     ss = session_streams(spec, cfg)
     plan, t0, events, truth = ss.plan, ss.t0, ss.events, ss.truth
@@ -279,6 +290,8 @@ def _simulate_session(
             for log, _rank, _seq, topic, rec in heapq.merge(*streams):
                 w.write(topic, rec, log_time=log)
                 counts[topic] = counts.get(topic, 0) + 1
+                if on_image is not None and isinstance(rec, CompressedImage):
+                    on_image()
     finally:
         for gen in threaded.values():
             gen.close()  # stops a producer thread whose stream was not read to the end

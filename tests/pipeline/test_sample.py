@@ -268,3 +268,37 @@ def test_camera_threads_give_the_same_bytes(tmp_path: Path) -> None:
     clean = config(replace(load_section(SampleParams, "sample", PARAMS), preset="clean"), Roles())
     assert clean_p03_sha256(clean, tmp_path / "plain", threads=False) == CLEAN_P03_SHA256
 
+
+
+def test_progress_counts_every_camera_image_and_each_session(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """2 workers: the shared count reaches every image written; one line as each session ends."""
+    from stages.core.progress import Progress
+    from stages.pipeline import sample as sample_mod
+
+    bars: list[Progress] = []
+
+    class Every(Progress):  # a line at every update, so that a short run shows its lines
+        def __init__(self, *args: object, **kw: object) -> None:
+            super().__init__(*args, **{**kw, "every_s": 0.0})  # type: ignore[arg-type]
+            bars.append(self)
+
+    monkeypatch.setenv("REACHCAST_PROGRESS", "lines")
+    monkeypatch.setattr(sample_mod, "Progress", Every)
+    p = load_section(SampleParams, "sample", PARAMS)
+    p = replace(p, participants=2, trials=1, poses=1, repetitions=1, workers=2)
+    summaries = simulate(p, Roles(), tmp_path)
+    roles = Roles()
+    images = sum(n for s in summaries for t, n in s["messages"].items()
+                 if t in (roles.face_image, roles.hand_image))  # fmt: skip
+    assert len(bars) == 1 and bars[0].n == images > 100
+    err = capsys.readouterr().err.splitlines()
+    ended = sorted(line for line in err if " written (" in line)
+    names = sorted(s["session"] for s in summaries)
+    n = len(names)
+    assert len(ended) == n >= 3 and any("reach" in name for name in names)
+    assert sorted(line.split("] ")[1].split(" ")[0] for line in ended) == names
+    counts = {line.split("]")[0] for line in ended}
+    assert counts == {f"simulate: [{k}/{n}" for k in range(1, n + 1)}
+    assert any(line.startswith("simulate: ") and "images/s" in line for line in err)
