@@ -14,6 +14,7 @@ stages:
       - stages/core/geometry.py
       - stages/core/schema.py
       - stages/core/assets.py
+      - stages/core/progress.py
       - .assets/face_landmarker.task
       - schemas/truth.yaml
       - stages/cli.py
@@ -175,6 +176,7 @@ stages:
       - data/features/ee
       - stages/pipeline/reach_dataset.py
       - stages/core/parallel.py
+      - stages/core/progress.py
       - stages/core/trials.py
       - stages/core/timeseries.py
       - schemas/reach.yaml

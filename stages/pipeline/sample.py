@@ -189,7 +189,8 @@ def run(args: argparse.Namespace) -> int:
     total = sum(s["bytes"] for s in summaries)
     for s in summaries:
         n = sum(s["messages"].values())
-        size = s["bytes"] / 1e6  # the session's length in recorded time, not how long it took
+        size = s["bytes"] / 1e6
+        # duration_s is the session's length in recorded time, not how long simulating it took
         print(f"{s['session']}: {s['duration_s']:.1f} s recorded, {n} messages, {size:.1f} MB")
     print(
         f"simulated {len(summaries)} sessions into {args.out_dir} in {wall:.1f} s "

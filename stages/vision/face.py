@@ -172,7 +172,6 @@ class Model:
         self._net.setInput(blob.transpose(2, 0, 1)[None])  # cv2.dnn takes NCHW
         return dict(zip(self._names, self._net.forward(self._names), strict=True))
 
-
     def many(
         self, rgbs: list[np.ndarray], scale: float, offset: float = 0.0
     ) -> list[dict[str, np.ndarray]]:
@@ -183,7 +182,7 @@ class Model:
         only the speed: the model's weights are read once for `batch` images. A slot a short
         batch leaves unused keeps an earlier input; its outputs are not read.
         """
-        if self.runtime != "openvino" or self.batch == 1 or len(rgbs) == 1:
+        if self.runtime != "openvino" or self.batch == 1 or len(rgbs) <= 1:
             return [self(x, scale, offset) for x in rgbs]
         if self._batched is None:
             self._batched = _openvino_request(self._blob, self.batch)
@@ -394,9 +393,9 @@ class FaceTracker:
         """
         results: list[tuple[np.ndarray | None, float, bool] | None] = [None] * len(images)
         nxt = list(rois)
-        tracked = [i for i, roi in enumerate(rois) if roi is not None]
-        got = self.landmarks_many([images[i] for i in tracked], [rois[i] for i in tracked])  # type: ignore[misc]
-        for i, (lm, score) in zip(tracked, got, strict=True):
+        tracked = [(i, roi) for i, roi in enumerate(rois) if roi is not None]
+        got = self.landmarks_many([images[i] for i, _ in tracked], [roi for _, roi in tracked])
+        for (i, _roi), (lm, score) in zip(tracked, got, strict=True):
             if score >= self.track_score:
                 nxt[i] = self._roi_from_landmarks(lm)
                 results[i] = (lm[:N_MESH], score, False)
