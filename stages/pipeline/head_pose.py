@@ -30,7 +30,7 @@ class HeadPoseParams:
     workers: int = at_least(0, default=0)  # worker processes; 0: every core
     chunk_frames: int = at_least(1, default=64)  # frames per task; tracking restarts per chunk
     # chunks a task tracks side by side, their landmark crops run as one batch of the model:
-    # the same results as one chunk at a time (tests/vision/test_face_batch.py), 1.15x faster
+    # the same results as one chunk at a time (tests/vision/test_face_batch.py); 1-4 % less CPU
     landmark_batch: int = at_least(1, default=4)
     track_score: float = fraction(0.5)  # face score (0..1) below which tracking is lost
     detect_score: float = fraction(0.6)  # BlazeFace score threshold

@@ -129,19 +129,19 @@ def simulate(p: SampleParams, roles: Roles, out_dir: Path) -> list[dict[str, Any
         if workers <= 1:
             for i in order:
                 ended(i, simulate_session(specs[i], cfg, out_dir, on_image=bar.update))
-            return [out[i] for i in range(len(specs))]
-        ctx = get_context("spawn")
-        images = ctx.Value("q", 0)  # camera images the workers have written
-        with ProcessPoolExecutor(
-            workers, mp_context=ctx, initializer=_init_worker, initargs=(images,)
-        ) as pool:
-            futures = {pool.submit(_one_session, specs[i], cfg, out_dir): i for i in order}
-            pending = set(futures)
-            while pending:
-                done, pending = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
-                bar.update(images.value - bar.n)
-                for fut in sorted(done, key=lambda f: futures[f]):
-                    ended(futures[fut], fut.result())  # a worker's error is raised here
+        else:
+            ctx = get_context("spawn")
+            images = ctx.Value("q", 0)  # camera images the workers have written
+            with ProcessPoolExecutor(
+                workers, mp_context=ctx, initializer=_init_worker, initargs=(images,)
+            ) as pool:
+                futures = {pool.submit(_one_session, specs[i], cfg, out_dir): i for i in order}
+                pending = set(futures)
+                while pending:
+                    done, pending = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
+                    bar.update(images.value - bar.n)
+                    for fut in sorted(done, key=lambda f: futures[f]):
+                        ended(futures[fut], fut.result())  # a worker's error is raised here
     return [out[i] for i in range(len(specs))]
 
 
