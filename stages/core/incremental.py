@@ -10,24 +10,86 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import shutil
+import sys
+import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
 STAMP_SUFFIX = ".stamp.json"
+DIGESTS = "digests"  # recording digests by path and signature, a folder of state_dir()
+RACY_S = 2.0  # a file changed this recently is hashed, never taken from the digest cache
 
 
-def file_digest(path: Path) -> str:
-    """Return a BLAKE2b digest of a file, or of every file under a folder, in sorted order."""
+def _hash_files(path: Path, files: list[Path]) -> str:
     h = hashlib.blake2b(digest_size=16)
-    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
     for f in files:
         h.update(str(f.relative_to(path) if path.is_dir() else f.name).encode())
         with f.open("rb") as fh:
             for block in iter(lambda: fh.read(1 << 22), b""):
                 h.update(block)
     return h.hexdigest()
+
+
+def state_dir() -> Path:
+    """Return the folder of this machine's untracked state ($REACHCAST_STATE_DIR, else .reachcast).
+
+    Nothing in it is a DVC output or goes into one: deleting it only costs time.
+    """
+    env = os.environ.get("REACHCAST_STATE_DIR")
+    return Path(env) if env else Path(__file__).resolve().parents[2] / ".reachcast"
+
+
+def _signature(files: list[Path]) -> list[list[int]] | None:
+    """Return what identifies the files' bytes without reading them; None if one is too new.
+
+    Size, mtime, ctime (which no tool can set back), inode and device of each file. A file
+    changed in the last RACY_S seconds could change again within the same timestamp tick, so
+    its digest is not cached (git's "racy" rule).
+    """
+    now = time.time_ns()
+    sig = []
+    for f in files:
+        st = f.stat()
+        if now - max(st.st_mtime_ns, st.st_ctime_ns) < RACY_S * 1_000_000_000:
+            return None
+        sig.append([st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino, st.st_dev])
+    return sig
+
+
+def file_digest(path: Path, *, cache: bool = True) -> str:
+    """Return a BLAKE2b digest of a file, or of every file under a folder, in sorted order.
+
+    With `cache`, the digest is kept in state_dir()/digests/ (one small file per path) with
+    the files' signature (_signature); while the signature stays the same, the digest is read
+    from there instead of hashing the bytes again (a 500 MB recording: about 1 s). That is how
+    DVC decides whether to re-hash a file, with ctime added.
+    """
+    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
+    sig = _signature(files) if cache else None
+    if sig is None:
+        return _hash_files(path, files)
+    key = str(path.resolve())
+    name = hashlib.blake2b(key.encode(), digest_size=16).hexdigest()
+    entry = state_dir() / DIGESTS / f"{name}.json"
+    try:
+        hit = json.loads(entry.read_text())
+    except (OSError, ValueError):  # none yet, or damaged: hashed again below
+        hit = None
+    if (isinstance(hit, dict) and hit.get("path") == key and hit.get("signature") == sig
+            and isinstance(hit.get("digest"), str)):  # fmt: skip
+        return str(hit["digest"])
+    digest = _hash_files(path, files)
+    try:
+        entry.parent.mkdir(parents=True, exist_ok=True)
+        tmp = entry.with_name(f"{entry.name}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps({"path": key, "signature": sig, "digest": digest}) + "\n")
+        tmp.replace(entry)  # whole or not at all, whichever process writes it
+    except OSError as err:  # a read-only checkout: hashing still works, only slower
+        print(f"warning: cannot cache the digest of {path} in {entry} ({err})", file=sys.stderr)
+    return digest
 
 
 def stamp_of(recording: Path, config: Any, version: str) -> dict[str, str]:
