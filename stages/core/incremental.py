@@ -8,12 +8,15 @@ therefore does the work for that one only.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
 import shutil
+import socket
 import sys
 import time
+import uuid
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
@@ -82,12 +85,15 @@ def file_digest(path: Path, *, cache: bool = True) -> str:
             and isinstance(hit.get("digest"), str)):  # fmt: skip
         return str(hit["digest"])
     digest = _hash_files(path, files)
+    # unique across the hosts of a shared filesystem (Ray nodes), whose pids can coincide
+    tmp = entry.with_name(f"{entry.name}.{socket.gethostname()}.{os.getpid()}.{uuid.uuid4().hex}")
     try:
         entry.parent.mkdir(parents=True, exist_ok=True)
-        tmp = entry.with_name(f"{entry.name}.{os.getpid()}.tmp")
         tmp.write_text(json.dumps({"path": key, "signature": sig, "digest": digest}) + "\n")
         tmp.replace(entry)  # whole or not at all, whichever process writes it
     except OSError as err:  # a read-only checkout: hashing still works, only slower
+        with contextlib.suppress(OSError):  # none made, or no folder to make it in
+            tmp.unlink()
         print(f"warning: cannot cache the digest of {path} in {entry} ({err})", file=sys.stderr)
     return digest
 
