@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -11,8 +13,12 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 os.environ.setdefault("DVC_NO_ANALYTICS", "1")
 os.environ.setdefault("DVC_SITE_CACHE_DIR", str(ROOT / ".dvc" / "site-cache"))
-# the digest cache of the tests' recordings (stages/core/incremental.py): not the checkout's
-os.environ.setdefault("REACHCAST_STATE_DIR", tempfile.mkdtemp(prefix="reachcast-state-"))
+# the digest cache of the tests' recordings (stages/core/incremental.py): not the checkout's,
+# and removed when the run ends (pytest-xdist's workers inherit the controller's)
+if "REACHCAST_STATE_DIR" not in os.environ:
+    _STATE = tempfile.mkdtemp(prefix="reachcast-state-")
+    os.environ["REACHCAST_STATE_DIR"] = _STATE
+    atexit.register(shutil.rmtree, _STATE, ignore_errors=True)
 
 
 @pytest.fixture
