@@ -13,13 +13,13 @@ import hashlib
 import json
 import os
 import shutil
-import socket
 import sys
 import time
-import uuid
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
+
+from stages.core.outputs import temp_sibling
 
 STAMP_SUFFIX = ".stamp.json"
 DIGESTS = "digests"  # recording digests by path and signature, a folder of state_dir()
@@ -85,8 +85,7 @@ def file_digest(path: Path, *, cache: bool = True) -> str:
             and isinstance(hit.get("digest"), str)):  # fmt: skip
         return str(hit["digest"])
     digest = _hash_files(path, files)
-    # unique across the hosts of a shared filesystem (Ray nodes), whose pids can coincide
-    tmp = entry.with_name(f"{entry.name}.{socket.gethostname()}.{os.getpid()}.{uuid.uuid4().hex}")
+    tmp = temp_sibling(entry)  # unique across the hosts of a shared filesystem (Ray nodes)
     try:
         entry.parent.mkdir(parents=True, exist_ok=True)
         tmp.write_text(json.dumps({"path": key, "signature": sig, "digest": digest}) + "\n")
