@@ -7,6 +7,7 @@ import os
 import shutil
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -19,6 +20,26 @@ if "REACHCAST_STATE_DIR" not in os.environ:
     _STATE = tempfile.mkdtemp(prefix="reachcast-state-")
     os.environ["REACHCAST_STATE_DIR"] = _STATE
     atexit.register(shutil.rmtree, _STATE, ignore_errors=True)
+
+
+@pytest.fixture
+def progress_lines(monkeypatch: pytest.MonkeyPatch) -> list[Any]:
+    """Progress as plain lines, one at every update (a short run shows its lines); the bars made.
+
+    Returns the list every stages.core.progress.Progress made during the test is appended to.
+    """
+    from stages.core import progress
+
+    bars: list[Any] = []
+    real = progress.Progress.__init__
+
+    def every_update(self: progress.Progress, label: str, **kw: Any) -> None:
+        real(self, label, **{**kw, "every_s": 0.0})
+        bars.append(self)
+
+    monkeypatch.setenv("REACHCAST_PROGRESS", "lines")
+    monkeypatch.setattr(progress.Progress, "__init__", every_update)
+    return bars
 
 
 @pytest.fixture

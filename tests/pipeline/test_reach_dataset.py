@@ -333,20 +333,11 @@ def test_cut_agrees_with_the_simulators_truth(events: bool):
     assert np.median(np.abs(err[:, 0])) < 0.01  # onset: 10 ms
 
 
-def test_progress_counts_sessions_on_stderr(monkeypatch: pytest.MonkeyPatch,
+def test_progress_counts_sessions_on_stderr(progress_lines: list[object],
                                            capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
     """Plain progress lines (not a terminal) count the sessions built, on stderr only."""
     import dataclasses
 
-    from stages.core import progress
-
-    monkeypatch.setenv("REACHCAST_PROGRESS", "lines")
-    real = progress.Progress.__init__
-
-    def every_update(self: progress.Progress, label: str, **kw: object) -> None:
-        real(self, label, **{**kw, "every_s": 0.0})  # type: ignore[arg-type]
-
-    monkeypatch.setattr(progress.Progress, "__init__", every_update)
     a, _ = make_session(n_trials=4, seed=1)
     b, _ = make_session(n_trials=4, seed=2)
     build_reach([a, b._replace(session="p02-reach")], dataclasses.replace(P, workers=1))

@@ -6,6 +6,7 @@ import json
 from collections import defaultdict
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -271,21 +272,10 @@ def test_camera_threads_give_the_same_bytes(tmp_path: Path) -> None:
 
 
 def test_progress_counts_every_camera_image_and_each_session(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, progress_lines: list[Any], capsys: pytest.CaptureFixture[str]
 ) -> None:
     """2 workers: the shared count reaches every image written; one line as each session ends."""
-    from stages.core.progress import Progress
-    from stages.pipeline import sample as sample_mod
-
-    bars: list[Progress] = []
-
-    class Every(Progress):  # a line at every update, so that a short run shows its lines
-        def __init__(self, *args: object, **kw: object) -> None:
-            super().__init__(*args, **{**kw, "every_s": 0.0})  # type: ignore[arg-type]
-            bars.append(self)
-
-    monkeypatch.setenv("REACHCAST_PROGRESS", "lines")
-    monkeypatch.setattr(sample_mod, "Progress", Every)
+    bars = progress_lines
     p = load_section(SampleParams, "sample", PARAMS)
     p = replace(p, participants=2, trials=1, poses=1, repetitions=1, workers=2)
     summaries = simulate(p, Roles(), tmp_path)
