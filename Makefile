@@ -11,7 +11,7 @@ export DVC_NO_ANALYTICS := 1
 export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 ASSETS := .assets/.ok
 
-.PHONY: setup ray repro test lint bench determinism determinism-small clean-venv remote-local remote-ssh remote-s3 push pull plots-template
+.PHONY: setup ray repro test test-fast lint bench compare determinism determinism-small clean-venv remote-local remote-ssh remote-s3 push pull plots-template
 
 $(VENV)/.installed: pyproject.toml requirements.lock
 	python3 -m venv $(VENV)
@@ -44,6 +44,12 @@ lint: setup
 bench: setup
 	$(PY) -m stages.bench.run -o reports/bench.json
 	$(PY) -m stages.bench.scale --readme README.md
+
+# This run's metrics against the committed ones (REV=HEAD), each within tolerance or not: for a
+# run whose bytes cannot match (another CPU family or architecture, other library versions).
+REV ?= HEAD
+compare: setup
+	$(PY) -m stages.tools.compare $(REV)
 
 # Run the whole pipeline twice from scratch and compare every output byte for byte (full size).
 determinism: setup

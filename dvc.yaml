@@ -4,6 +4,8 @@ stages:
   sample:
     cmd: python -m stages.cli simulate data/raw/sample --params params.yaml
     deps:
+      - stages/__init__.py
+      - stages/cpu.py
       - stages/pipeline/sample.py
       - stages/sim
       - stages/io/writer.py
@@ -42,6 +44,8 @@ stages:
       python -m stages.per_recording ingest --out data/interim --suffix ''
       --sections roles ingest
     deps:
+      - stages/__init__.py
+      - stages/cpu.py
       - ${dataset.raw_dir}
       - stages/pipeline/ingest.py
       - stages/per_recording.py
@@ -68,6 +72,8 @@ stages:
       python -m stages.per_recording head-pose --out data/features/head_pose
       --sections roles head_pose
     deps:
+      - stages/__init__.py
+      - stages/cpu.py
       - ${dataset.raw_dir}
       - stages/pipeline/head_pose.py
       - stages/per_recording.py
@@ -96,6 +102,8 @@ stages:
       python -m stages.per_recording hand-track --out data/features/hand_track
       --sections roles hand_track
     deps:
+      - stages/__init__.py
+      - stages/cpu.py
       - ${dataset.raw_dir}
       - stages/pipeline/hand_track.py
       - stages/per_recording.py
@@ -122,6 +130,8 @@ stages:
       python -m stages.per_recording ee-labels --out data/features/ee
       --sections roles ee_labels
     deps:
+      - stages/__init__.py
+      - stages/cpu.py
       - ${dataset.raw_dir}
       - stages/pipeline/ee_labels.py
       - stages/per_recording.py
@@ -145,6 +155,8 @@ stages:
       python -m stages.per_recording glove --out data/features/glove
       --sections roles glove
     deps:
+      - stages/__init__.py
+      - stages/cpu.py
       - ${dataset.raw_dir}
       - stages/pipeline/glove.py
       - stages/per_recording.py
@@ -170,6 +182,8 @@ stages:
       --ee data/features/ee -o data/datasets/reach.parquet
       --metrics reports/metrics/reach_dataset.json
     deps:
+      - stages/__init__.py
+      - stages/cpu.py
       - data/interim
       - data/features/hand_track
       - data/features/head_pose
@@ -204,6 +218,8 @@ stages:
       --glove data/features/glove -o data/datasets/hand_motion.parquet
       --norm data/datasets/hand_motion.norm.json --metrics reports/metrics/motion_dataset.json
     deps:
+      - stages/__init__.py
+      - stages/cpu.py
       - data/interim
       - data/features/glove
       - stages/pipeline/motion_dataset.py
@@ -239,6 +255,8 @@ stages:
       python -m stages.pipeline.split --params params.yaml --reach data/datasets/reach.parquet
       --motion data/datasets/hand_motion.parquet -o data/datasets/splits.json
     deps:
+      - stages/__init__.py
+      - stages/cpu.py
       - data/datasets/reach.parquet
       - data/datasets/hand_motion.parquet
       - stages/pipeline/split.py
@@ -263,6 +281,8 @@ stages:
       model: [gaze_mlp, traj_mlp, min_jerk]
     cmd: python -m stages.pipeline.train --model ${item.model} --params params.yaml
     deps:
+      - stages/__init__.py
+      - stages/cpu.py
       - data/datasets/reach.parquet
       - data/datasets/splits.json
       - stages/pipeline/train.py
@@ -296,6 +316,8 @@ stages:
       model: [fusion_mlp, fusion_mlp_oof]
     cmd: python -m stages.pipeline.train --model ${item.model} --params params.yaml
     deps:
+      - stages/__init__.py
+      - stages/cpu.py
       - data/datasets/reach.parquet
       - data/datasets/splits.json
       - data/models/traj_mlp
@@ -331,6 +353,8 @@ stages:
       model: [var, stable_var, gru, lstm, transformer]
     cmd: python -m stages.pipeline.train --model ${item.model} --params params.yaml
     deps:
+      - stages/__init__.py
+      - stages/cpu.py
       - data/datasets/hand_motion.parquet
       - data/datasets/hand_motion.norm.json
       - data/datasets/splits.json
@@ -365,6 +389,8 @@ stages:
       model: [last_point, zero_velocity, constant_velocity]
     cmd: python -m stages.pipeline.train --model ${item.model} --params params.yaml
     deps:
+      - stages/__init__.py
+      - stages/cpu.py
       - data/datasets/splits.json
       - stages/pipeline/train.py
       - stages/models
@@ -394,6 +420,8 @@ stages:
               zero_velocity, constant_velocity, var, stable_var, gru, lstm, transformer]
     cmd: python -m stages.pipeline.evaluate --model ${item.model} --params params.yaml
     deps:
+      - stages/__init__.py
+      - stages/cpu.py
       - data/models/${item.model}
       - data/datasets
       - stages/pipeline/evaluate.py
@@ -425,6 +453,8 @@ stages:
   report:
     cmd: python -m stages.pipeline.report --params params.yaml
     deps:
+      - stages/__init__.py
+      - stages/cpu.py
       - stages/pipeline/report.py
       - stages/report/inputs.py
       - stages/report/sections.py

@@ -90,7 +90,7 @@ head_pose:                   # stages/pipeline/head_pose.py (HeadPoseParams)
   intrinsics: null           # [fx, fy, cx, cy] px, used only when the recording has no CameraInfo
   focal_range: [0.1, 20.0]   # plausible fx, fy as multiples of max(width, height) px (157 to 3 deg of view); else error
   max_image_pixels: 16777216 # 4096 x 4096: a frame whose header says more is dropped (image_too_large), never decoded
-  runtime: auto              # models on auto (OpenVINO, else LiteRT, else cv2.dnn: the fastest installed) | cv2 | litert | openvino (error if not installed)
+  runtime: auto              # models on auto (OpenVINO, else cv2.dnn: the fastest that can be pinned to one CPU level; LiteRT too when REACHCAST_PORTABLE=0) | cv2 | litert (its bytes depend on the CPU) | openvino (error if not installed)
 
 hand_track:                  # stages/pipeline/hand_track.py (HandTrackParams)
   workers: 0                 # worker processes; 0: every core

@@ -1,0 +1,9 @@
+"""reachcast: recordings to versioned datasets, models and reports.
+
+Importing the package first pins every CPU-dispatching library to one instruction-set level
+(`stages.cpu`), before any of them loads, so a run gives the same bytes on every x86-64 CPU.
+"""
+
+from stages import cpu as _cpu
+
+_cpu.apply()

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+# first: the package pins NumPy, OpenCV, torch and the rest to one CPU level as it loads
+# (stages.cpu), which works only before any of them is imported by a test module
+import stages  # noqa: F401  # isort: skip
+
 import atexit
 import os
 import shutil

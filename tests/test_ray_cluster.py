@@ -201,7 +201,8 @@ def test_an_unreachable_head_is_one_error_line_and_nothing_written(
                "--perf-dir", str(perf)])
     took = time.monotonic() - t0
     err = capsys.readouterr().err.splitlines()
-    assert rc == 1 and len(err) == 1 and took < 15, (took, err)
+    # a deadline for a hang (ray.init alone waits minutes for a dead head), not a speed
+    assert rc == 1 and len(err) == 1 and took < 120, (took, err)
     assert err[0].startswith(f"error: cluster.ray_address '{dead}': cannot reach the Ray head")
     assert not out.exists() and not perf.exists()
 

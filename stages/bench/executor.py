@@ -36,6 +36,7 @@ from typing import Any
 import pyarrow.parquet as pq
 import yaml
 
+from stages.cpu import ray_env
 from stages.cli import guarded
 from stages.core.code_deps import ROOT
 from stages.core.errors import ReachcastError
@@ -135,7 +136,8 @@ def _listening(port: int) -> bool:
 def _wait_nodes(address: str, n: int, deadline: float) -> None:
     import ray
 
-    ray.init(address=address, logging_level=logging.ERROR)
+    ray.init(address=address, logging_level=logging.ERROR,
+             runtime_env={"env_vars": ray_env()})  # workers as pinned as here (stages.cpu)
     try:
         while sum(bool(x["Alive"]) for x in ray.nodes()) < n:
             if time.monotonic() > deadline:

@@ -39,6 +39,7 @@ from typing import Any
 
 import yaml
 
+from stages.cpu import ray_env
 from stages.core.errors import MissingRoleError, ParamsError, ReachcastError
 from stages.core.incremental import stamp_of, up_to_date, write_stamp
 from stages.core.parallel import core_tokens, holding_core, parallel_map, resolve_workers
@@ -252,7 +253,8 @@ def _run_ray(tasks: list[Task], cp: ClusterParams, say: _Progress,
     t0 = time.perf_counter()
     ray = _import_ray()
     address = _reachable(ray, cp.ray_address, cp.connect_timeout_s)
-    ray.init(address=address, logging_level=logging.WARNING, configure_logging=True)
+    ray.init(address=address, logging_level=logging.WARNING, configure_logging=True,
+             runtime_env={"env_vars": ray_env()})  # workers as pinned as here (stages.cpu)
     try:
         return _submit(ray, tasks, cp, say, stats, t0)
     finally:

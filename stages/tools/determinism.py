@@ -27,6 +27,8 @@ from typing import Any
 
 import yaml
 
+from stages import cpu
+
 PERSISTED = ("data/interim", "data/features")
 # A sample small enough for two complete runs in a few minutes on 2 cores: 2 participants, 6
 # trials, 2 poses x 2 repetitions; a few epochs per model, one training process, few bootstrap
@@ -105,8 +107,13 @@ def merge_existing(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]
 
 
 def _env(work: Path) -> dict[str, str]:
-    """Environment for DVC in `work`: this interpreter's `python`, caches inside `work`."""
-    env = dict(os.environ, DVC_NO_ANALYTICS="1", DVC_SITE_CACHE_DIR=str(work / ".dvc/site-cache"))
+    """Environment for DVC in `work`: this interpreter's `python`, caches inside `work`.
+
+    It is the machine's environment, without the CPU pins this process added: each process of
+    the run must pin itself as it imports stages (that is part of what the check checks).
+    """
+    env = dict(cpu.machine_env(), DVC_NO_ANALYTICS="1",
+               DVC_SITE_CACHE_DIR=str(work / ".dvc/site-cache"))
     env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
     return env
 
@@ -158,12 +165,29 @@ def clear(work: Path) -> None:
             p.unlink()
 
 
-def _start(work: Path, log: Path) -> subprocess.Popen[bytes]:
+def capped_env() -> dict[str, str]:
+    """Return an environment standing for an AVX2-only machine: reachcast's pins off, and every
+    CPU-dispatching library capped at AVX2 through its own switch (OPENBLAS_CORETYPE as set)."""
+    env = {k: v for k, v in cpu.pin_env().items() if k != "OPENBLAS_CORETYPE"}
+    return {**env, cpu.SWITCH: "0"}
+
+
+def levels(env: dict[str, str]) -> dict[str, str]:
+    """Return what each CPU-dispatching library runs at in a fresh process with `env` added."""
+    code = ("import stages, numpy, cv2, torch, pyarrow, json; from stages.cpu import loaded_levels;"
+            " print(json.dumps(loaded_levels()))")
+    out = subprocess.run([sys.executable, "-c", code], env={**cpu.machine_env(), **env}, check=True,
+                         capture_output=True, text=True).stdout
+    return dict(json.loads(out))
+
+
+def _start(work: Path, log: Path, extra: dict[str, str] | None = None) -> subprocess.Popen[bytes]:
     """Clear `work` and start `dvc repro` of the whole pipeline there, output to `log`."""
     clear(work)
     with log.open("wb") as f:
-        return subprocess.Popen([sys.executable, "-m", "dvc", "repro"], cwd=work, env=_env(work),
-                                stdout=f, stderr=subprocess.STDOUT)
+        return subprocess.Popen([sys.executable, "-m", "dvc", "repro"], cwd=work,
+                                env={**_env(work), **(extra or {})}, stdout=f,
+                                stderr=subprocess.STDOUT)
 
 
 def _finish(proc: subprocess.Popen[bytes], work: Path, log: Path, t0: float
@@ -179,12 +203,15 @@ def _finish(proc: subprocess.Popen[bytes], work: Path, log: Path, t0: float
 
 
 def small(src: Path, override: dict[str, Any], keep: Path | None = None,
-          serial: bool = False) -> dict[str, Any]:
+          serial: bool = False, capped: bool = False) -> dict[str, Any]:
     """Run the small variant: two copies of src, each run from scratch; return the comparison.
 
     The copies live in two folders (so an output that names its folder shows up as a difference,
-    as in two colleagues' clones) and run at the same time unless `serial`.
+    as in two colleagues' clones) and run at the same time unless `serial`. With `capped` the
+    first runs as this machine dispatches (reachcast's own pins only) and the second in
+    capped_env(), standing for an AVX2-only machine.
     """
+    envs: list[dict[str, str]] = [{}, capped_env() if capped else {}]
     tmp = Path(tempfile.mkdtemp(prefix="reachcast-determinism-")) if keep is None else keep
     runs = []
     try:
@@ -193,9 +220,9 @@ def small(src: Path, override: dict[str, Any], keep: Path | None = None,
             work.mkdir(parents=True)
             make_copy(src, work, merge(SMALL, override))
         procs: list[tuple[subprocess.Popen[bytes], Path, Path, float]] = []
-        for work in works:
+        for work, extra in zip(works, envs, strict=True):
             log = work.parent / "repro.log"
-            procs.append((_start(work, log), work, log, time.perf_counter()))
+            procs.append((_start(work, log, extra), work, log, time.perf_counter()))
             if serial:
                 runs.append(_finish(*procs.pop()))
         runs += [_finish(*p) for p in procs]
@@ -207,7 +234,8 @@ def small(src: Path, override: dict[str, Any], keep: Path | None = None,
                 {k: json.dumps(v) for k, v in lock1.items()},
                 {k: json.dumps(v) for k, v in lock2.items()}),
             "files": len(files1), "files_differ": compare(files1, files2),
-            "run_seconds": [round(s1, 1), round(s2, 1)], "serial": serial}  # fmt: skip
+            "run_seconds": [round(s1, 1), round(s2, 1)], "serial": serial,
+            "capped": capped, "levels": [levels(e) for e in envs]}  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -220,6 +248,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--keep", type=Path, help="--small: work in this new folder and keep it")
     ap.add_argument("--json", type=Path, help="--small: also write the result here")
     ap.add_argument("--serial", action="store_true", help="--small: one run after the other")
+    ap.add_argument("--capped", action="store_true",
+                    help="--small: the second run with every library capped at AVX2 by its own "
+                         "switch and reachcast's pins off (an AVX2-only machine, on this one)")
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
     if not args.small:
         first = run_once(args.targets)
@@ -233,12 +264,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"determinism: {len(first)} output files byte-identical across two full runs")
         return 0
     override = yaml.safe_load(args.override.read_text()) if args.override else {}
-    res = small(Path.cwd(), override or {}, args.keep, args.serial)
+    res = small(Path.cwd(), override or {}, args.keep, args.serial, args.capped)
     if args.json:
         args.json.write_text(json.dumps(res, indent=2) + "\n")
     print(f"determinism --small: {len(res['stages_differ'])} of {res['stages']} stages and "
           f"{len(res['files_differ'])} of {res['files']} output files differ; runs took "
           f"{res['run_seconds'][0]} s and {res['run_seconds'][1]} s")
+    if args.capped:
+        print(f"  CPU levels: first run {res['levels'][0]}, capped run {res['levels'][1]}")
     for k in res["stages_differ"] + res["files_differ"][:50]:
         print(f"  {k}")
     return 1 if res["stages_differ"] or res["files_differ"] else 0

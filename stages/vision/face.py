@@ -1,7 +1,9 @@
 """Face landmarks (MediaPipe FaceMesh V2), BlazeFace re-detection, head pose by PnP.
 
 Both TFLite models run on OpenVINO (`openvino`), LiteRT (`ai-edge-litert`) or cv2.dnn
-(`runtime`: see RUNTIMES).
+(`runtime`: see RUNTIMES). OpenVINO (through oneDNN's ISA cap) and cv2.dnn (through OpenCV's) run
+at the pinned CPU level of stages.cpu; LiteRT cannot be pinned, so `auto` skips it while the pins
+are on.
 Images are BGR uint8 arrays; landmark coordinates are image pixels (x right, y down). Head pose
 follows stages.core.geometry: R = Rz(roll) Ry(yaw) Rx(pitch) in the camera optical frame.
 """
@@ -22,6 +24,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from stages import cpu
 from stages.core import assets, geometry
 from stages.core.errors import ParamsError
 from stages.vision import lens
@@ -107,7 +110,10 @@ def resolve_runtime(runtime: str, *, key: str = "head_pose.runtime") -> str:
     if runtime not in RUNTIMES:
         raise ParamsError(f"{key} must be one of {', '.join(RUNTIMES)}, got {runtime!r}")
     if runtime == "auto":
-        return next((rt for rt in ("openvino", "litert") if runtime_installed(rt)), "cv2")
+        # LiteRT's kernels (XNNPACK) pick AVX-512 or AVX2 by CPU with no switch to pin them:
+        # with the CPU pins on (stages.cpu) auto takes the runtimes that have one
+        order = ("openvino", "litert") if not cpu.enabled() else ("openvino",)
+        return next((rt for rt in order if runtime_installed(rt)), "cv2")
     if runtime in _PINS and not runtime_installed(runtime):
         pin = _PINS[runtime]
         raise ParamsError(

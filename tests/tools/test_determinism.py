@@ -8,6 +8,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -99,25 +100,77 @@ def test_two_runs_give_the_same_bytes(raw: Path, tmp_path: Path,
     assert json.loads(fa["head_pose/s01-reach.metrics.json"])["face_found"] == 8
 
 
-@pytest.mark.slow
-def test_whole_pipeline_twice_from_scratch_gives_the_same_bytes() -> None:
-    """`make determinism-small`: all of dvc.yaml run from scratch in two folders, same bytes."""
+def _above_the_pin() -> bool:
+    """Return whether this CPU dispatches above the pinned level when the pins are off."""
+    from stages.tools.determinism import levels
+
+    return levels({"REACHCAST_PORTABLE": "0"}).get("numpy") == "AVX512"
+
+
+@pytest.fixture(scope="module")
+def whole_runs() -> Iterator[tuple[dict, Path]]:
+    """`make determinism-small`, run once for the module: all of dvc.yaml from scratch in two
+    folders; on a CPU above the pinned level the second run is capped (an AVX2-only machine)."""
+    from stages.cpu import machine_env
+
     runs = Path(tempfile.mkdtemp(prefix="test-determinism-"))  # not tmp_path: pytest prunes old
     try:  # basetemps at each session's start, and this runs for minutes
         out = runs / "result.json"
+        capped = ["--capped"] if _above_the_pin() else []
         res = subprocess.run([sys.executable, "-m", "stages.tools.determinism", "--small", "--keep",
-                              str(runs / "runs"), "--json", str(out)], cwd=ROOT,
-                             capture_output=True, text=True)  # fmt: skip
+                              str(runs / "runs"), "--json", str(out), *capped], cwd=ROOT,
+                             env=machine_env(), capture_output=True, text=True)  # fmt: skip
         assert res.returncode == 0, res.stdout + res.stderr[-3000:]
-        got = json.loads(out.read_text())
-        assert got["stages"] == 36 and got["stages_differ"] == [] and got["files_differ"] == []
-        assert got["files"] > 150  # every output file of every stage, models and plots included
-        work = runs / "runs" / "a" / "work"
-        assert (work / "reports" / "index.html").stat().st_size > 10_000
-        perf = sorted(p.name for p in (work / "reports" / "perf").iterdir())
-        assert "gru.train.json" in perf and "gru.latency.json" in perf  # timings went there
+        yield json.loads(out.read_text()), runs / "runs" / "a" / "work"
     finally:
         shutil.rmtree(runs, ignore_errors=True)
+
+
+@pytest.mark.slow
+def test_whole_pipeline_twice_from_scratch_gives_the_same_bytes(whole_runs: tuple[dict, Path]
+                                                                 ) -> None:  # fmt: skip
+    """`make determinism-small`: all of dvc.yaml run from scratch in two folders, same bytes."""
+    got, work = whole_runs
+    assert got["stages"] == 36 and got["stages_differ"] == [] and got["files_differ"] == []
+    assert got["files"] > 150  # every output file of every stage, models and plots included
+    assert (work / "reports" / "index.html").stat().st_size > 10_000
+    perf = sorted(p.name for p in (work / "reports" / "perf").iterdir())
+    assert "gru.train.json" in perf and "gru.latency.json" in perf  # timings went there
+
+
+@pytest.mark.slow
+def test_a_run_capped_at_avx2_gives_the_bytes_of_this_cpus_run(whole_runs: tuple[dict, Path]
+                                                                ) -> None:  # fmt: skip
+    """The pins on one machine: native dispatch (reachcast pinning itself in every process)
+    against every library capped at AVX2 by its own switch, 0 files differ."""
+    if not _above_the_pin():
+        pytest.skip("this CPU's best level is the pinned one (AVX2): a capped run is the same "
+                    "run, so the check needs a CPU with AVX-512")
+    got, _ = whole_runs
+    assert got["capped"], got
+    native, capped = got["levels"]
+    assert set(native.values()) == {"AVX2"} and set(capped.values()) == {"AVX2"}, got["levels"]
+    assert got["stages_differ"] == [] and got["files_differ"] == [], got
+
+
+def test_with_the_pins_off_this_cpu_computes_other_bits() -> None:
+    """The check above can fail: on an AVX-512 CPU NumPy's own kernels round otherwise, so a
+    process without the pins gives other bytes for the same float32 work."""
+    if not _above_the_pin():
+        pytest.skip("this CPU's best level is the pinned one (AVX2)")
+    from stages.cpu import machine_env
+
+    code = ("import stages, hashlib, numpy as np\n"
+            "x = np.linspace(-40, 40, 1 << 16, dtype=np.float32)\n"
+            "y = np.concatenate([np.sin(x), np.exp(x / 8), np.log1p(np.abs(x)), np.tanh(x)])\n"
+            "print(hashlib.sha256(y.tobytes()).hexdigest())")
+    def digest(extra: dict[str, str]) -> str:
+        return subprocess.run([sys.executable, "-c", code], env={**machine_env(), **extra},
+                              capture_output=True, text=True, check=True).stdout.strip()
+    pinned, capped = digest({}), digest({"NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",
+                                         "REACHCAST_PORTABLE": "0"})
+    assert pinned == capped  # reachcast's pin is NumPy's own switch
+    assert digest({"REACHCAST_PORTABLE": "0"}) != pinned
 
 
 def test_the_comparison_names_each_differing_stage_and_file(tmp_path: Path) -> None:

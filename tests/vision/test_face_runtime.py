@@ -74,15 +74,33 @@ def test_openvino_gives_the_same_bytes_run_to_run(trackers) -> None:
     assert np.array_equal(a, b) and sa == sb
 
 
-def test_auto_picks_the_fastest_installed(monkeypatch) -> None:
+def test_auto_picks_the_fastest_installed_that_can_be_pinned(monkeypatch) -> None:
     assert face.litert_installed() and face.openvino_installed()
     assert face.resolve_runtime("auto") == "openvino"
     assert face.resolve_runtime("cv2") == "cv2"
-    assert face.resolve_runtime("litert") == "litert"
+    assert face.resolve_runtime("litert") == "litert"  # asked for by name: its bytes follow the CPU
     monkeypatch.setattr(face, "openvino_installed", lambda: False)
-    assert face.resolve_runtime("auto") == "litert"
+    assert face.resolve_runtime("auto") == "cv2"  # LiteRT has no ISA switch (stages.cpu)
+    monkeypatch.setenv("REACHCAST_PORTABLE", "0")
+    assert face.resolve_runtime("auto") == "litert"  # pins off: the fastest installed
     monkeypatch.setattr(face, "litert_installed", lambda: False)
     assert face.resolve_runtime("auto") == "cv2"
+
+
+def test_openvino_runs_at_the_pinned_level(tmp_path: Path) -> None:
+    """oneDNN inside OpenVINO takes the cap: every kernel it picks is an AVX2 (or lower) one."""
+    import openvino as ov
+
+    from stages.core import assets
+
+    model = tmp_path / "landmarks.tflite"
+    model.write_bytes(assets.task_member("face_landmarks_detector.tflite"))
+    core = ov.Core()
+    compiled = core.compile_model(core.read_model(str(model)), "CPU", {"INFERENCE_NUM_THREADS": 1})
+    kinds = {op.get_rt_info()["primitiveType"].astype(str)
+             for op in compiled.get_runtime_model().get_ops()}
+    assert any("avx2" in k for k in kinds), kinds  # the JIT kernels are there, at AVX2
+    assert not any("avx512" in k for k in kinds), kinds
 
 
 @pytest.mark.parametrize(
