@@ -6,6 +6,7 @@ stages:
     deps:
       - stages/__init__.py
       - stages/cpu.py
+      - stages/core/code_deps.py
       - stages/pipeline/sample.py
       - stages/sim
       - stages/io/writer.py
@@ -184,6 +185,7 @@ stages:
     deps:
       - stages/__init__.py
       - stages/cpu.py
+      - stages/core/code_deps.py
       - data/interim
       - data/features/hand_track
       - data/features/head_pose
@@ -220,6 +222,7 @@ stages:
     deps:
       - stages/__init__.py
       - stages/cpu.py
+      - stages/core/code_deps.py
       - data/interim
       - data/features/glove
       - stages/pipeline/motion_dataset.py
@@ -257,6 +260,7 @@ stages:
     deps:
       - stages/__init__.py
       - stages/cpu.py
+      - stages/core/code_deps.py
       - data/datasets/reach.parquet
       - data/datasets/hand_motion.parquet
       - stages/pipeline/split.py
@@ -283,6 +287,7 @@ stages:
     deps:
       - stages/__init__.py
       - stages/cpu.py
+      - stages/core/code_deps.py
       - data/datasets/reach.parquet
       - data/datasets/splits.json
       - stages/pipeline/train.py
@@ -318,6 +323,7 @@ stages:
     deps:
       - stages/__init__.py
       - stages/cpu.py
+      - stages/core/code_deps.py
       - data/datasets/reach.parquet
       - data/datasets/splits.json
       - data/models/traj_mlp
@@ -355,6 +361,7 @@ stages:
     deps:
       - stages/__init__.py
       - stages/cpu.py
+      - stages/core/code_deps.py
       - data/datasets/hand_motion.parquet
       - data/datasets/hand_motion.norm.json
       - data/datasets/splits.json
@@ -391,6 +398,7 @@ stages:
     deps:
       - stages/__init__.py
       - stages/cpu.py
+      - stages/core/code_deps.py
       - data/datasets/splits.json
       - stages/pipeline/train.py
       - stages/models
@@ -422,6 +430,7 @@ stages:
     deps:
       - stages/__init__.py
       - stages/cpu.py
+      - stages/core/code_deps.py
       - data/models/${item.model}
       - data/datasets
       - stages/pipeline/evaluate.py
@@ -455,6 +464,7 @@ stages:
     deps:
       - stages/__init__.py
       - stages/cpu.py
+      - stages/core/code_deps.py
       - stages/pipeline/report.py
       - stages/report/inputs.py
       - stages/report/sections.py

@@ -236,6 +236,10 @@ def _checked(module: Any, recording: Path | None, output: Path | None, params: s
         outputs.check_output(output, inputs, folder=folder)
         if not folder:
             outputs.check_output(outputs.metrics_path(output), inputs)
+        protected, own = _protected(module, params)
+        outputs.check_not_pipeline(output, protected, folder=folder, own=own)
+        if hasattr(module, "STAGE"):  # a table stage writes its metrics beside the table
+            outputs.check_not_pipeline(outputs.metrics_path(output), protected, own=own)
     from stages.io import base
 
     base.forget_salvages()
@@ -244,6 +248,27 @@ def _checked(module: Any, recording: Path | None, output: Path | None, params: s
             return int(call() or 0)
     finally:
         announce_salvages(base.salvages_seen())
+
+
+def _protected(module: Any, params: str | Path | None
+               ) -> tuple[list[tuple[Path, str]], list[Path]]:  # fmt: skip
+    """Return the paths this command's `-o` may not touch (stages.core.outputs.pipeline_paths)."""
+    from stages.core import outputs
+    from stages.core.code_deps import ROOT
+
+    spec = getattr(module, "__spec__", None)  # `python -m` runs a module as __main__
+    name = spec.name if spec is not None else module.__name__
+    raw_dir = None
+    if params and Path(params).is_file():
+        try:
+            from stages.core.params import load_yaml
+
+            dataset = load_yaml(params).get("dataset")
+            raw_dir = dataset.get("raw_dir") if isinstance(dataset, dict) else None
+        except ReachcastError:
+            raw_dir = None  # the command's own params check names what is wrong
+    return outputs.pipeline_paths(ROOT, name, raw_dir if isinstance(raw_dir, str) else None,
+                                  params)
 
 
 def announce_salvages(seen: dict[str, dict[str, Any]]) -> None:

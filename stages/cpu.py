@@ -98,14 +98,14 @@ def loaded_levels() -> dict[str, str]:
     """
     out: dict[str, str] = {}
     if "numpy" in sys.modules:
-        from numpy._core import _multiarray_umath as umath
+        from numpy._core import _multiarray_umath as umath  # type: ignore[attr-defined]
 
         feats = umath.__cpu_features__
         out["numpy"] = "AVX512" if any(feats.get(f) for f in _NUMPY_ABOVE) else (
             "AVX2" if feats.get("X86_V3") else "below AVX2")
     if "cv2" in sys.modules:
         cv2 = sys.modules["cv2"]
-        # "*NAME" is a dispatched feature this CPU runs; "*NAME?" one it has not (or is switched off)
+        # "*NAME": a dispatched feature this CPU runs; "*NAME?": one it lacks or has switched off
         line = cv2.getCPUFeaturesLine().split()
         on = {t.lstrip("*") for t in line if not t.endswith("?")}
         out["opencv"] = "AVX512" if on & set(_OPENCV_ABOVE) else ("AVX2" if "AVX2" in on else

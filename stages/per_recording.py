@@ -70,7 +70,11 @@ def run_all(
     params = load_yaml(params_path)
     raw_dir = load_section(DatasetParams, "dataset", params_path).raw_dir
     index, count = shard
-    recs = [r for i, r in enumerate(find_recordings(raw_dir)) if i % count == index]
+    every = find_recordings(raw_dir)
+    if not every:  # an unmounted share or a wrong path: never a reason to delete every output
+        raise ReachcastError(f"dataset.raw_dir {raw_dir}: holds no recording (empty, or a share "
+                             "not mounted?); nothing run, nothing removed")
+    recs = [r for i, r in enumerate(every) if i % count == index]
     # SPEED_ONLY keys change how fast, not what: they stay out of the stamp (outputs do not
     # depend on them, tests check it), so changing one runs no recording again
     config = {s: _without_speed_keys(params.get(s)) for s in sections}
@@ -88,10 +92,16 @@ def run_all(
             done["ran" if o.status == "ran" else "skipped"].append(o.recording)
     have = [session_name(r) for r in recs if r.name not in missing]
     # a shard only knows its own recordings, so only a whole run prunes outputs of removed ones
-    removed = prune(out_dir, have, suffix=suffix) if count == 1 else []
+    removed, left = prune(out_dir, have, suffix=suffix) if count == 1 else ([], [])
+    without = {session_name(Path(r)) for r in missing}
     for name in removed:
-        print(f"{command}: removed {out_dir / name} (its recording is no longer in {raw_dir})",
-              file=sys.stderr)
+        why = ("its recording no longer has the stage's role" if name.split(".")[0] in without
+               else f"its recording is no longer in {raw_dir}")
+        print(f"{command}: removed {out_dir / name} ({why})", file=sys.stderr)
+    if left:
+        shown = ", ".join(left[:10]) + (f" and {len(left) - 10} more" if len(left) > 10 else "")
+        print(f"warning: {command}: left {len(left)} entries in {out_dir} that this stage did not "
+              f"write: {shown}", file=sys.stderr)
     if recs and not have:
         first = next(iter(missing.values()))
         raise ReachcastError(f"{command}: no recording in {raw_dir} has the needed role ({first})")

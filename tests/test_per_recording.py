@@ -9,6 +9,7 @@ import pytest
 from factories import write_small_recording as _write
 
 from stages.core.errors import ReachcastError
+from stages.core.incremental import prune
 from stages.per_recording import run_all
 
 
@@ -106,3 +107,86 @@ def test_speed_only_params_run_no_recording_again(tmp_path: Path) -> None:
     assert run_all(*args)["up_to_date"] == ["a.mcap"]
     params.write_text(text.replace("gap_factor: 3.0", "gap_factor: 4.0"))
     assert run_all(*args)["ran"] == ["a.mcap"]
+
+
+def test_a_prune_removes_only_what_the_stage_wrote(tmp_path: Path, capsys) -> None:
+    """A user's folder and notes in the output folder survive a recording's removal."""
+    raw = tmp_path / "raw"
+    raw.mkdir()
+    _write(raw / "a.mcap")
+    _write(raw / "b.mcap", cameras=False)
+    params, out = _params(tmp_path, raw), tmp_path / "interim"
+    run_all("ingest", out, params, ["roles", "ingest"], suffix="")
+    (out / "my_analysis").mkdir()
+    (out / "my_analysis" / "notes.md").write_text("mine")
+    (out / "README.txt").write_text("mine too")
+    (out / "b" / "extra.csv").write_text("a user's file inside a session folder")
+    (raw / "b.mcap").unlink()
+    capsys.readouterr()
+    got = run_all("ingest", out, params, ["roles", "ingest"], suffix="")
+    err = capsys.readouterr().err
+    assert (out / "my_analysis" / "notes.md").read_text() == "mine"
+    assert (out / "README.txt").read_text() == "mine too"
+    # b's own files went; the user's file in it stayed, and with it the folder and its stamp
+    assert sorted(p.name for p in (out / "b").iterdir()) == ["extra.csv"]
+    assert "b/ (its listed files)" in got["removed"] and (out / "a" / "manifest.json").is_file()
+    assert "warning: ingest: left 3 entries" in err
+    assert "README.txt" in err and "my_analysis" in err and "b/extra.csv" in err
+
+
+def test_a_parquet_stage_prunes_its_table_metrics_and_stamp_only(tmp_path: Path) -> None:
+    out = tmp_path / "hand_track"
+    out.mkdir()
+    for s in ("a", "b"):  # what the stage writes per session, stamp last
+        for name in (f"{s}.parquet", f"{s}.metrics.json", f"{s}.parquet.stamp.json"):
+            (out / name).write_text(name)
+    (out / "_summary.json").write_text("{}")
+    (out / "notes.parquet").write_text("a table of the user's")
+    (out / "c.parquet").write_text("no stamp: not known to be the stage's")
+    (out / "old").mkdir()
+    removed, left = prune(out, ["a"], suffix=".parquet")
+    assert sorted(removed) == ["b.metrics.json", "b.parquet", "b.parquet.stamp.json"]
+    assert left == ["c.parquet", "notes.parquet", "old"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "_summary.json", "a.metrics.json", "a.parquet", "a.parquet.stamp.json", "c.parquet",
+        "notes.parquet", "old"]
+
+
+def test_an_empty_raw_dir_is_an_error_before_anything_is_removed(tmp_path: Path) -> None:
+    raw = tmp_path / "raw"
+    raw.mkdir()
+    _write(raw / "a.mcap")
+    params, out = _params(tmp_path, raw), tmp_path / "interim"
+    run_all("ingest", out, params, ["roles", "ingest"], suffix="")
+    before = sorted(p.relative_to(out) for p in out.rglob("*"))
+    (raw / "a.mcap").unlink()  # an unmounted share looks like this
+    with pytest.raises(ReachcastError, match=r"raw_dir .*: holds no recording .*nothing removed"):
+        run_all("ingest", out, params, ["roles", "ingest"], suffix="")
+    assert sorted(p.relative_to(out) for p in out.rglob("*")) == before
+
+
+@pytest.mark.parametrize("damage", ["edit_manifest", "truncate_table", "empty_folder"])
+def test_a_damaged_output_is_rebuilt_though_its_inputs_did_not_change(
+        tmp_path: Path, capsys, damage: str) -> None:  # fmt: skip
+    raw = tmp_path / "raw"
+    raw.mkdir()
+    _write(raw / "a.mcap", cameras=False)
+    params, out = _params(tmp_path, raw), tmp_path / "interim"
+    run_all("ingest", out, params, ["roles", "ingest"], suffix="")
+    good = {p.name: p.read_bytes() for p in (out / "a").iterdir()}
+    if damage == "edit_manifest":
+        m = out / "a" / "manifest.json"
+        m.write_text(m.read_text().replace('"recording"', '"recordinG"'))
+    elif damage == "truncate_table":
+        t = out / "a" / "joints.parquet"
+        t.write_bytes(t.read_bytes()[: 100])
+    else:
+        for p in (out / "a").iterdir():
+            p.unlink()
+    capsys.readouterr()
+    again = run_all("ingest", out, params, ["roles", "ingest"], suffix="")
+    assert again["ran"] == ["a.mcap"], again
+    assert "not the bytes its run wrote" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in (out / "a").iterdir()} == good
+    assert run_all("ingest", out, params, ["roles", "ingest"], suffix="")["up_to_date"] == [
+        "a.mcap"]

@@ -36,11 +36,11 @@ from typing import Any
 import pyarrow.parquet as pq
 import yaml
 
-from stages.cpu import ray_env
 from stages.cli import guarded
 from stages.core.code_deps import ROOT
 from stages.core.errors import ReachcastError
 from stages.core.params import from_dict, load_section, load_yaml
+from stages.cpu import ray_env
 from stages.io.roles import Roles
 from stages.pipeline.sample import SampleParams, config, sessions
 from stages.sim.session import SessionSpec, plan_of, simulate_session

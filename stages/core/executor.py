@@ -39,12 +39,12 @@ from typing import Any
 
 import yaml
 
-from stages.cpu import ray_env
 from stages.core.errors import MissingRoleError, ParamsError, ReachcastError
 from stages.core.incremental import stamp_of, up_to_date, write_stamp
 from stages.core.parallel import core_tokens, holding_core, parallel_map, resolve_workers
 from stages.core.params import at_least, choice, from_dict, load_yaml, positive
 from stages.core.perf import write_perf
+from stages.cpu import ray_env
 
 INSTALL_RAY = "pip install -e '.[ray]' (or `make ray`)"
 TAIL_WORKERS = 4  # frame workers of the last large recording side by side (at most the cores)

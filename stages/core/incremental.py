@@ -12,7 +12,6 @@ import contextlib
 import hashlib
 import json
 import os
-import shutil
 import sys
 import time
 from collections.abc import Callable, Iterable
@@ -107,47 +106,126 @@ def stamp_of(recording: Path, config: Any, version: str) -> dict[str, str]:
     }
 
 
+def output_digests(out: Path) -> dict[str, str]:
+    """Return {file name: digest} of what a unit wrote: its table and metrics, or its folder.
+
+    Digests are of content and names relative to the output, so the same output in two clones
+    gives the same stamp.
+    """
+    files = [out] if out.is_file() else []
+    metrics = out.with_name(out.stem + ".metrics.json")
+    if out.is_file() and out.suffix and metrics.is_file():
+        files.append(metrics)
+    if out.is_dir():
+        return {f"{out.name}/": file_digest(out)}
+    return {f.name: file_digest(f) for f in files}
+
+
 def up_to_date(out: Path, stamp: dict[str, str]) -> bool:
-    """Return whether `out` exists with exactly this stamp beside it."""
+    """Return whether `out` exists with this stamp beside it and the bytes the stamp recorded.
+
+    An output edited, truncated or emptied since it was written is not up to date (one line on
+    stderr says so), whatever its inputs: the next run rebuilds it.
+    """
     sp = out.with_name(out.name + STAMP_SUFFIX)
     if not out.exists() or not sp.exists():
         return False
     try:
-        return bool(json.loads(sp.read_text()) == stamp)
+        saved = json.loads(sp.read_text())
     except (OSError, ValueError):
         return False
+    if not isinstance(saved, dict):
+        return False
+    outputs = saved.pop("outputs", None)
+    if saved != stamp:
+        return False
+    if not isinstance(outputs, dict) or output_digests(out) != outputs:
+        print(f"warning: {out}: not the bytes its run wrote (edited, truncated or emptied "
+              "since): rebuilding it", file=sys.stderr)
+        return False
+    return True
 
 
 def write_stamp(out: Path, stamp: dict[str, str]) -> None:
-    """Record the stamp of a finished output (written last, so a killed run leaves none)."""
+    """Record the stamp of a finished output with its bytes' digests (written last, so a killed
+    run leaves none)."""
     sp = out.with_name(out.name + STAMP_SUFFIX)
     tmp = sp.with_name(sp.name + ".tmp")
-    tmp.write_text(json.dumps(stamp, sort_keys=True) + "\n")
+    tmp.write_text(json.dumps({**stamp, "outputs": output_digests(out)}, sort_keys=True) + "\n")
     tmp.replace(sp)
 
 
-def prune(out_dir: Path, keep: Iterable[str], *, suffix: str = "") -> list[str]:
-    """Remove outputs under out_dir whose session is not in `keep`; return what was removed."""
+def prune(out_dir: Path, keep: Iterable[str], *, suffix: str = "") -> tuple[list[str], list[str]]:
+    """Remove what this stage wrote for sessions not in `keep`; return (removed, left alone).
+
+    Only an output with its stamp beside it was written by the stage: that output, its metrics
+    and its stamp go. A folder output loses only the files its manifest.json lists (then the
+    folder, if that emptied it). Everything else under out_dir (a user's notes, another tool's
+    folder, an output whose stamp is gone) is left where it is and returned as left alone.
+    """
     keep_set = set(keep)
     removed: list[str] = []
-    if not out_dir.exists():
-        return removed
-    for p in sorted(out_dir.iterdir()):
-        if p.name.startswith("_"):  # the stage's own files (_summary.json), not a session's
-            continue
+    left: list[str] = []
+    if not out_dir.is_dir():
+        return removed, left
+    entries = sorted(out_dir.iterdir())
+    stamped = {p.name[: -len(STAMP_SUFFIX)] for p in entries if p.name.endswith(STAMP_SUFFIX)}
+    gone = {name for name in stamped if _session(name, suffix) not in keep_set}
+    for out_name in sorted(gone):
+        out = out_dir / out_name
+        if out.is_dir() and not out.is_symlink():
+            removed_all = _remove_listed(out, left)
+        else:
+            removed_all = True
+            if out.exists() or out.is_symlink():
+                out.unlink()
+        metrics = out.with_name(out.name[: len(out.name) - len(suffix)] + ".metrics.json") if (
+            suffix) else None
+        if metrics is not None and metrics.is_file():
+            metrics.unlink()
+            removed.append(metrics.name)
+        if removed_all:
+            (out_dir / (out_name + STAMP_SUFFIX)).unlink()
+            removed += [out_name, out_name + STAMP_SUFFIX]
+        else:
+            removed.append(f"{out_name}/ (its listed files)")
+    for p in entries:
         name = p.name
-        if name.endswith(STAMP_SUFFIX):
-            name = name[: -len(STAMP_SUFFIX)]
-        for sfx in (".metrics.json", suffix):
-            if sfx and name.endswith(sfx):
-                name = name[: -len(sfx)]
-        if name not in keep_set:
-            removed.append(p.name)
-            if p.is_dir():
-                shutil.rmtree(p)
-            else:
-                p.unlink()
-    return removed
+        if name.startswith(("_", ".")) or name.endswith(STAMP_SUFFIX) or name in gone:
+            continue  # the stage's own files (_summary.json), temps, stamps, reported above
+        if not (p.exists() or p.is_symlink()):
+            continue  # removed just now
+        is_metrics = bool(suffix) and name.endswith(".metrics.json")
+        session = name[: -len(".metrics.json")] if is_metrics else _session(name, suffix)
+        if session in keep_set and (is_metrics or name == session + suffix):
+            continue  # a current session's output (a killed run may have left it unstamped)
+        left.append(name)
+    return removed, sorted(set(left))
+
+
+def _session(out_name: str, suffix: str) -> str:
+    return out_name[: -len(suffix)] if suffix and out_name.endswith(suffix) else out_name
+
+
+def _remove_listed(folder: Path, left: list[str]) -> bool:
+    """Remove the files folder/manifest.json lists, and the folder if that empties it.
+
+    Return whether the folder is gone; what is left in it is added to `left`.
+    """
+    try:
+        listed = json.loads((folder / "manifest.json").read_text()).get("files") or []
+    except (OSError, ValueError, AttributeError):
+        listed = []
+    for name in {str(n) for n in listed} | {"manifest.json"}:
+        f = folder / name
+        if Path(name).name == name and (f.is_file() or f.is_symlink()):
+            f.unlink()
+    rest = sorted(p.name for p in folder.iterdir())
+    if rest:
+        left += [f"{folder.name}/{n}" for n in rest]
+        return False
+    folder.rmdir()
+    return True
 
 
 def run_each(

@@ -76,6 +76,9 @@ def check_output(out: str | Path, inputs: Sequence[str | Path], *, folder: bool 
             raise OutputError(o, f"contains the input {i}: replacing it would delete the input")
     if not folder and o.is_dir():
         raise OutputError(o, "is a folder; expected a file path (for example OUT.parquet)")
+    if not folder and o.exists() and not o.is_file():  # a device, FIFO or socket (links followed)
+        raise OutputError(o, "exists and is not a regular file (a device, FIFO or socket): "
+                             "refusing to replace it")
     if folder and o.exists() and not o.is_dir():
         raise OutputError(o, "exists and is not a folder")
     for parent in ro.parents:
@@ -86,6 +89,80 @@ def check_output(out: str | Path, inputs: Sequence[str | Path], *, folder: bool 
                 raise OutputError(o, f"cannot be created: {parent} is not writable")
             break
     return o
+
+
+def check_not_pipeline(out: str | Path, protected: Sequence[tuple[Path, str]], *,
+                       folder: bool = False, own: Sequence[Path] = ()) -> None:
+    """Raise OutputError if `out` is, lies inside (or, for a folder, contains) a protected path.
+
+    `protected`: (path, what it is) pairs, for example from pipeline_paths(); a path counts
+    whether or not it exists yet (a fresh clone has no data until `dvc pull`). `own`: the
+    command's own outputs: a path inside one of them may be written (a stage's own folder, though
+    another stage reads a folder above it).
+    """
+    ro = Path(out).resolve()
+    if any(_inside(ro, o.resolve()) for o in own):
+        return
+    # the most specific first: a file of a stage's folder is named as that stage's
+    for path, what in sorted(protected, key=lambda pw: -len(pw[0].resolve().parts)):
+        rp = path.resolve()
+        shown = _shown(path)
+        if _inside(ro, rp):
+            where = f"is {shown}" if ro == rp else f"is inside {shown}"
+            raise OutputError(out, f"{where}, {what}: refusing to write there")
+        if folder and _inside(rp, ro):
+            raise OutputError(out, f"contains {shown}, {what}: replacing it would delete it")
+
+
+def _shown(path: Path) -> str:
+    """Return path relative to the working folder where it lies inside it."""
+    try:
+        return path.resolve().relative_to(Path.cwd().resolve()).as_posix()
+    except ValueError:
+        return str(path)
+
+
+def pipeline_paths(root: Path, module: str | None, raw_dir: str | Path | None,
+                   params: str | Path | None = None) -> tuple[list[tuple[Path, str]], list[Path]]:
+    """Return (what a command's `-o` may never touch with what each is, its own outputs).
+
+    Protected: dvc.yaml, dvc.lock, the params file, the recordings folder, and every dependency
+    and output that dvc.yaml declares, except the outputs of the stages whose command runs
+    `module` (the command's own stages: `stages.pipeline.train` owns every train_* output).
+    """
+    import yaml
+
+    from stages.core.code_deps import cmd_modules, expand
+
+    out: list[tuple[Path, str]] = [(root / "dvc.yaml", "the pipeline file"),
+                                   (root / "dvc.lock", "the pipeline's lock")]
+    if params is not None:
+        out.append((Path(params), "the params file"))
+    if raw_dir is not None:
+        out.append((Path(raw_dir) if Path(raw_dir).is_absolute() else root / raw_dir,
+                    "the recordings folder (dataset.raw_dir)"))
+    try:
+        stages = expand((yaml.safe_load((root / "dvc.yaml").read_text()) or {}).get("stages") or {})
+    except (OSError, yaml.YAMLError, AttributeError):
+        return out, []
+    own_outs: set[str] = set()
+    declared: dict[str, str] = {}
+    for name, st in stages.items():
+        mine = module is not None and module in cmd_modules(str(st.get("cmd") or ""))
+        for key in ("deps", "outs", "metrics", "plots"):
+            for entry in st.get(key) or []:
+                p = str(next(iter(entry)) if isinstance(entry, dict) else entry)
+                if "${" in p:
+                    continue
+                if mine and key != "deps":
+                    own_outs.add(p)
+                else:
+                    declared.setdefault(p, f"an {'input' if key == 'deps' else 'output'} of "
+                                           f"the pipeline's stage {name}")
+    for p, what in sorted(declared.items()):
+        if p not in own_outs:
+            out.append((root / p, what))
+    return out, [root / p for p in sorted(own_outs)]
 
 
 def clean_stale_temps(folder: Path) -> list[str]:
@@ -113,7 +190,11 @@ def _alive(pid: int) -> bool:
         return False
     except PermissionError:
         return True
-    return True
+    try:  # a zombie (killed, its parent gone and nobody reaping it) writes nothing any more
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return True
+    return state not in ("Z", "X")
 
 
 @contextmanager

@@ -12,6 +12,7 @@ from __future__ import annotations
 import base64
 import hashlib
 import json
+import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -24,6 +25,7 @@ from stages.plots.timeline import chart, runs, timeline
 from stages.report.inputs import DATASETS_DIR, FEATURES_DIR, INTERIM_DIR
 
 SESSIONS_DIR = Path("reports/sessions")  # pages, relative to the repository root
+GENERATOR = "reachcast session page"  # in every page's head: the report removes only these
 GAP_FACTOR = 3.0  # an interval over this x the median period is a gap (ingest's default)
 FEATURES = {"head_pose": "head_pose", "hand_track": "hand_track", "ee": "ee", "glove": "glove"}
 OK, LOST, BAD = "#009E73", "#c8c8c8", "#D55E00"  # found, lost, rejected / gap / drop
@@ -305,6 +307,7 @@ def render_session(s: SessionData) -> str:
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">",
         f'<meta http-equiv="Content-Security-Policy" content="{csp()}">',
         '<meta name="viewport" content="width=device-width, initial-scale=1">',
+        f'<meta name="generator" content="{GENERATOR}">',
         f"<title>session {esc(s.name)}</title><style>{CSS}</style></head><body>",
         f'<p><a href="../index.html#data">&larr; report</a></p><h1>Session {esc(s.name)}</h1>',
         _table(["quantity", "value"], _summary(s)),
@@ -336,7 +339,25 @@ def write_pages(root: Path, folder: Path, write: Callable[[str, Path], None]) ->
     for name in names:
         write(render_session(load(root, name, problems)), folder / f"{name}.html")
     keep = {f"{n}.html" for n in names}
+    foreign = []
     for old in sorted(folder.glob("*.html")) if folder.is_dir() else []:
-        if old.name not in keep:
+        if old.name in keep:
+            continue
+        if _written_here(old):  # a page of a session that is gone
             old.unlink()
+        else:
+            foreign.append(old.name)
+    if foreign:
+        print(f"warning: report: left {len(foreign)} pages in {folder} that it did not write: "
+              f"{', '.join(foreign[:10])}", file=sys.stderr)
     return problems
+
+
+def _written_here(page: Path) -> bool:
+    """Return whether `page` is a session page this module wrote (its generator tag says so)."""
+    try:
+        with page.open("rb") as f:
+            head = f.read(4096)
+    except OSError:
+        return False
+    return f'<meta name="generator" content="{GENERATOR}">'.encode() in head

@@ -5,16 +5,18 @@
 For use where bytes cannot match: another CPU family, an ARM laptop, other library versions, or
 a run with the CPU pins off (REACHCAST_PORTABLE=0). It reads every metrics JSON in `--dir` (this
 run) and the same file at git revision REV (default HEAD: what is committed), and prints, for
-each number that differs, both values and whether the difference is within tolerance:
+each number that differs beyond `--rel-tol` of the committed value (default 5 %; `--abs-tol`
+where that is larger), both values, then one verdict per metrics file (a model, or a dataset):
 
 - a count (an integer in both: trials kept, rows, n) must be equal;
-- any other number may move by `--rel-tol` of the committed value (default 5 %), or by
-  `--abs-tol` (default 1e-6) where that is larger.
+- the file's numbers must have moved by a median of at most `--rel-tol`.
 
-The default tolerance is the models' run-to-run spread from float rounding alone: training
-amplifies one ulp into a different early-stopping epoch, and a full run with the pins off on an
-AVX-512 CPU moved reach errors by up to about 3 % (README, "When `git status` is dirty"). Exit
-status 0 when every metric is within tolerance, 1 when one is not, 2 for bad input.
+Why a median: float rounding alone is enough to move an early-stopped model to another epoch, so
+single numbers of small groups (one participant's test trials, a maximum) scatter. A full run
+with the pins off on an AVX-512 CPU, against the pinned one, moved the median number of every
+model by at most 2.4 % (transformer), while single numbers of traj_mlp, fusion_mlp,
+fusion_mlp_oof and transformer moved by up to 34 %. Exit status 0 when every file is within
+tolerance, 1 when one is not, 2 for bad input.
 """
 
 from __future__ import annotations
@@ -103,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     if not files:
         print(f"error: {args.dir}: no metrics JSON (run `make repro` first)", file=sys.stderr)
         return 2
-    outside = within = equal = 0
+    within = beyond = equal = failed = 0
     for f in files:
         try:
             now = json.loads(f.read_text())
@@ -119,17 +121,39 @@ def main(argv: list[str] | None = None) -> int:
         equal += same
         for d in deltas:
             within += d.within
-            outside += not d.within
+            beyond += not d.within
             if args.all or not d.within:
-                rel = (d.now - d.committed) / abs(d.committed) if d.committed else math.inf
-                print(f"{'within ' if d.within else 'OUTSIDE'} {d.path}: {d.committed:.6g} -> "
-                      f"{d.now:.6g} ({rel:+.2%}, tolerance {d.tolerance:.3g})")
+                print(f"{'within ' if d.within else 'beyond '} {d.path}: {d.committed:.6g} -> "
+                      f"{d.now:.6g} ({_rel(d):+.2%}, tolerance {d.tolerance:.3g})")
         for k in one_side:
-            outside += 1
             print(f"OUTSIDE {k}: only in one of the two runs")
-    print(f"compare against {args.rev}: {equal} metrics equal, {within} differ within tolerance "
-          f"(rel {args.rel_tol:g}), {outside} outside it")
-    return 1 if outside else 0
+        verdict, why = judge(deltas, one_side, same, args.rel_tol)
+        failed += not verdict
+        print(f"{'ok     ' if verdict else 'OUTSIDE'} {f.stem}: {why}")
+    print(f"compare against {args.rev}: {equal} numbers equal, {within} moved within tolerance "
+          f"(rel {args.rel_tol:g}), {beyond} beyond it; {failed} of {len(files)} files outside "
+          "tolerance")
+    return 1 if failed else 0
+
+
+def _rel(d: Delta) -> float:
+    return (d.now - d.committed) / abs(d.committed) if d.committed else math.inf
+
+
+def judge(deltas: list[Delta], one_side: list[str], equal: int, rel_tol: float
+          ) -> tuple[bool, str]:  # fmt: skip
+    """Return (within tolerance, why) for one file: counts equal, median move within rel_tol."""
+    counts = [d for d in deltas if d.tolerance == 0.0]
+    moves = sorted([0.0] * equal + [abs(_rel(d)) for d in deltas])
+    median = moves[len(moves) // 2] if moves else 0.0
+    largest = moves[-1] if moves else 0.0
+    why = (f"{len(deltas)} of {len(deltas) + equal} numbers differ, median move {median:.2%}, "
+           f"largest {largest:.2%}")
+    if one_side:
+        return False, f"{len(one_side)} numbers only on one side; {why}"
+    if counts:
+        return False, f"{len(counts)} counts differ; {why}"
+    return median <= rel_tol, why
 
 
 if __name__ == "__main__":

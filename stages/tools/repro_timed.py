@@ -27,6 +27,8 @@ import time
 from pathlib import Path
 from typing import IO, Any
 
+from stages import cpu
+
 RUNNING = re.compile(r"^Running stage '([^']+)'")
 SKIPPED = re.compile(r"^Stage '([^']+)' didn't change, skipping")
 # a stage DVC checked out of its cache instead of running (its dvc.lock entry matched; under
@@ -101,6 +103,7 @@ def record(rc: int, clock: StageClock, seconds: float, args: list[str],
         "stage_s": dict(sorted(clock.ran.items(), key=lambda kv: -kv[1])),
         "cpus": os.cpu_count(),
         "load_average_1min_at_start": round(load_at_start, 2),
+        "cpu_pins": cpu.enabled(),  # stages.cpu: REACHCAST_PORTABLE=0 runs without them
     }
 
 

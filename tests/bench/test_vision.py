@@ -76,8 +76,9 @@ def test_face_runtimes_compares_all_three_on_the_same_crops(monkeypatch) -> None
     assert math.isclose(out["openvino_over_litert_cpu"],
                         out["openvino_landmarks_per_cpu_second"]
                         / out["litert_landmarks_per_cpu_second"], rel_tol=0.02)
-    # without OpenVINO installed, the bench compares the two others and auto takes LiteRT
+    # without OpenVINO installed, the bench compares the two others, and auto takes cv2.dnn:
+    # LiteRT cannot be pinned to one CPU level (stages.cpu)
     monkeypatch.setattr(face, "openvino_installed", lambda: False)
     out = bv.bench_face_runtimes([(img, tracker.roi)], repeats=1)
-    assert out["compared"] == ["cv2", "litert"] and out["chosen"] == "litert"
+    assert out["compared"] == ["cv2", "litert"] and out["chosen"] == "cv2"
     assert "openvino_over_litert_cpu" not in out

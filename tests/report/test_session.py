@@ -126,13 +126,20 @@ def test_runs_and_gaps() -> None:
     assert rs.gaps(t) == [(30, 100)]
 
 
-def test_stale_pages_are_removed(site: Path, tmp_path: Path) -> None:
+def test_stale_pages_are_removed_and_a_users_page_stays(site: Path, tmp_path: Path,
+                                                        capsys: pytest.CaptureFixture[str]
+                                                        ) -> None:  # fmt: skip
     folder = tmp_path / "sessions"
     folder.mkdir()
-    (folder / "gone.html").write_text("old")
+    old = rs.render_session(rs.SessionData("gone", {"roles": {}}, {}, {}, None))
+    (folder / "gone.html").write_text(old)  # a page the report wrote for a session now gone
+    (folder / "my-notes.html").write_text("<html><body>mine</body></html>")
     problems = rs.write_pages(site, folder, lambda text, path: path.write_text(text))
     assert problems == [] and sorted(p.name for p in folder.iterdir()) == [
-        "p01-reach.html", "p02-poses.html"]  # fmt: skip
+        "my-notes.html", "p01-reach.html", "p02-poses.html"]  # fmt: skip
+    assert (folder / "my-notes.html").read_text() == "<html><body>mine</body></html>"
+    err = capsys.readouterr().err
+    assert "warning: report: left 1 pages in" in err and "my-notes.html" in err
 
 
 def test_speed_breaks_across_lost_frames() -> None:

@@ -39,16 +39,28 @@ def test_moves_within_tolerance_pass_and_name_each_metric(repo: Path, capsys) ->
     out = capsys.readouterr().out
     assert "within  traj_mlp:test.mean_cm: 14.215 -> 14.295 (+0.56%" in out
     assert "within  traj_mlp:test.per_participant.p02: 14.43 -> 14.82 (+2.70%" in out
-    assert "1 metrics equal, 2 differ within tolerance (rel 0.05), 0 outside it" in out
+    assert "1 numbers equal, 2 moved within tolerance (rel 0.05), 0 beyond it; 0 of 1" in out
+    assert "ok      traj_mlp: 2 of 3 numbers differ, median move 0.56%, largest 2.70%" in out
 
 
 def test_a_count_must_match_and_a_large_move_is_outside(repo: Path, capsys) -> None:
     _write(repo, {"test": {"mean_cm": 16.0, "n": 130, "per_participant": {"p02": 14.43}}})
     assert main([]) == 1
     out = capsys.readouterr().out
-    assert "OUTSIDE traj_mlp:test.mean_cm: 14.215 -> 16" in out
-    assert "OUTSIDE traj_mlp:test.n: 131 -> 130" in out
+    assert "beyond  traj_mlp:test.mean_cm: 14.215 -> 16" in out
+    assert "beyond  traj_mlp:test.n: 131 -> 130" in out
+    assert "OUTSIDE traj_mlp: 1 counts differ" in out
     assert main(["--rel-tol", "0.2"]) == 1  # a count stays exact at any tolerance
+
+
+def test_one_scattered_number_passes_a_large_median_move_fails(repo: Path, capsys) -> None:
+    _write(repo, {"test": {"mean_cm": 14.3, "n": 131, "per_participant": {"p02": 18.0}}})
+    assert main([]) == 0  # median 0 (n) .. 0.6 %: a small group's number scattered
+    assert "beyond  traj_mlp:test.per_participant.p02" in capsys.readouterr().out
+    _write(repo, {"test": {"mean_cm": 16.0, "n": 131, "per_participant": {"p02": 18.0}}})
+    assert main([]) == 1
+    assert "OUTSIDE traj_mlp: 2 of 3 numbers differ, median move 12.56%" in (
+        capsys.readouterr().out)
 
 
 def test_a_missing_metric_is_outside_and_bad_input_is_one_error(repo: Path, capsys) -> None:
