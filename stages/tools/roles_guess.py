@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
 
+import yaml
+
 from stages.io.reader import open_recording
 from stages.io.roles import Roles
 
@@ -27,6 +29,8 @@ NEEDED_BY = {
     "glove": "glove",
 }
 ORDER = tuple(dict.fromkeys([*Roles().by_role(), "tf"]))  # every role, in params.yaml order
+# raw Image encodings that hold distances, not a picture (REP 118 and what drivers publish)
+DEPTH_ENCODINGS = frozenset({"16uc1", "16sc1", "32fc1", "32sc1", "64fc1"})
 
 
 class Topic(NamedTuple):
@@ -137,9 +141,20 @@ def _one(topics: list[Topic], types: tuple[str, ...], words: tuple[str, ...]) ->
     return None
 
 
-def guess_roles(topics: list[Topic]) -> Guess:
-    """Guess every role of Roles from the topics' types and names."""
+def guess_roles(topics: list[Topic], encodings: dict[str, str] | None = None) -> Guess:
+    """Guess every role of Roles from the topics' types and names.
+
+    `encodings`: the first message's encoding of each raw Image topic (image_encodings()); a
+    depth stream or an encoding the image stages cannot decode is never taken for a camera, and
+    a note says why it was left out.
+    """
     g = Guess()
+    for name, enc in sorted((encodings or {}).items()):
+        if not usable_encoding(enc):
+            what = "a depth stream" if enc.lower() in DEPTH_ENCODINGS else "an encoding reachcast "
+            what += "" if enc.lower() in DEPTH_ENCODINGS else "cannot decode"
+            g.notes.append(f"left out {name}: {what} ({enc}), not a camera image")
+    topics = [t for t in topics if usable_encoding((encodings or {}).get(t.name, "rgb8"))]
     cams = _cameras(topics)
     for cam, ns in _assign_cameras(cams, g).items():
         g.roles[f"{cam}_image"] = cams[ns].name
@@ -170,14 +185,29 @@ def guess_roles(topics: list[Topic]) -> Guess:
     return g
 
 
+def scalar(value: str) -> str:
+    """Return `value` as a double-quoted YAML scalar on one line (PyYAML's emitter escapes every
+    character YAML would read otherwise: '#', ': ', '*', '&', '!', braces, tabs, NUL, newlines)."""
+    text = yaml.safe_dump(value, default_style='"', allow_unicode=False, width=2**31 - 1)
+    return text.rstrip("\n")
+
+
+def comment(text: str) -> str:
+    """Return text safe inside a one-line YAML comment: every unprintable character escaped (a
+    newline in a topic, frame_id or file name would end the comment and start a key)."""
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii")
+                   for c in text)
+
+
 def render(g: Guess, source: str) -> str:
     """Return the guess as a `roles:` YAML block with comments (what was taken and why)."""
-    lines = [f"# reachcast roles guessed from {source}", "roles:"]
-    width = max((len(k) + len(v) for k, v in g.roles.items()), default=0) + 4
+    lines = [f"# reachcast roles guessed from {comment(source)}", "roles:"]
+    values = {k: scalar(v) for k, v in g.roles.items()}
+    width = max((len(k) + len(v) for k, v in values.items()), default=0) + 4
     for role in ORDER:
         if role in g.roles:
-            entry = f"  {role}: {g.roles[role]}"
-            lines.append(f"{entry.ljust(width)}  # {g.why.get(role, '')}".rstrip())
+            entry = f"  {role}: {values[role]}"
+            lines.append(f"{entry.ljust(width)}  # {comment(g.why.get(role, ''))}".rstrip())
         else:
             cam_off = role.endswith("_info") and role.replace("_info", "_image") not in g.roles
             off = NEEDED_BY.get(role.replace("_info", "_image") if cam_off else role)
@@ -188,7 +218,7 @@ def render(g: Guess, source: str) -> str:
     stages_off = sorted({NEEDED_BY[r] for r in missing if r in NEEDED_BY})
     lines.append(f"# not filled: {', '.join(missing) or 'none'}")
     lines.append(f"# stages switched off: {', '.join(stages_off) or 'none'}")
-    lines += [f"# note: {n}" for n in g.notes]
+    lines += [f"# note: {comment(n)}" for n in g.notes]
     return "\n".join(lines) + "\n"
 
 
@@ -200,6 +230,28 @@ def _soft_effect(role: str) -> str:
         "tf_static": "camera poses from /tf or params",
         "tf": "camera poses from /tf_static or params",
     }.get(role, "unused")
+
+
+def usable_encoding(encoding: str) -> bool:
+    """Return whether a raw Image encoding is a camera picture the image stages can use."""
+    from stages.camera import frames
+
+    enc = encoding.lower()
+    return enc not in DEPTH_ENCODINGS and enc in frames._RAW  # the encodings decode_raw reads
+
+
+def image_encodings(path: Path, topics: list[Topic]) -> dict[str, str]:
+    """Return {topic: encoding of its first message} for the recording's raw Image topics."""
+    raw = [t.name for t in topics if t.msgtype == IMAGE_TYPES[1]]
+    out: dict[str, str] = {}
+    if not raw:
+        return out
+    with open_recording(path) as rec:
+        for topic in raw:
+            for _raw, r, _err in rec.decoded([topic]):
+                out[topic] = str(getattr(r, "encoding", ""))
+                break
+    return out
 
 
 def topics_of(path: Path) -> list[Topic]:
@@ -224,7 +276,8 @@ def camera_frames(path: Path, g: Guess) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """`reachcast roles RECORDING`: print a roles: block for params.yaml."""
-    g = guess_roles(topics_of(args.recording))
+    topics = topics_of(args.recording)
+    g = guess_roles(topics, image_encodings(args.recording, topics))
     camera_frames(args.recording, g)
     print(render(g, args.recording.name), end="")
     return 0

@@ -126,3 +126,43 @@ def test_an_unreadable_file_is_one_error_line(
     assert main(["roles", str(bad)]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and "x.mcap" in err[0]
+
+
+HOSTILE = [
+    "/cam #1/image/compressed", "/a: b/image/compressed", "*alias", "&anchor", "!tag",
+    "{x: 1}", "/tab\there/image", "/nul\0/image", "/new\nhand_track: {}\n/image",
+    "/ls\u2028/image", "'quote\"", "- dash", "[list]", "%percent", "@at", "`tick`",
+]
+
+
+@pytest.mark.parametrize("topic", HOSTILE)
+def test_a_hostile_topic_name_comes_back_from_the_yaml_as_it_was(topic: str) -> None:
+    g = rg.Guess(roles={"hand_image": topic, "joints": "/joint_states"},
+                 why={"hand_image": f"name hint in {topic}"},
+                 notes=[f"hand_track.camera_frame: {topic} (the frame_id of {topic})"])
+    block = rg.render(g, f"rec {topic}.mcap")
+    data = yaml.safe_load(block)
+    assert set(data) == {"roles"}  # no key injected at the top level
+    assert data["roles"]["hand_image"] == topic and data["roles"]["joints"] == "/joint_states"
+    assert _load(block).hand_image == topic
+    assert all(line == "roles:" or line.startswith(("#", "  ")) for line in block.splitlines())
+
+
+def test_a_depth_stream_is_never_taken_for_a_camera(tmp_path: Path,
+                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    rec = tmp_path / "depth.mcap"
+    depth = Image(T0, T0, "depth_optical", 2, 2, "16UC1", 0, 4, bytes(8))
+    with RecordingWriter(rec) as w:
+        w.write("/camera/depth/image_raw", depth)
+        w.write("/camera/color/image_raw", _raw("color_optical"))
+    assert main(["roles", str(rec)]) == 0
+    out = capsys.readouterr().out
+    assert _load(out).hand_image == "/camera/color/image_raw"
+    assert ("# note: left out /camera/depth/image_raw: a depth stream (16UC1), not a camera "
+            "image") in out
+    only_depth = tmp_path / "only.mcap"
+    with RecordingWriter(only_depth) as w:
+        w.write("/camera/depth/image_raw", depth)
+    assert main(["roles", str(only_depth)]) == 0
+    out = capsys.readouterr().out
+    assert "# hand_image: not found (hand-track is switched off)" in out and "left out" in out
