@@ -13,6 +13,7 @@ rounding (a float32 GRU's 500 ms forecast moved by up to 6e-5 deg with it in the
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import NamedTuple
 
@@ -61,6 +62,19 @@ def pick_setting(model_dir: Path, splits: dict[str, object], session: str) -> M.
     return (own or sts)[0]
 
 
+_PLAIN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")  # a fold or protocol name: one path part
+
+
+def checkpoint_path(model_dir: Path, st: M.Setting) -> Path:
+    """Return the setting's checkpoint under model_dir; ReachcastError for a name that is not a
+    plain name (a fold named `../../x` in splits.json must not reach a file outside --models)."""
+    for part in (st.protocol, st.name):
+        if not _PLAIN.fullmatch(part) or part.strip(".") == "":
+            raise ReachcastError(f"splits.json: fold {part!r} is not a plain name (letters, "
+                                 "digits, '_', '-', '.', '+'): refusing to load a model by it")
+    return model_dir / f"{st.tag}.pt"
+
+
 def load_model(path: Path) -> Forecaster:
     """Rebuild a forecaster from its checkpoint (weights_only), in eval mode."""
     ck = load_checkpoint(path)
@@ -103,7 +117,7 @@ def forecast_layer(glove: pl.DataFrame | None, session: str, *, models: Path, da
     if model_name is None or glove is None:
         return None
     st = pick_setting(models / model_name, read_json(datasets / "splits.json"), session)
-    model = load_model(models / model_name / f"{st.tag}.pt").double()
+    model = load_model(checkpoint_path(models / model_name, st)).double()
     mean, std = M.load_norm(datasets / "hand_motion.norm.json")
     with torch.no_grad():
         table = predict(model, glove, mean, std, first_origin(model, evaluate_first))

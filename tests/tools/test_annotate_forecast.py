@@ -147,3 +147,16 @@ def test_layout_plots_a_joint_beside_its_forecast(trained: tuple[Path, Path, Pat
     for v in values:
         topic, joint = v.rsplit(".", 1)
         assert topic in got and joint in got[topic][0][1]
+
+
+@pytest.mark.parametrize("fold", ["../../../evil", "..", "a/b", "/abs", "", ".hidden", "x\0y"])
+def test_a_fold_name_that_is_not_a_plain_name_loads_nothing(tmp_path: Path, fold: str) -> None:
+    from stages.core.errors import ReachcastError
+    from stages.models import motion as M
+    from stages.tools.annotate_forecast import checkpoint_path
+
+    st = M.Setting("seed", fold, [], [], [])
+    with pytest.raises(ReachcastError, match="is not a plain name"):
+        checkpoint_path(tmp_path / "gru", st)
+    assert checkpoint_path(tmp_path / "gru", M.Setting("lpo", "lpo-p01", [], [], [])) == (
+        tmp_path / "gru" / "lpo" / "lpo-p01.pt")
