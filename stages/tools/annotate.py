@@ -218,13 +218,13 @@ def load_predictions(models: Path | None, session: str) -> pl.DataFrame | None:
     for f in sorted(models.glob("*/predictions.parquet")):
         try:
             df = pl.read_parquet(f).filter(pl.col("session") == session)
-        except (OSError, pl.exceptions.PolarsError) as err:
+            if df.height:
+                df = df.sort("protocol", "fold")
+                first = df.row(0, named=True)
+                frames.append(df.filter((pl.col("protocol") == first["protocol"])
+                                        & (pl.col("fold") == first["fold"])))  # fmt: skip
+        except (OSError, pl.exceptions.PolarsError) as err:  # a column missing included
             raise ReachcastError(f"{f}: cannot read predictions ({err})") from err
-        if df.height:
-            df = df.sort("protocol", "fold")
-            first = df.row(0, named=True)
-            frames.append(df.filter((pl.col("protocol") == first["protocol"])
-                                    & (pl.col("fold") == first["fold"])))  # fmt: skip
     return pl.concat(frames, how="diagonal_relaxed") if frames else None
 
 

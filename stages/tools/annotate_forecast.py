@@ -13,6 +13,7 @@ rounding (a float32 GRU's 500 ms forecast moved by up to 6e-5 deg with it in the
 
 from __future__ import annotations
 
+import pickle
 import re
 from pathlib import Path
 from typing import NamedTuple
@@ -116,9 +117,24 @@ def forecast_layer(glove: pl.DataFrame | None, session: str, *, models: Path, da
     model_name = pick_model(models, name) if models.is_dir() or name else None
     if model_name is None or glove is None:
         return None
-    st = pick_setting(models / model_name, read_json(datasets / "splits.json"), session)
-    model = load_model(checkpoint_path(models / model_name, st)).double()
-    mean, std = M.load_norm(datasets / "hand_motion.norm.json")
-    with torch.no_grad():
-        table = predict(model, glove, mean, std, first_origin(model, evaluate_first))
+    model_dir = models / model_name
+    try:
+        splits = read_json(datasets / "splits.json")
+        if not isinstance(splits, dict):
+            raise ReachcastError(f"{datasets / 'splits.json'}: not a mapping of folds")
+        st = pick_setting(model_dir, splits, session)
+        model = load_model(checkpoint_path(model_dir, st)).double()
+        mean, std = M.load_norm(datasets / "hand_motion.norm.json")
+        if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(std)) and np.all(std > 0)):
+            raise ReachcastError(f"{datasets / 'hand_motion.norm.json'}: every mean must be "
+                                 "finite and every std finite and above 0")
+        with torch.no_grad():
+            table = predict(model, glove, mean, std, first_origin(model, evaluate_first))
+    except ReachcastError:
+        raise
+    except (KeyError, IndexError, TypeError, ValueError, AttributeError, RuntimeError,
+            MemoryError, EOFError, OSError, pickle.UnpicklingError) as err:
+        # a damaged or foreign checkpoint, config or splits file: one line, never a traceback
+        raise ReachcastError(f"{model_dir}: cannot rebuild the trained model to forecast "
+                             f"({type(err).__name__}: {str(err)[:200]})") from err
     return Forecast(model_name, st.tag, table)

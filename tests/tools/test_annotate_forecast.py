@@ -160,3 +160,75 @@ def test_a_fold_name_that_is_not_a_plain_name_loads_nothing(tmp_path: Path, fold
         checkpoint_path(tmp_path / "gru", st)
     assert checkpoint_path(tmp_path / "gru", M.Setting("lpo", "lpo-p01", [], [], [])) == (
         tmp_path / "gru" / "lpo" / "lpo-p01.pt")
+
+
+def _damage(models: Path, datasets: Path, case: str) -> None:
+    pt = models / "gru" / "seed" / "poses1.pt"
+    if case == "no_family":
+        ck = torch.load(pt, weights_only=True)
+        del ck["family"]
+        torch.save(ck, pt)
+    elif case == "a_list":
+        torch.save([1, 2, 3], pt)
+    elif case == "empty_pt":
+        pt.write_bytes(b"")
+    elif case == "n_features_7":
+        ck = torch.load(pt, weights_only=True)
+        ck["extra"]["n_features"] = 7
+        torch.save(ck, pt)
+    elif case == "n_features_negative":
+        ck = torch.load(pt, weights_only=True)
+        ck["extra"]["n_features"] = -1
+        torch.save(ck, pt)
+    elif case in ("config_empty", "config_list"):
+        (models / "gru" / "config.json").write_text("{}" if case == "config_empty" else "[]")
+    elif case == "splits_list":
+        (datasets / "splits.json").write_text("[]")
+    elif case == "fold_without_name":
+        s = json.loads((datasets / "splits.json").read_text())
+        for f in s["motion"]["seed"]:
+            del f["name"]
+        (datasets / "splits.json").write_text(json.dumps(s))
+    elif case in ("norm_std_0", "norm_nan_mean"):
+        n = json.loads((datasets / "hand_motion.norm.json").read_text())
+        key, value = ("std", 0.0) if case == "norm_std_0" else ("mean", float("nan"))
+        n[key] = dict.fromkeys(n[key], value)
+        (datasets / "hand_motion.norm.json").write_text(json.dumps(n))
+
+
+@pytest.mark.parametrize("case", ["no_family", "a_list", "empty_pt", "n_features_7",
+                                  "n_features_negative", "config_empty", "config_list",
+                                  "splits_list", "fold_without_name", "norm_std_0",
+                                  "norm_nan_mean"])
+def test_a_damaged_model_or_dataset_file_is_one_error_line(
+        trained: tuple[Path, Path, Path, Path], tmp_path: Path,
+        capsys: pytest.CaptureFixture[str], case: str) -> None:  # fmt: skip
+    import shutil
+
+    rec, params, models, datasets = trained
+    m, d = tmp_path / "models", tmp_path / "datasets"
+    shutil.copytree(models, m)
+    shutil.copytree(datasets, d)
+    _damage(m, d, case)
+    out = tmp_path / "e.mcap"
+    rc = main(["annotate", str(rec), "-o", str(out), "--params", str(params), "--no-images",
+               "--models", str(m), "--datasets", str(d)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 1 and len(err) == 1 and err[0].startswith("error: "), err
+    assert "Traceback" not in "\n".join(err) and not out.exists()
+
+
+def test_predictions_without_protocol_are_one_error_line(
+        trained: tuple[Path, Path, Path, Path], tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+    import polars as pl
+
+    rec, params, _, datasets = trained
+    m = tmp_path / "models"
+    (m / "traj_mlp").mkdir(parents=True)
+    pl.DataFrame({"session": ["p01-poses"], "fold": ["a"]}).write_parquet(
+        m / "traj_mlp" / "predictions.parquet")
+    rc = main(["annotate", str(rec), "-o", str(tmp_path / "e.mcap"), "--params", str(params),
+               "--no-images", "--models", str(m), "--datasets", str(datasets)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 1 and len(err) == 1 and "cannot read predictions" in err[0], err
