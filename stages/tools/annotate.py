@@ -34,6 +34,9 @@ from stages.tools.annotate_layers import (
 
 BASE = "base_link"
 GLOVE_TOPIC, LOG_TOPIC, TF_TOPIC, SCENE_TOPIC = "/glove/shadow_hand", "/log", "/tf", "/scene"
+# the hand's path drawn in each scene update: its last points only, so an update's size (and
+# the file's memory) stays bounded however long a trial runs (3 s of a 30 fps camera)
+PATH_POINTS = 90
 GLOVE_SCHEMA = {
     "title": "reachcast.ShadowHandAngles",
     "type": "object",
@@ -256,7 +259,8 @@ def scene_messages(s: Session, preds: pl.DataFrame | None, base: str) -> list[Ms
                         alpha = 0.3 + 0.7 * f
                         spheres.append(fx.sphere((x, y, z), 0.02, fx.colour(r, g, b, alpha)))
             ent = fx.entity(int(t[k]), base, f"trial-{trial}", spheres,
-                            [fx.line(xyz[: k + 1], fx.colour(1.0, 0.6, 0.0))] if k else [],
+                            [fx.line(xyz[max(0, k + 1 - PATH_POINTS): k + 1],
+                                     fx.colour(1.0, 0.6, 0.0))] if k else [],
                             {"trial": str(trial), "cut": s.cut})  # fmt: skip
             out.append(Msg(int(t[k]), 3, SCENE_TOPIC, fx.SceneUpdate(entities=[ent])))
     return out

@@ -231,3 +231,25 @@ def test_layout_opens_the_written_channels(written: tuple[Path, Any]) -> None:
     assert paths == [f"/glove/shadow_hand.{j}" for j in SHADOW_JOINTS]
     assert panels["RosOut!log"]["topicToRender"] == "/log"
     assert "/scene" in panels["3D!scene"]["topics"]
+
+
+def test_a_long_trials_path_stays_bounded_in_every_scene_update() -> None:
+    """Each update draws the path's last PATH_POINTS points: its size does not grow with the
+    trial (it used to carry the whole path so far: memory grew as trials x frames squared)."""
+    from types import SimpleNamespace
+
+    from stages.tools.annotate import PATH_POINTS, scene_messages
+
+    n = 3 * PATH_POINTS
+    t = np.arange(n, dtype=np.int64) * 33_000_000
+    hand = SimpleNamespace(table=pl.DataFrame({"time_ns": t, "x": np.linspace(0, 1, n),
+                                               "y": np.zeros(n), "z": np.zeros(n)}))
+    trials = pl.DataFrame({"trial": [1], "start_ns": [0], "end_ns": [int(t[-1])]})
+    msgs = scene_messages(SimpleNamespace(hand=hand, trials=trials, cut="events"), None, "base")
+    assert len(msgs) == n
+    sizes = [len(m[3].entities[0].lines[0].points) if m[3].entities[0].lines else 0
+             for m in msgs]
+    assert sizes[:3] == [0, 2, 3] and max(sizes) == PATH_POINTS and sizes[-1] == PATH_POINTS
+    last = msgs[-1][3].entities[0].lines[0].points
+    assert last[-1].x == pytest.approx(1.0)
+    assert last[0].x == pytest.approx((n - PATH_POINTS) / (n - 1))
