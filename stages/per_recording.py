@@ -95,7 +95,8 @@ def run_all(
     removed, left = prune(out_dir, have, suffix=suffix) if count == 1 else ([], [])
     without = {session_name(Path(r)) for r in missing}
     for name in removed:
-        why = ("its recording no longer has the stage's role" if name.split(".")[0] in without
+        lacks_role = any(name == w or name.startswith((f"{w}.", f"{w}/")) for w in without)
+        why = ("its recording no longer has the stage's role" if lacks_role
                else f"its recording is no longer in {raw_dir}")
         print(f"{command}: removed {out_dir / name} ({why})", file=sys.stderr)
     if left:

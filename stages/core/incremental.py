@@ -18,7 +18,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
-from stages.core.outputs import temp_sibling
+from stages.core.outputs import metrics_path, temp_sibling
 
 STAMP_SUFFIX = ".stamp.json"
 DIGESTS = "digests"  # recording digests by path and signature, a folder of state_dir()
@@ -112,13 +112,12 @@ def output_digests(out: Path) -> dict[str, str]:
     Digests are of content and names relative to the output, so the same output in two clones
     gives the same stamp.
     """
-    files = [out] if out.is_file() else []
-    metrics = out.with_name(out.stem + ".metrics.json")
-    if out.is_file() and out.suffix and metrics.is_file():
-        files.append(metrics)
     if out.is_dir():
         return {f"{out.name}/": file_digest(out)}
-    return {f.name: file_digest(f) for f in files}
+    if not out.is_file():
+        return {}
+    files = [out, metrics_path(out)] if out.suffix else [out]
+    return {f.name: file_digest(f) for f in files if f.is_file()}
 
 
 def up_to_date(out: Path, stamp: dict[str, str]) -> bool:
@@ -179,8 +178,7 @@ def prune(out_dir: Path, keep: Iterable[str], *, suffix: str = "") -> tuple[list
             removed_all = True
             if out.exists() or out.is_symlink():
                 out.unlink()
-        metrics = out.with_name(out.name[: len(out.name) - len(suffix)] + ".metrics.json") if (
-            suffix) else None
+        metrics = metrics_path(out) if suffix else None
         if metrics is not None and metrics.is_file():
             metrics.unlink()
             removed.append(metrics.name)
