@@ -130,8 +130,6 @@ def forecast_layer(glove: pl.DataFrame | None, session: str, *, models: Path, da
                                  "finite and every std finite and above 0")
         with torch.no_grad():
             table = predict(model, glove, mean, std, first_origin(model, evaluate_first))
-    except ReachcastError:
-        raise
     except (KeyError, IndexError, TypeError, ValueError, AttributeError, RuntimeError,
             MemoryError, EOFError, OSError, pickle.UnpicklingError) as err:
         # a damaged or foreign checkpoint, config or splits file: one line, never a traceback

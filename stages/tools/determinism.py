@@ -235,7 +235,7 @@ def small(src: Path, override: dict[str, Any], keep: Path | None = None,
                 {k: json.dumps(v) for k, v in lock2.items()}),
             "files": len(files1), "files_differ": compare(files1, files2),
             "run_seconds": [round(s1, 1), round(s2, 1)], "serial": serial,
-            "capped": capped, "levels": [levels(e) for e in envs]}  # fmt: skip
+            "capped": capped, "levels": [levels(e) for e in envs] if capped else []}  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:

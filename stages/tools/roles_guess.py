@@ -149,12 +149,12 @@ def guess_roles(topics: list[Topic], encodings: dict[str, str] | None = None) ->
     a note says why it was left out.
     """
     g = Guess()
-    for name, enc in sorted((encodings or {}).items()):
-        if not usable_encoding(enc):
-            what = "a depth stream" if enc.lower() in DEPTH_ENCODINGS else "an encoding reachcast "
-            what += "" if enc.lower() in DEPTH_ENCODINGS else "cannot decode"
-            g.notes.append(f"left out {name}: {what} ({enc}), not a camera image")
-    topics = [t for t in topics if usable_encoding((encodings or {}).get(t.name, "rgb8"))]
+    unusable = {name: enc for name, enc in (encodings or {}).items() if not usable_encoding(enc)}
+    for name, enc in sorted(unusable.items()):
+        what = ("a depth stream" if enc.lower() in DEPTH_ENCODINGS
+                else "an encoding reachcast cannot decode")
+        g.notes.append(f"left out {name}: {what} ({enc}), not a camera image")
+    topics = [t for t in topics if t.name not in unusable]
     cams = _cameras(topics)
     for cam, ns in _assign_cameras(cams, g).items():
         g.roles[f"{cam}_image"] = cams[ns].name
