@@ -22,6 +22,8 @@ stages:
       - schemas/truth.yaml
       - stages/cli.py
       - stages/core/errors.py
+      - stages/core/interrupts.py
+      - stages/core/reading.py
       - stages/core/outputs.py
       - stages/core/params.py
       - stages/io/base.py
@@ -198,6 +200,8 @@ stages:
       - schemas/reach.yaml
       - stages/cli.py
       - stages/core/errors.py
+      - stages/core/interrupts.py
+      - stages/core/reading.py
       - stages/core/outputs.py
       - stages/core/params.py
       - stages/core/schema.py
@@ -232,6 +236,8 @@ stages:
       - schemas/hand_motion.yaml
       - stages/cli.py
       - stages/core/errors.py
+      - stages/core/interrupts.py
+      - stages/core/reading.py
       - stages/core/geometry.py
       - stages/core/outputs.py
       - stages/core/params.py
@@ -267,6 +273,8 @@ stages:
       - stages/core/folds.py
       - stages/cli.py
       - stages/core/errors.py
+      - stages/core/interrupts.py
+      - stages/core/reading.py
       - stages/core/outputs.py
       - stages/core/params.py
       - stages/core/schema.py
@@ -294,6 +302,8 @@ stages:
       - stages/models
       - stages/cli.py
       - stages/core/errors.py
+      - stages/core/interrupts.py
+      - stages/core/reading.py
       - stages/core/geometry.py
       - stages/core/outputs.py
       - stages/core/parallel.py
@@ -331,6 +341,8 @@ stages:
       - stages/models
       - stages/cli.py
       - stages/core/errors.py
+      - stages/core/interrupts.py
+      - stages/core/reading.py
       - stages/core/geometry.py
       - stages/core/outputs.py
       - stages/core/parallel.py
@@ -369,6 +381,8 @@ stages:
       - stages/models
       - stages/cli.py
       - stages/core/errors.py
+      - stages/core/interrupts.py
+      - stages/core/reading.py
       - stages/core/geometry.py
       - stages/core/outputs.py
       - stages/core/parallel.py
@@ -404,6 +418,8 @@ stages:
       - stages/models
       - stages/cli.py
       - stages/core/errors.py
+      - stages/core/interrupts.py
+      - stages/core/reading.py
       - stages/core/geometry.py
       - stages/core/outputs.py
       - stages/core/parallel.py
@@ -438,6 +454,8 @@ stages:
       - stages/kinematics/shadow.py
       - stages/cli.py
       - stages/core/errors.py
+      - stages/core/interrupts.py
+      - stages/core/reading.py
       - stages/core/geometry.py
       - stages/core/outputs.py
       - stages/core/parallel.py
@@ -485,6 +503,8 @@ stages:
       - reports/search
       - stages/cli.py
       - stages/core/errors.py
+      - stages/core/interrupts.py
+      - stages/core/reading.py
       - stages/core/outputs.py
       - stages/core/params.py
       - stages/core/timeseries.py

@@ -5,5 +5,7 @@ Importing the package first pins every CPU-dispatching library to one instructio
 """
 
 from stages import cpu as _cpu
+from stages.core import interrupts as _interrupts  # stdlib only: loads no CPU-dispatching library
 
 _cpu.apply()
+_interrupts.early()  # a signal while the libraries import: one line, not a traceback

@@ -10,6 +10,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from stages.core import interrupts
 from stages.core.errors import ReachcastError, printable
 
 # command -> module; each module defines run(args) -> int, except the per-recording commands,
@@ -146,25 +147,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-class Terminated(BaseException):
-    """SIGTERM arrived (a scheduler, `timeout` or a queue stopping us): unwind like Ctrl-C."""
-
-
-def _on_sigterm(signum: int, frame: object) -> None:
-    raise Terminated
-
-
-def guarded(fn: Callable[[], int | None]) -> int:
+def guarded(fn: Callable[[], int | None], *, settle: bool = False) -> int:
     """Run fn, turning a ReachcastError or OSError into one `error:` line and exit status 1.
 
     SIGINT and SIGTERM unwind through every `finally` (workers stopped, temps removed), so
-    outputs stay untouched or complete; a file-size limit gives EFBIG instead of killing us.
+    outputs stay untouched or complete; while an output is written or renamed they are held
+    until it is (stages.core.interrupts). A file-size limit gives EFBIG instead of killing us.
+    `settle`: this is the process's command: once its outcome is decided, later signals are
+    ignored (the exit status stays the outcome's).
     """
     if hasattr(signal, "SIGXFSZ"):
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    previous = interrupts.raising()
     try:
-        return int(fn() or 0)
+        try:
+            return int(fn() or 0)
+        finally:
+            if settle:
+                interrupts.settle()
     except ReachcastError as err:
         print(f"error: {printable(str(err))}", file=sys.stderr)
         return 1
@@ -176,11 +176,12 @@ def guarded(fn: Callable[[], int | None]) -> int:
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
         return 130
-    except Terminated:
+    except interrupts.Terminated:
         print("error: terminated", file=sys.stderr)
         return 143
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        if not settle:
+            interrupts.restore(previous)
 
 
 def _configure(module: Any, parser: argparse.ArgumentParser) -> None:
@@ -288,14 +289,18 @@ def stage_main(module: Any, prog: str, argv: Sequence[str] | None = None) -> int
     parser.add_argument("--params", default="params.yaml", help="params file (default params.yaml)")
     _configure(module, parser)
     args = parser.parse_args(argv)
-    return guarded(lambda: run_command(module, args))
+    if argv is None:  # the process's one command (not a test calling in)
+        interrupts.settle_on_commit()
+    return guarded(lambda: run_command(module, args), settle=argv is None)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script."""
     args = build_parser().parse_args(argv)
     module = importlib.import_module(COMMANDS[args.command])
-    return guarded(lambda: run_command(module, args))
+    if argv is None:  # the process's one command (not a test calling in)
+        interrupts.settle_on_commit()
+    return guarded(lambda: run_command(module, args), settle=argv is None)
 
 
 if __name__ == "__main__":

@@ -179,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 0
 
-    return guarded(go)
+    return guarded(go, settle=argv is None)
 
 
 if __name__ == "__main__":

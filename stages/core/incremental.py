@@ -12,6 +12,7 @@ import contextlib
 import hashlib
 import json
 import os
+import secrets
 import sys
 import time
 from collections.abc import Callable, Iterable
@@ -19,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from stages.core.outputs import metrics_path, temp_sibling
+from stages.core.reading import ENTRY_LIMIT, Unreadable, read_small
 
 STAMP_SUFFIX = ".stamp.json"
 DIGESTS = "digests"  # recording digests by path and signature, a folder of state_dir()
@@ -61,33 +63,88 @@ def _signature(files: list[Path]) -> list[list[int]] | None:
     return sig
 
 
+SAMPLE = 1 << 16  # bytes read from each end of each file for an entry's content check
+
+
+def _sample(files: list[Path]) -> bytes:
+    """Return a digest of each file's first and last SAMPLE bytes (cheap: 128 KiB a file)."""
+    h = hashlib.blake2b(digest_size=16)
+    for f in files:
+        with f.open("rb") as fh:
+            h.update(fh.read(SAMPLE))
+            size = fh.seek(0, os.SEEK_END)
+            fh.seek(max(SAMPLE, size - SAMPLE))
+            h.update(fh.read(SAMPLE))
+    return h.digest()
+
+
+def _cache_key(folder: Path) -> bytes:
+    """Return this cache's secret (made on first use, mode 0600); OSError if it cannot be had."""
+    path = folder / ".key"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    except FileExistsError:
+        pass
+    else:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(secrets.token_bytes(32))
+    try:
+        key = read_small(path, ENTRY_LIMIT)
+    except Unreadable as err:
+        raise OSError(f"its key {path}: {err}") from err
+    if len(key) != 32:
+        raise OSError(f"its key {path} is damaged (delete it: the cache is rebuilt)")
+    return key
+
+
+def _entry_check(key: bytes, path: str, sig: list[list[int]], digest: str,
+                 sample: bytes) -> str:  # fmt: skip
+    """Return the keyed check that ties an entry to its path, signature, digest and content."""
+    msg = json.dumps([path, sig, digest, sample.hex()]).encode()
+    return hashlib.blake2b(msg, key=key, digest_size=16).hexdigest()
+
+
 def file_digest(path: Path, *, cache: bool = True) -> str:
     """Return a BLAKE2b digest of a file, or of every file under a folder, in sorted order.
 
     With `cache`, the digest is kept in state_dir()/digests/ (one small file per path) with
     the files' signature (_signature); while the signature stays the same, the digest is read
     from there instead of hashing the bytes again (a 500 MB recording: about 1 s). That is how
-    DVC decides whether to re-hash a file, with ctime added.
+    DVC decides whether to re-hash a file, with ctime added. Each entry carries a check keyed
+    with the cache's own secret over its path, signature, digest and a sample of the content
+    (each file's first and last 64 KiB), so an entry written by anything else (a forged one
+    with the current signature and an old digest, one copied from another path) is not
+    trusted; an entry that is not a small regular file (a FIFO) is never waited on.
     """
     files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
     sig = _signature(files) if cache else None
     if sig is None:
         return _hash_files(path, files)
     key = str(path.resolve())
-    name = hashlib.blake2b(key.encode(), digest_size=16).hexdigest()
-    entry = state_dir() / DIGESTS / f"{name}.json"
+    folder = state_dir() / DIGESTS
     try:
-        hit = json.loads(entry.read_text())
-    except (OSError, ValueError):  # none yet, or damaged: hashed again below
+        secret = _cache_key(folder)
+    except OSError as err:  # a read-only checkout: hashing still works, only slower
+        print(f"warning: cannot cache the digest of {path} in {folder} ({err})", file=sys.stderr)
+        return _hash_files(path, files)
+    name = hashlib.blake2b(key.encode(), digest_size=16).hexdigest()
+    entry = folder / f"{name}.json"
+    sample = _sample(files)
+    try:
+        hit = json.loads(read_small(entry, ENTRY_LIMIT))
+    except (Unreadable, ValueError):  # none yet, damaged or not a file: hashed again below
         hit = None
     if (isinstance(hit, dict) and hit.get("path") == key and hit.get("signature") == sig
-            and isinstance(hit.get("digest"), str)):  # fmt: skip
+            and isinstance(hit.get("digest"), str)
+            and hit.get("check") == _entry_check(secret, key, sig, hit["digest"], sample)):
         return str(hit["digest"])
     digest = _hash_files(path, files)
+    record = {"path": key, "signature": sig, "digest": digest,
+              "check": _entry_check(secret, key, sig, digest, sample)}  # fmt: skip
     tmp = temp_sibling(entry)  # unique across the hosts of a shared filesystem (Ray nodes)
     try:
-        entry.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_text(json.dumps({"path": key, "signature": sig, "digest": digest}) + "\n")
+        tmp.write_text(json.dumps(record) + "\n")
         tmp.replace(entry)  # whole or not at all, whichever process writes it
     except OSError as err:  # a read-only checkout: hashing still works, only slower
         with contextlib.suppress(OSError):  # none made, or no folder to make it in
@@ -130,8 +187,8 @@ def up_to_date(out: Path, stamp: dict[str, str]) -> bool:
     if not out.exists() or not sp.exists():
         return False
     try:
-        saved = json.loads(sp.read_text())
-    except (OSError, ValueError):
+        saved = json.loads(read_small(sp, ENTRY_LIMIT))
+    except (Unreadable, ValueError):  # damaged, or not a file (a FIFO is never waited on)
         return False
     if not isinstance(saved, dict):
         return False
@@ -211,8 +268,8 @@ def _remove_listed(folder: Path, left: list[str]) -> bool:
     Return whether the folder is gone; what is left in it is added to `left`.
     """
     try:
-        listed = json.loads((folder / "manifest.json").read_text()).get("files") or []
-    except (OSError, ValueError, AttributeError):
+        listed = json.loads(read_small(folder / "manifest.json", 1 << 24)).get("files") or []
+    except (Unreadable, ValueError, AttributeError):
         listed = []
     for name in {str(n) for n in listed} | {"manifest.json"}:
         f = folder / name

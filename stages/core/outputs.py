@@ -28,6 +28,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from stages.core import interrupts
 from stages.core.errors import ReachcastError
 
 _UMASK = os.umask(0)
@@ -55,6 +56,14 @@ def temp_sibling(path: Path) -> Path:
     return path.with_name(f".{path.name}.{_HOST}-{os.getpid()}-{secrets.token_hex(4)}.tmp")
 
 
+def resolved(path: str | Path) -> Path:
+    """Return path.resolve(); a symlink loop is an OutputError naming the path, not a traceback."""
+    try:
+        return Path(path).resolve()
+    except RuntimeError as err:  # pathlib's "Symlink loop from ..." (Python < 3.13)
+        raise OutputError(path, "is a symlink loop: cannot tell where it leads") from err
+
+
 def _inside(child: Path, parent: Path) -> bool:
     return child == parent or parent in child.parents
 
@@ -65,9 +74,9 @@ def check_output(out: str | Path, inputs: Sequence[str | Path], *, folder: bool 
     `folder`: the output is a folder replaced as a whole (else a file).
     """
     o = Path(out)
-    ro = o.resolve()
+    ro = resolved(o)
     for i in inputs:
-        ri = Path(i).resolve()
+        ri = resolved(i)
         if ro == ri:
             raise OutputError(o, f"is the input {i}: refusing to write over it")
         if _inside(ro, ri) and ri.is_dir():
@@ -100,12 +109,12 @@ def check_not_pipeline(out: str | Path, protected: Sequence[tuple[Path, str]], *
     command's own outputs: a path inside one of them may be written (a stage's own folder, though
     another stage reads a folder above it).
     """
-    ro = Path(out).resolve()
-    if any(_inside(ro, o.resolve()) for o in own):
+    ro = resolved(out)
+    if any(_inside(ro, resolved(o)) for o in own):
         return
     # the most specific first: a file of a stage's folder is named as that stage's
-    for path, what in sorted(protected, key=lambda pw: -len(pw[0].resolve().parts)):
-        rp = path.resolve()
+    for path, what in sorted(protected, key=lambda pw: -len(resolved(pw[0]).parts)):
+        rp = resolved(path)
         shown = _shown(path)
         if _inside(ro, rp):
             where = f"is {shown}" if ro == rp else f"is inside {shown}"
@@ -118,7 +127,7 @@ def _shown(path: Path) -> str:
     """Return path relative to the working folder where it lies inside it."""
     try:
         return path.resolve().relative_to(Path.cwd().resolve()).as_posix()
-    except ValueError:
+    except (ValueError, RuntimeError):
         return str(path)
 
 
@@ -224,8 +233,9 @@ class Staged:
     # both renamed on success; on any error neither is, and the temps are removed
     """
 
-    def __init__(self) -> None:
+    def __init__(self, *, final: bool = False) -> None:
         self._files: list[tuple[Path, Path]] = []  # (temp, target)
+        self.final = final  # the command's whole result (the outermost one_result)
 
     def add(self, target: str | Path, write: Callable[[Path], Any]) -> Path:
         """Write one file's temp now (its target is replaced when the block ends)."""
@@ -235,7 +245,8 @@ class Staged:
         tmp = temp_sibling(t)
         self._files.append((tmp, t))
         try:
-            write(tmp)
+            with interrupts.deferred():  # a signal waits for the writer's next check() or its end
+                write(tmp)
             os.chmod(tmp, 0o666 & ~_UMASK)
         except OSError as err:  # name the output the user asked for, not our temp file
             raise OSError(err.errno, err.strerror, str(t)) from err
@@ -245,15 +256,18 @@ class Staged:
         """Rename every temp onto its target, under a lock on each parent folder."""
         parents = sorted({t.parent.resolve() for _, t in self._files})
         locks = [folder_lock(p) for p in parents]
-        for lock in locks:
-            lock.__enter__()
-        try:
-            for tmp, target in self._files:
-                os.replace(tmp, target)
-        finally:
-            for lock in reversed(locks):
-                lock.__exit__(None, None, None)
-        self._files = []
+        with interrupts.deferred():  # all renamed, or (a signal before the first) none
+            for lock in locks:
+                lock.__enter__()
+            try:
+                for tmp, target in self._files:
+                    os.replace(tmp, target)
+            finally:
+                for lock in reversed(locks):
+                    lock.__exit__(None, None, None)
+            self._files = []
+            if self.final:
+                interrupts.committed()  # a single command has succeeded: signals are moot now
 
     def discard(self) -> None:
         """Remove the temps written so far."""
@@ -281,7 +295,7 @@ _STAGED: list[Staged] = []
 @contextmanager
 def one_result() -> Iterator[Staged]:
     """Group every `write_table`/`write_json` inside the block into one all-or-nothing result."""
-    st = Staged()
+    st = Staged(final=not _STAGED)
     _STAGED.append(st)
     try:
         with st:

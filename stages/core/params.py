@@ -26,10 +26,12 @@ from typing import Any, TypeVar
 import yaml
 
 from stages.core.errors import ParamsError
+from stages.core.reading import PARAMS_LIMIT, Unreadable, read_small
 
 T = TypeVar("T")
 
 DEFAULT_PARAMS = Path("params.yaml")
+INT64_MAX = 2**63 - 1
 RULE = "reachcast.rule"  # the dataclass field metadata key that holds a field's Rule
 _MISSING: Any = dataclasses.MISSING
 
@@ -123,8 +125,24 @@ def _one_line(text: str) -> str:
     return " ".join(str(text).split())
 
 
+MAX_INT_DIGITS = 32  # an integer param past 32 digits is a typo or an attack, never a setting
+
+
+MAX_VALUES = 100_000  # values in the file once every alias is expanded (the project's: ~1,500)
+
+
 class _UniqueKeyLoader(yaml.SafeLoader):
-    """A SafeLoader that refuses a key given twice in one mapping (YAML keeps the last silently)."""
+    """A SafeLoader that refuses a key given twice in one mapping (YAML keeps the last silently)
+    and an integer too long to be a setting (Python refuses to parse one of over 4,300 digits).
+    """
+
+    def construct_yaml_int(self, node: yaml.ScalarNode) -> Any:
+        digits = sum(c.isdigit() for c in str(node.value))
+        if digits > MAX_INT_DIGITS:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"an integer of {digits} digits is out of range "
+                f"(at most {MAX_INT_DIGITS})", node.start_mark)
+        return super().construct_yaml_int(node)
 
     def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
         seen: set[Any] = set()
@@ -141,13 +159,16 @@ class _UniqueKeyLoader(yaml.SafeLoader):
         return super().construct_mapping(node, deep=deep)
 
 
+_UniqueKeyLoader.add_constructor("tag:yaml.org,2002:int", _UniqueKeyLoader.construct_yaml_int)
+
+
 def load_yaml(path: str | Path = DEFAULT_PARAMS) -> dict[str, Any]:
     """Read a params file into a dict."""
     p = Path(path)
     try:
-        raw = p.read_bytes()
-    except OSError as err:
-        raise ParamsError(f"{p}: cannot read params file ({err.strerror})") from err
+        raw = read_small(p, PARAMS_LIMIT)  # a FIFO, /dev/zero or a symlink loop: one error
+    except Unreadable as err:
+        raise ParamsError(f"{p}: cannot read params file ({err})") from err
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as err:
@@ -168,7 +189,35 @@ def load_yaml(path: str | Path = DEFAULT_PARAMS) -> dict[str, Any]:
                           ) from err
     if not isinstance(data, dict):
         raise ParamsError(f"{p}: top level must be a mapping")
+    size = _expanded_size(data, {}, set())
+    if size is None:
+        raise ParamsError(f"{p}: an alias (*name) refers to the value that holds it")
+    if size > MAX_VALUES:  # a 1 KB "billion laughs" file expands to gigabytes once walked
+        raise ParamsError(f"{p}: expands to {size:.3g} values through its aliases (*name), over "
+                          f"the {MAX_VALUES} a params file may hold")
     return data
+
+
+def _expanded_size(obj: Any, memo: dict[int, int], active: set[int]) -> int | None:
+    """Return how many values obj holds with every shared (aliased) part counted each time it
+    appears, in time linear in the distinct parts; None for a part that contains itself."""
+    if not isinstance(obj, dict | list):
+        return 1
+    key = id(obj)
+    if key in memo:
+        return memo[key]
+    if key in active:
+        return None
+    active.add(key)
+    total = 1
+    for child in (obj.values() if isinstance(obj, dict) else obj):
+        n = _expanded_size(child, memo, active)
+        if n is None:
+            return None
+        total += n
+    active.discard(key)
+    memo[key] = total
+    return total
 
 
 def _coerce(value: Any, tp: Any, where: str) -> Any:
@@ -208,11 +257,18 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ParamsError(f"{where}: expected a number, got {value!r}")
-        return float(value)
+            raise ParamsError(f"{where}: expected a number, got {_one_line(repr(value))[:80]}")
+        try:
+            return float(value)
+        except OverflowError as err:  # an int past 1.8e308
+            raise ParamsError(f"{where}: out of range, got an integer of "
+                              f"{len(str(abs(value)))} digits") from err
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ParamsError(f"{where}: expected an integer, got {value!r}")
+            raise ParamsError(f"{where}: expected an integer, got {_one_line(repr(value))[:80]}")
+        if abs(value) > INT64_MAX:  # numpy, torch and Parquet hold at most 64 bits
+            raise ParamsError(f"{where}: out of range (at most 2^63 - 1), got an integer of "
+                              f"{len(str(abs(value)))} digits")
         return value
     if tp is bool:
         if not isinstance(value, bool):

@@ -19,6 +19,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any, BinaryIO
 
+from stages.core import interrupts
 from stages.core.errors import RecordingError
 from stages.io.msgdefs import msgdef
 from stages.io.records import (
@@ -310,6 +311,7 @@ class RecordingWriter:
         return self._channel(topic, msgtype, "cdr", sid)
 
     def _add(self, topic: str, cid: int, log_time: int, data: Buffers) -> None:
+        interrupts.check()  # inside a staged write, a held signal ends it here, between messages
         seq = self._sequence.get(topic, 0)
         self._sequence[topic] = seq + 1
         n = sum(map(len, data))

@@ -62,6 +62,12 @@ def settings(splits: dict[str, Any], protocols: tuple[str, ...]) -> list[Setting
         if not folds:
             raise ReachcastError(f"splits.json: no motion folds for protocol '{p}'")
         out += [Setting(p, f["name"], f["train"], f.get("val", []), f["test"]) for f in folds]
+    for st in out:
+        if not st.train:  # a dataset with no usable pose session: nothing to fit
+            raise ReachcastError(
+                f"splits.json: motion fold {st.protocol}/{st.name} has no training repetitions: "
+                "hand_motion.parquet holds none it can use (reports/metrics/motion_dataset.json "
+                "says why; check roles.glove and roles.trials)")
     return out
 
 

@@ -53,6 +53,11 @@ def run(args: argparse.Namespace) -> int:
     p = load_section(SplitParams, "split", args.params)
     reach = _read(args.reach, ["session", "participant", "trial"])
     motion = _read(args.motion, ["session", "participant", "pose", "repetition"])
+    for path, df, what in ((args.reach, reach, "trials"), (args.motion, motion, "repetitions")):
+        if df.height == 0:  # the folds are written (empty); training then names the fold
+            print(f"warning: {path} holds no {what}: its folds are empty and its models "
+                  "cannot train (its dataset stage's metrics say what was dropped)",
+                  file=sys.stderr)
     splits = build_splits(reach, motion, p)
     write_json(splits, args.output)
     s = splits["reach"]["seed"][0]
@@ -72,4 +77,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main(sys.argv[1:]))
+    raise SystemExit(main())

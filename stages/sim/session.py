@@ -224,8 +224,8 @@ def session_streams(spec: SessionSpec, cfg: SimConfig) -> SessionStreams:
     ) * NS
     events = _trial_events(plan, t0, rng_events)
     out = SessionStreams(plan, t0, events, {}, [])
-    out.streams["tf_static"] = iter([(t0, "/tf_static", tf_static(t0))])
-    out.streams["trial"] = iter([(log, "/trial", rec) for log, rec in events])
+    out.streams["tf_static"] = iter([(t0, cfg.roles.tf_static, tf_static(t0))])
+    out.streams["trial"] = iter([(log, cfg.roles.trials, rec) for log, rec in events])
     out.streams["glove"], glove_truth = glove_stream(plan, t0, cfg, rng_g)
     out.truth.append(glove_truth)
     if spec.kind == "reach":

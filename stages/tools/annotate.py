@@ -12,7 +12,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import polars as pl
 
-from stages.core import geometry, outputs, trials
+from stages.core import geometry, interrupts, outputs, trials
 from stages.core.errors import MissingRoleError, ReachcastError
 from stages.core.params import from_dict, load_yaml
 from stages.core.recordings import session_name
@@ -328,6 +328,7 @@ def write_mcap(path: Path, recording: Path, s: Session, msgs: list[Msg], *, imag
     last: dict[str, int] = {}
     try:
         for m in heapq.merge(*streams, key=lambda m: (m.time_ns, m.rank)):
+            interrupts.check()  # a held SIGINT/SIGTERM ends the write here, between messages
             if m.time_ns < last.get(m.topic, m.time_ns):
                 continue  # an out-of-order frame: channels stay monotonic
             last[m.topic] = m.time_ns

@@ -31,17 +31,60 @@ def _entries(state: Path) -> list[dict[str, object]]:
     return [json.loads(p.read_text()) for p in sorted((state / DIGESTS).glob("*.json"))]
 
 
-def test_cached_digest_is_the_digest_and_is_read_back(tmp_path: Path, state: Path) -> None:
+def test_cached_digest_is_the_digest_and_is_read_back(tmp_path: Path, state: Path,
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
     rec = _old(tmp_path / "a.mcap", b"x" * 10_000)
     d = file_digest(rec)
     assert d == file_digest(rec, cache=False)
     (entry,) = _entries(state)
     assert entry["path"] == str(rec.resolve()) and entry["digest"] == d
-    # the second call takes the stored digest (proved by planting another one in its place)
+    assert isinstance(entry["check"], str) and len(entry["check"]) == 32
+    # the second call takes the stored digest: it reads no byte past the two 64 KiB samples
+    def no_hashing(path: Path, files: list[Path]) -> str:
+        raise AssertionError("hashed again")
+    monkeypatch.setattr(incremental, "_hash_files", no_hashing)
+    assert file_digest(rec) == d
+
+
+def test_a_forged_entry_is_not_trusted(tmp_path: Path, state: Path) -> None:
+    """Issue 27, case 11: the current signature with an old digest (or another path's entry, or
+    an entry whose check was copied along) makes the stage hash the recording again."""
+    rec = _old(tmp_path / "a.mcap", b"x" * 200_000)
+    d = file_digest(rec)
     (p,) = (state / DIGESTS).glob("*.json")
-    p.write_text(json.dumps({**entry, "digest": "planted"}))
-    assert file_digest(rec) == "planted"
-    assert file_digest(rec, cache=False) == d
+    entry = json.loads(p.read_text())
+    for forged in ({**entry, "digest": "0" * 32},  # an old digest, the check kept
+                   {k: v for k, v in entry.items() if k != "check"} | {"digest": "0" * 32},
+                   {**entry, "check": "0" * 32}):
+        p.write_text(json.dumps(forged))
+        assert file_digest(rec) == d
+        assert json.loads(p.read_text()) == entry  # and the entry is written again, true
+    # an entry copied from another path with the same bytes is refused too
+    other = _old(tmp_path / "b.mcap", b"y" * 200_000)
+    file_digest(other)
+    (q,) = [e for e in (state / DIGESTS).glob("*.json") if e != p]
+    theirs = json.loads(q.read_text())
+    p.write_text(json.dumps({**theirs, "path": entry["path"], "signature": entry["signature"]}))
+    assert file_digest(rec) == d
+    # a secret that is not this cache's own makes every entry untrusted (hashed, then rewritten)
+    (state / DIGESTS / ".key").write_bytes(b"k" * 32)
+    assert file_digest(rec) == d and json.loads(p.read_text())["check"] != entry["check"]
+
+
+def test_a_fifo_entry_or_stamp_is_never_waited_on(tmp_path: Path, state: Path) -> None:
+    """Issue 27, case 20: a FIFO where a digest entry or a stamp should be is a miss, not a hang
+    (the test's own deadline is the pytest run; a blocking open would hang it)."""
+    rec = _old(tmp_path / "a.mcap", b"x" * 1000)
+    d = file_digest(rec)
+    (p,) = (state / DIGESTS).glob("*.json")
+    p.unlink()
+    os.mkfifo(p)
+    assert file_digest(rec) == d
+    assert p.is_file()  # the FIFO, in reachcast's own state folder, is replaced by the entry
+    out = tmp_path / "out.parquet"
+    out.write_bytes(b"table")
+    os.mkfifo(out.with_name(out.name + incremental.STAMP_SUFFIX))
+    assert not incremental.up_to_date(out, {"recording": d})
 
 
 def test_changed_bytes_are_hashed_again_even_with_size_and_mtime_put_back(

@@ -167,7 +167,8 @@ def test_not_utf8_not_a_mapping_and_unreadable(tmp_path: Path) -> None:
         load_yaml(write(tmp_path, b"a: \xff\n"))
     with pytest.raises(ParamsError, match=r"top level must be a mapping$"):
         load_yaml(write(tmp_path, "- 1\n- 2\n"))
-    with pytest.raises(ParamsError, match=r"cannot read params file \(Is a directory\)$"):
+    with pytest.raises(ParamsError,
+                       match=r"cannot read params file \(a folder, not a regular file\)$"):
         load_yaml(tmp_path)
 
 
