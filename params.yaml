@@ -145,7 +145,7 @@ reach_dataset:               # stages/pipeline/reach_dataset.py (ReachDatasetPar
   merge_gap_s: 0.15          # movements closer than this are one (corrective sub-movements)
   speed_lam: 1.0e-4          # smoothing of the spline the speed is taken from (s^3)
   speed_grid_s: 0.005        # grid the speed is evaluated on
-  max_gap_s: 0.5             # hand-detection gaps longer than this split the track
+  max_gap_s: 0.8             # hand-detection gaps up to this are bridged (speed cut, trajectory spline); longer ones split the track, and a fraction spanning one has no row
   refine: minimum_jerk       # minimum_jerk: refit onset/stop by a minimum-jerk fit; none: threshold crossings
   refine_pad_s: 0.5          # the fit sees the movement padded by this on each side
   max_submovements: 2        # 1: one minimum-jerk reach; 2: also fit a corrective sub-movement
@@ -153,7 +153,7 @@ reach_dataset:               # stages/pipeline/reach_dataset.py (ReachDatasetPar
   min_submovement_m: 0.02    # and each sub-movement moves the hand at least this far
   spline_lam: 1.0e-5         # smoothing of the trajectory spline (s^3; make_smoothing_spline lam)
   context_s: 0.1             # hand samples this long before onset also steady the fit (past only)
-  hand_edge_tolerance_s: 0.07  # a fraction needs hand samples within this of its start and end
+  hand_edge_tolerance_s: 0.07  # the spline is extrapolated at most this past the first/last sample (then held); gaps longer than this count in gap_s; the marker seen within this of the end: end_source hand
   gaze_tolerance_s: 0.05     # as-of tolerance of the head pose at onset
   gaze_drop_jumps: true      # ignore head poses flagged as jumps
   gaze_window_s: 0.5         # mean head pose over [onset - this, onset]

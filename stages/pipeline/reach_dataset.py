@@ -3,8 +3,10 @@
 Per session: cut reaches (inside /trial windows, or over the whole recording from hand speed),
 then per reach the gaze features (head pose at onset, mean over a window before it), the label
 (tool0 while the robot is at the target) and the observed part of the hand trajectory resampled
-to N points with a smoothing spline, at each observed fraction. Trials that cannot be built are
-dropped and counted by reason, so kept + dropped = trials in.
+to N points with a smoothing spline, at each observed fraction. A fraction sees the samples up
+to its time, marker gaps up to `max_gap_s` bridged by the spline; each row says how much was
+bridged. A (trial, fraction) row that cannot be built is dropped and counted by reason and
+fraction; a trial is dropped only when no row can be built, so kept + dropped = trials in.
 """
 
 from __future__ import annotations
@@ -37,15 +39,26 @@ from stages.core.trials import (
     session_matches,
 )
 
+ROW_DROP_REASONS = (
+    "hand_unseen_at_onset",  # no hand sample within max_gap_s after onset
+    "hand_unseen_at_end",  # the observed part's last sample is more than max_gap_s before its end
+    "gap_too_long",  # a marker gap inside the observed part is longer than max_gap_s
+    "too_few_hand_samples",  # the observed part has fewer than 5 samples
+)
 DROP_REASONS = (
     "no_hand_detections",  # no valid hand sample inside the trial window
     "no_reach_detected",  # hand samples, but no movement toward the robot in the window
-    "hand_unseen_at_onset",  # no hand sample within hand_edge_tolerance_s of onset
-    "hand_unseen_at_end",  # an observed part's last sample is farther from its end than that
-    "too_few_hand_samples",  # an observed part has fewer than 5 samples
+    "no_reach_end",  # marker lost at the end, and neither fit, end event nor tool0 tells the end
+    *ROW_DROP_REASONS,  # a trial none of whose rows can be built, by its most common reason
     "gaze_missing",  # no valid head pose within tolerance of onset
     "gaze_window_sparse",  # too few valid head poses in the window before onset
     "no_label",  # no tool0 sample within tolerance of the reach end
+)
+END_SOURCES = (
+    "hand",  # the marker is seen at the reach's end: the cut's end (fit or threshold crossing)
+    "minimum_jerk",  # lost at the end: the minimum-jerk fit's end, seen through the gap
+    "trial_end",  # lost, no fit: the trial's end event
+    "label_arrival",  # lost, no fit, no events: when tool0 came to rest after the last sample
 )
 
 
@@ -67,7 +80,7 @@ class ReachDatasetParams:
     merge_gap_s: float = at_least(0, default=0.15)
     speed_lam: float = at_least(0, default=1e-4)
     speed_grid_s: float = positive(0.005)
-    max_gap_s: float = positive(0.5)
+    max_gap_s: float = positive(0.8)
     refine: str = choice("minimum_jerk", "none")
     refine_pad_s: float = at_least(0, default=0.5)
     max_submovements: int = param(2, ge=1, le=2)
@@ -118,11 +131,22 @@ class SessionTables(NamedTuple):
 
 
 class Reach(NamedTuple):
-    """A cut reach: trial number and onset/end (int64 ns)."""
+    """A cut reach: trial number, onset/end (int64 ns) and what told the end (END_SOURCES)."""
 
     trial: int
     onset_ns: int
     end_ns: int
+    end_source: str = "hand"
+
+
+class Window(NamedTuple):
+    """One observed part: N points (N, 3) m, its duration and how much of it was bridged (s)."""
+
+    pts: np.ndarray
+    t_obs_s: float
+    gap_s: float  # total length of the sample gaps longer than hand_edge_tolerance_s
+    samples: int  # real hand samples in [onset, onset + t_obs_s]
+    staleness_s: float  # from the last real sample to the end of the part
 
 
 def valid_hand(hand: pl.DataFrame, max_reproj_px: float | None = None) -> pl.DataFrame:
@@ -186,8 +210,12 @@ def cut_reaches(
     reaches: list[Reach] = []
     if windows.height == 0:
         info = {"cut": "speed", "movements": len(moves), "event_problems": problems}
-        forward = [m for m, f in zip(moves, toward, strict=True) if f]
-        reaches = [Reach(k + 1, m.onset_ns, m.end_ns) for k, m in enumerate(forward)]
+        for i in (i for i, f in enumerate(toward) if f):
+            r = _reach_end(len(reaches) + 1, moves[i], raw[i], t, s.ee, None, p)
+            if r is None:
+                dropped["no_reach_end"] += 1
+            else:
+                reaches.append(r)
         return reaches, dropped, info
     for row in windows.iter_rows(named=True):
         start, end = row["start_ns"], row["end_ns"]
@@ -198,38 +226,128 @@ def cut_reaches(
         if not inside:
             dropped["no_reach_detected"] += 1
             continue
-        m = moves[inside[0]]
-        reaches.append(Reach(int(row["trial"]), m.onset_ns, m.end_ns))
+        i = inside[0]
+        r = _reach_end(int(row["trial"]), moves[i], raw[i], t, s.ee, int(end), p)
+        if r is None:
+            dropped["no_reach_end"] += 1
+            continue
+        reaches.append(r)
     info = {"cut": "events", "movements": len(moves), "event_problems": problems}
     return reaches, dropped, info
 
 
+def _seen_at(t: np.ndarray, at_ns: int, tol_ns: int) -> bool:
+    """Return whether a sample of sorted `t` (ns) lies within `tol_ns` of `at_ns`."""
+    i = int(np.searchsorted(t, at_ns - tol_ns))
+    return i < len(t) and int(t[i]) <= at_ns + tol_ns
+
+
+def _label_arrival(ee: pl.DataFrame, after_ns: int, p: ReachDatasetParams) -> int | None:
+    """Return when tool0 first rests (robot_still_m for min_duration_s) after `after_ns`."""
+    hold = round(p.min_duration_s * NS_PER_S)
+    e = ee.filter((pl.col("time_ns") >= after_ns) & (pl.col("time_ns") <= after_ns + 3 * NS_PER_S))
+    et, exyz = e["time_ns"].to_numpy(), _xyz(e)
+    for i in range(len(et)):
+        j = int(np.searchsorted(et, et[i] + hold, side="right"))
+        if et[j - 1] - et[i] < hold * 0.9:
+            return None  # the table ends before a whole rest
+        if np.linalg.norm(exyz[i:j] - exyz[i], axis=1).max() <= p.robot_still_m:
+            return int(et[i])
+    return None
+
+
+def _reach_end(trial: int, m: Movement, raw: Movement, t: np.ndarray, ee: pl.DataFrame,
+               event_end_ns: int | None, p: ReachDatasetParams) -> Reach | None:
+    """Return the reach of movement `m` (refined from `raw`) with its end and the end's source.
+
+    The marker seen within hand_edge_tolerance_s of the end: the cut's end. Lost there: the
+    minimum-jerk fit's end when there was a fit, else the trial's end event, else the time
+    tool0 came to rest after the last sample; None when none of them knows.
+    """
+    edge = round(p.hand_edge_tolerance_s * NS_PER_S)
+    if _seen_at(t, m.end_ns, edge):
+        return Reach(trial, m.onset_ns, m.end_ns, "hand")
+    if p.refine == "minimum_jerk" and m != raw:
+        return Reach(trial, m.onset_ns, m.end_ns, "minimum_jerk")
+    if event_end_ns is not None and event_end_ns > m.onset_ns:
+        return Reach(trial, m.onset_ns, event_end_ns, "trial_end")
+    last = t[(t >= m.onset_ns) & (t <= m.end_ns)]
+    at = _label_arrival(ee, int(last[-1]) if len(last) else m.onset_ns, p)
+    return None if at is None or at <= m.onset_ns else Reach(trial, m.onset_ns, at, "label_arrival")
+
+
+def _gaps(t: np.ndarray, onset_ns: int, stop_ns: int) -> np.ndarray:
+    """Return the sample gaps (ns) over [onset, stop] of sorted `t`, the edges included.
+
+    The first gap starts at the last sample at or before onset (or at onset), the last ends at
+    stop: the final entry is the time since the last sample (the staleness).
+    """
+    before = t[t <= onset_ns]
+    inside = t[(t > onset_ns) & (t <= stop_ns)]
+    start = before[-1:] if len(before) else np.array([onset_ns], np.int64)
+    return np.diff(np.concatenate([start, inside, np.array([stop_ns], np.int64)]))
+
+
 def trajectory(
     hand: pl.DataFrame, r: Reach, fraction: float, p: ReachDatasetParams
-) -> tuple[np.ndarray, float] | str:
-    """Return the observed trajectory (N, 3) metres and its duration (s), or why there is none.
+) -> Window | str:
+    """Return the observed part of a reach at `fraction`, or why it cannot be built.
 
     The spline is fitted to the samples from `context_s` before onset to the end of the
     observed part (never later: no future leaks into a fraction) and evaluated at N times
-    equally spaced from onset to onset + fraction * duration. It is never extrapolated by more
-    than `hand_edge_tolerance_s`: a part whose first or last sample is farther from its ends
-    has no trajectory.
+    equally spaced from onset to onset + fraction * duration. Gaps up to `max_gap_s` inside the
+    part are bridged by the spline; past the first and last samples it is extrapolated by at
+    most `hand_edge_tolerance_s` and held there (what a model next to the robot has seen).
     """
     t_obs_ns = round(fraction * (r.end_ns - r.onset_ns))
     stop = r.onset_ns + t_obs_ns
     lo = r.onset_ns - round(p.context_s * NS_PER_S)
     w = hand.filter((pl.col("time_ns") >= lo) & (pl.col("time_ns") <= stop))
-    edge = round(p.hand_edge_tolerance_s * NS_PER_S)
-    if w.height == 0 or w["time_ns"][0] > r.onset_ns + edge:
+    t = w["time_ns"].to_numpy()
+    max_gap = round(p.max_gap_s * NS_PER_S)
+    if w.height == 0 or t[0] > r.onset_ns + max_gap:
         return "hand_unseen_at_onset"
-    if w["time_ns"][-1] < stop - edge:
+    gaps = _gaps(t, r.onset_ns, stop)
+    if gaps[-1] > max_gap:
         return "hand_unseen_at_end"
+    if gaps[:-1].size and gaps[:-1].max() > max_gap:
+        return "gap_too_long"
     if w.height < MIN_SPLINE_POINTS:
         return "too_few_hand_samples"
-    ts = (w["time_ns"].to_numpy() - r.onset_ns) / NS_PER_S
+    ts = (t - r.onset_ns) / NS_PER_S
     grid = np.linspace(0.0, t_obs_ns / NS_PER_S, p.n_points)
-    pts = fit_spline(ts, _xyz(w), p.spline_lam)(grid)
-    return pts, t_obs_ns / NS_PER_S
+    edge = p.hand_edge_tolerance_s
+    pts = fit_spline(ts, _xyz(w), p.spline_lam)(np.clip(grid, ts[0] - edge, ts[-1] + edge))
+    bridged = gaps[gaps > round(edge * NS_PER_S)].sum() / NS_PER_S
+    samples = int(np.count_nonzero(t >= r.onset_ns))
+    return Window(pts, t_obs_ns / NS_PER_S, float(bridged), samples, float(gaps[-1] / NS_PER_S))
+
+
+class Difficulty(NamedTuple):
+    """How hard a trial's recording is, from the recording alone (the reach's [onset, end])."""
+
+    longest_gap_s: float  # s: longest time without a valid marker sample, the edges included
+    marker_share: float  # share of camera-b frames (hand-track rows) with a valid marker
+    lost_at_end: bool  # no valid marker sample within hand_edge_tolerance_s of the end
+    face_lost: bool  # a head-pose frame without a face, from the gaze window to the end
+
+
+def difficulty(raw_hand: pl.DataFrame, hand: pl.DataFrame, raw_head: pl.DataFrame, r: Reach,
+               p: ReachDatasetParams) -> Difficulty:
+    """Return a trial's difficulty from its hand track (raw and valid) and head pose."""
+    t = hand["time_ns"].to_numpy()
+    gaps = _gaps(t, r.onset_ns, r.end_ns)
+    frames = raw_hand.filter(pl.col("time_ns").is_between(r.onset_ns, r.end_ns)).height
+    seen = int(np.count_nonzero((t >= r.onset_ns) & (t <= r.end_ns)))
+    lo = r.onset_ns - round(p.gaze_window_s * NS_PER_S)
+    head = raw_head.filter(pl.col("time_ns").is_between(lo, r.end_ns)) if raw_head.width else None
+    face_lost = head is None or head.height == 0 or not bool(head["face_found"].all())
+    return Difficulty(
+        longest_gap_s=float(gaps.max() / NS_PER_S),
+        marker_share=seen / frames if frames else 0.0,
+        lost_at_end=not _seen_at(t, r.end_ns, round(p.hand_edge_tolerance_s * NS_PER_S)),
+        face_lost=face_lost,
+    )
 
 
 def build_session(s: SessionTables,
@@ -242,6 +360,7 @@ def build_session(s: SessionTables,
     trials_in = len(reaches) + sum(dropped.values())
     participant = participant_of(s.session, p.participant_separator, p.participants)
     rows: list[dict[str, Any]] = []
+    row_drops: dict[str, Counter[str]] = {_fkey(f): Counter() for f in p.fractions}
     gtol = round(p.gaze_tolerance_s * NS_PER_S)
     ltol = round(p.label_tolerance_s * NS_PER_S)
     ht, hv = head["time_ns"].to_numpy(), head.select("roll", "pitch", "yaw").to_numpy()
@@ -266,13 +385,17 @@ def build_session(s: SessionTables,
         during = exyz[(et >= r.onset_ns) & (et <= r.end_ns)]
         moved = bool(len(during) and np.linalg.norm(during - label, axis=1).max() > p.robot_still_m)
         trajs = [trajectory(hand, r, f, p) for f in p.fractions]
-        why = next((tr for tr in trajs if isinstance(tr, str)), None)
-        if why is not None:
-            dropped[why] += 1
-            continue
+        why = [tr for tr in trajs if isinstance(tr, str)]
         for f, tr in zip(p.fractions, trajs, strict=True):
-            assert not isinstance(tr, str)
-            pts, t_obs = tr
+            if isinstance(tr, str):
+                row_drops[_fkey(f)][tr] += 1
+        if len(why) == len(trajs):
+            dropped[Counter(why).most_common(1)[0][0]] += 1
+            continue
+        hard = difficulty(s.hand, hand, s.head, r, p)
+        for f, tr in zip(p.fractions, trajs, strict=True):
+            if isinstance(tr, str):
+                continue
             rows.append(
                 {
                     "session": s.session,
@@ -280,8 +403,11 @@ def build_session(s: SessionTables,
                     "trial": r.trial,
                     "fraction": float(f),
                     "n_points": p.n_points,
-                    "traj": pts.reshape(-1).tolist(),
-                    "t_obs_s": t_obs,
+                    "traj": tr.pts.reshape(-1).tolist(),
+                    "t_obs_s": tr.t_obs_s,
+                    "gap_s": tr.gap_s,
+                    "samples": tr.samples,
+                    "staleness_s": tr.staleness_s,
                     "gaze_roll": float(g["roll"][0]),
                     "gaze_pitch": float(g["pitch"][0]),
                     "gaze_yaw": float(g["yaw"][0]),
@@ -294,6 +420,11 @@ def build_session(s: SessionTables,
                     "robot_moved": moved,
                     "onset_ns": r.onset_ns,
                     "end_ns": r.end_ns,
+                    "end_source": r.end_source,
+                    "longest_gap_s": hard.longest_gap_s,
+                    "marker_share": hard.marker_share,
+                    "lost_at_end": hard.lost_at_end,
+                    "face_lost": hard.face_lost,
                 }
             )
     kept = len({row["trial"] for row in rows})
@@ -303,8 +434,21 @@ def build_session(s: SessionTables,
         "trials_in": trials_in,
         "kept": kept,
         "dropped": {k: dropped.get(k, 0) for k in DROP_REASONS},
+        # rows per fraction: kept, and dropped by reason (of the trials whose reach and label
+        # are known; a trial dropped before that has no row at any fraction)
+        "fractions": {
+            k: {"kept": sum(1 for row in rows if _fkey(row["fraction"]) == k),
+                "dropped": {r: c.get(r, 0) for r in ROW_DROP_REASONS}}
+            for k, c in row_drops.items()
+        },
+        "end_source": {k: len({row["trial"] for row in rows if row["end_source"] == k})
+                       for k in END_SOURCES},
     }
     return rows, books
+
+
+def _fkey(f: float) -> str:
+    return str(float(f))  # the metrics' key of a fraction: "0.1", "1.0"
 
 
 def _build_one(job: tuple[SessionTables, ReachDatasetParams]
@@ -332,12 +476,26 @@ def build_reach(
     df = pl.DataFrame(all_rows, schema=schema) if all_rows else empty("reach")
     df = df.sort(["session", "trial", "fraction"])
     dropped = {k: sum(b["dropped"][k] for b in per.values()) for k in DROP_REASONS}
+    parts: dict[str, dict[str, int]] = {}
+    for b in per.values():
+        e = parts.setdefault(b["participant"], {"trials_in": 0, "kept": 0})
+        e["trials_in"] += b["trials_in"]
+        e["kept"] += b["kept"]
+    fracs = {
+        k: {"kept": sum(b["fractions"][k]["kept"] for b in per.values()),
+            "dropped": {r: sum(b["fractions"][k]["dropped"][r] for b in per.values())
+                        for r in ROW_DROP_REASONS}}
+        for k in (_fkey(f) for f in p.fractions)
+    }
     metrics = {
         "sessions": per,
         "trials_in": sum(b["trials_in"] for b in per.values()),
         "kept": sum(b["kept"] for b in per.values()),
         "dropped": dropped,
-        "robot_moved": int(df.filter(pl.col("fraction") == 1.0)["robot_moved"].sum()),
+        "participants": dict(sorted(parts.items())),
+        "fractions": fracs,
+        "end_source": {k: sum(b["end_source"][k] for b in per.values()) for k in END_SOURCES},
+        "robot_moved": int(df.unique(["session", "trial"])["robot_moved"].sum()),
         "rows": df.height,
     }
     return df, metrics

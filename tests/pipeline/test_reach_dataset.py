@@ -203,15 +203,34 @@ def test_fraction_does_not_see_the_future():
     s, truth = make_session(n_trials=1, seed=4)
     hand = valid_hand(s.hand)
     r = Reach(1, round(truth[0]["onset_s"] * NS), round(truth[0]["end_s"] * NS))
-    pts, t_obs = trajectory(hand, r, 0.5, P)
+    pts, t_obs = trajectory(hand, r, 0.5, P)[:2]
     stop = r.onset_ns + round(t_obs * NS)
     late = hand.with_columns(
         pl.when(pl.col("time_ns") > stop).then(pl.col("x") + 0.5).otherwise(pl.col("x")).alias("x")
     )
-    pts_late, _ = trajectory(late, r, 0.5, P)
+    pts_late = trajectory(late, r, 0.5, P)[0]
     np.testing.assert_array_equal(pts, pts_late)
-    pts_full, _ = trajectory(late, r, 1.0, P)
+    pts_full = trajectory(late, r, 1.0, P)[0]
     assert np.abs(pts_full[-1, 0] - pts[-1, 0]) > 0.4  # the change is seen once observed
+
+
+def _without(hand: pl.DataFrame, lo_s: float, hi_s: float) -> pl.DataFrame:
+    """Return the hand track with every sample in [lo_s, hi_s] removed (a marker gap)."""
+    t = pl.col("time_ns")
+    return hand.filter((t < round(lo_s * NS)) | (t > round(hi_s * NS)))
+
+
+def _truth_path(tr: dict, t_s: np.ndarray) -> np.ndarray:
+    end = tr["label"] - [0.0, 0.0, 0.015]
+    tau = (t_s - tr["onset_s"]) / (tr["end_s"] - tr["onset_s"])
+    return REST + (end - REST) * minimum_jerk(tau)[:, None]
+
+
+def _books_add_up(m: dict) -> None:
+    assert m["trials_in"] == m["kept"] + sum(m["dropped"].values())
+    for f, b in m["fractions"].items():
+        assert b["kept"] + sum(b["dropped"].values()) == m["kept"] + sum(
+            m["dropped"][r] for r in b["dropped"]), f
 
 
 def test_drops_are_counted_by_reason():
@@ -220,18 +239,120 @@ def test_drops_are_counted_by_reason():
     head = s.head.filter((pl.col("time_ns") - round(on1 * NS)).abs() > round(0.2 * NS))
     ee = s.ee.filter((pl.col("time_ns") - round(end2 * NS)).abs() > round(0.1 * NS))
     t3, t4 = truth[3], truth[4]
-    t = pl.col("time_ns")
-    hand = s.hand.filter(
-        ((t < round((t4["onset_s"] - 0.5) * NS)) | (t > round((t4["end_s"] + 1.2) * NS)))
-        & ((t < round((t3["end_s"] - 0.25) * NS)) | (t > round((t3["end_s"] + 0.2) * NS)))
-    )  # trial 5 unseen; trial 4 unseen for its last 250 ms
+    hand = _without(s.hand, t4["onset_s"] - 0.5, t4["end_s"] + 1.2)  # trial 5: no hand at all
+    hand = _without(hand, t3["end_s"] - 0.25, t3["end_s"] + 0.2)  # trial 4: lost at its end
     df, m = build_reach([s._replace(head=head, ee=ee, hand=hand)], P)
     assert m["dropped"]["gaze_missing"] == 1
     assert m["dropped"]["no_label"] == 1
-    assert m["dropped"]["no_hand_detections"] + m["dropped"]["no_reach_detected"] == 1
-    assert m["dropped"]["hand_unseen_at_end"] == 1
-    assert m["kept"] == 2 and m["trials_in"] == m["kept"] + sum(m["dropped"].values()) == 6
-    assert sorted(df["trial"].unique().to_list()) == [1, 6]
+    assert m["dropped"]["no_hand_detections"] == 1
+    assert m["kept"] == 3 and m["trials_in"] == 6
+    assert sorted(df["trial"].unique().to_list()) == [1, 4, 6]  # trial 4 is kept
+    _books_add_up(m)
+    assert m["participants"] == {"p01": {"trials_in": 6, "kept": 3}}
+    assert all(b["kept"] == 3 and not any(b["dropped"].values()) for b in m["fractions"].values())
+
+
+def test_gap_in_the_middle_is_bridged_and_said():
+    """A 0.4 s marker gap from 30 % of trial 2's reach: every row kept, the gap in its columns."""
+    s, truth = make_session(n_trials=3, seed=2, noise_m=0.0)
+    tr = truth[1]
+    dur = tr["end_s"] - tr["onset_s"]
+    g0, g1 = tr["onset_s"] + 0.3 * dur, tr["onset_s"] + 0.3 * dur + 0.4
+    hand = _without(s.hand, g0, g1)
+    t = hand["time_ns"].to_numpy()
+    before, after = t[t < round(g0 * NS)][-1], t[t > round(g1 * NS)][0]  # ns: the gap's edges
+    df, m = build_reach([s._replace(hand=hand)], P)
+    assert m["kept"] == 3 and sum(m["dropped"].values()) == 0
+    assert all(not any(b["dropped"].values()) for b in m["fractions"].values())
+    rows = df.filter(pl.col("trial") == 2).sort("fraction")
+    assert rows.height == len(P.fractions)
+    assert set(rows["end_source"]) == {"hand"} and not rows["lost_at_end"].any()
+    assert rows["longest_gap_s"][0] == pytest.approx((after - before) / NS, abs=1e-9)
+    for row in rows.iter_rows(named=True):
+        stop = row["onset_ns"] + round(row["t_obs_s"] * NS)
+        inside = t[(t >= row["onset_ns"]) & (t <= stop)]
+        assert row["samples"] == len(inside)
+        if before < stop < after:  # the part ends inside the gap: stale since `before`
+            assert row["staleness_s"] == pytest.approx((stop - before) / NS, abs=1e-9)
+            stale = (stop - before) / NS
+            assert row["gap_s"] == pytest.approx(stale if stale > P.hand_edge_tolerance_s else 0.0)
+        elif stop >= after:  # the whole gap is inside the part: bridged
+            assert row["gap_s"] == pytest.approx((after - before) / NS, abs=1e-9)
+            assert row["staleness_s"] < 1 / 30 + 1e-9
+        else:
+            assert row["gap_s"] == 0.0
+    full = rows.row(-1, named=True)
+    pts = np.array(full["traj"]).reshape(P.n_points, 3)
+    ts = full["onset_ns"] / NS + np.linspace(0, full["t_obs_s"], P.n_points)
+    assert np.abs(pts - _truth_path(tr, ts)).max() < 0.01  # m: the spline bridges the gap
+    others = df.filter(pl.col("trial") != 2)
+    assert (others["gap_s"] == 0.0).all() and (others["longest_gap_s"] < 0.07).all()
+
+
+def test_gap_at_the_end_takes_the_end_from_the_fit():
+    """The marker lost for the last 250 ms of trial 1: kept, end from the minimum-jerk fit."""
+    s, truth = make_session(n_trials=2, seed=5, noise_m=0.0)
+    tr = truth[0]
+    hand = _without(s.hand, tr["end_s"] - 0.25, tr["end_s"] + 0.2)
+    t = hand["time_ns"].to_numpy()
+    last = t[t < round((tr["end_s"] - 0.25) * NS)][-1]
+    df, m = build_reach([s._replace(hand=hand)], P)
+    assert m["kept"] == 2 and sum(m["dropped"].values()) == 0
+    assert m["end_source"] == {"hand": 1, "minimum_jerk": 1, "trial_end": 0, "label_arrival": 0}
+    rows = df.filter(pl.col("trial") == 1).sort("fraction")
+    assert rows.height == len(P.fractions)
+    full = rows.row(-1, named=True)
+    assert full["end_source"] == "minimum_jerk" and full["lost_at_end"]
+    assert abs(full["end_ns"] / NS - tr["end_s"]) < 0.05  # s: the fit still knows the end
+    assert full["staleness_s"] == pytest.approx((full["end_ns"] - last) / NS, abs=1e-9)
+    assert 0.2 < full["staleness_s"] < 0.3 and full["gap_s"] == full["staleness_s"]
+    np.testing.assert_allclose(
+        [full["label_x"], full["label_y"], full["label_z"]], tr["label"], atol=1e-9)
+    pts = np.array(full["traj"]).reshape(P.n_points, 3)
+    ts = full["onset_ns"] / NS + np.linspace(0, full["t_obs_s"], P.n_points)
+    assert np.abs(pts - _truth_path(tr, ts)).max() < 0.02  # m: held at the last seen position
+    assert df.filter(pl.col("trial") == 2)["end_source"].unique().to_list() == ["hand"]
+
+
+def test_trial_without_hand_is_dropped_and_counted():
+    """No marker from before trial 2's start to after its end: that trial alone is dropped."""
+    s, _ = make_session(n_trials=3, seed=1)
+    ev = s.trials.filter(pl.col("trial") == 2)
+    lo, hi = ev["time_ns"].min() / NS - 0.3, ev["time_ns"].max() / NS + 0.3
+    df, m = build_reach([s._replace(hand=_without(s.hand, lo, hi))], P)
+    assert m["dropped"]["no_hand_detections"] == 1 and sum(m["dropped"].values()) == 1
+    assert m["kept"] == 2 and sorted(df["trial"].unique().to_list()) == [1, 3]
+    assert df.height == 2 * len(P.fractions)
+    _books_add_up(m)
+
+
+def test_rows_that_cannot_be_built_say_why():
+    """A 0.4 s gap with max_gap_s 0.3: parts ending in it are stale, parts spanning it too long."""
+    import dataclasses
+
+    p = dataclasses.replace(P, max_gap_s=0.3)
+    s, truth = make_session(n_trials=1, seed=2, noise_m=0.0)
+    tr = truth[0]
+    r = Reach(1, round(tr["onset_s"] * NS), round(tr["end_s"] * NS))
+    dur = tr["end_s"] - tr["onset_s"]
+    g0 = tr["onset_s"] + 0.3 * dur
+    hand = valid_hand(_without(s.hand, g0, g0 + 0.4))
+    t = hand["time_ns"].to_numpy()
+    before = t[t < round((tr["onset_s"] + 0.3 * dur) * NS)][-1]
+    got = {}
+    for f in p.fractions:
+        w = trajectory(hand, r, f, p)
+        stop = r.onset_ns + round(f * (r.end_ns - r.onset_ns))
+        last_seen = t[t <= stop][-1]
+        if stop <= before + 0.3 * NS and last_seen <= before:
+            assert not isinstance(w, str), f
+            assert w.staleness_s == pytest.approx((stop - last_seen) / NS)
+            got[f] = "built"
+        else:
+            want = "hand_unseen_at_end" if last_seen == before else "gap_too_long"
+            assert w == want, f
+            got[f] = want
+    assert set(got.values()) == {"built", "hand_unseen_at_end", "gap_too_long"}
 
 
 def test_robot_moving_during_the_reach_is_flagged():
