@@ -291,6 +291,8 @@ evaluate:                    # stages/pipeline/evaluate.py (EvalParams)
   first_origin: 9            # forecasts start once 10 steps (1 s) are seen, the same for every model
   latency_repeats: 2000      # timed single steps (batch 1, CPU); 0: skip
   fingertips: true           # fingertip error through the Shadow Hand DH kinematics (report 6.1.2)
+  gap_free_s: 0.07           # reach difficulty: a trial whose longest marker gap is at most this (s) was never lost
+  head_turned_deg: 45.0      # reach difficulty: |head yaw at onset| past this (deg): head turned
 
 report:                      # stages/pipeline/report.py (ReportParams): reports/index.html
   title: reachcast report

@@ -12,7 +12,12 @@ from stages.core.errors import ReachcastError
 from stages.core.params import at_least, load_section, param
 from stages.core.perf import PERF_DIR, write_perf
 from stages.core.schema import read_json, read_parquet, write_json
-from stages.models.reach_eval import reach_metrics
+from stages.models.reach_eval import (
+    DIFFICULTY_COLUMNS,
+    difficulty_metrics,
+    reach_metrics,
+    with_difficulty,
+)
 from stages.models.registry import spec
 
 # torch is imported by evaluate_motion only: a reach model is scored from its predictions table,
@@ -30,6 +35,8 @@ class EvalParams:
     first_origin: int = at_least(0, default=9)  # first forecast origin (index)
     latency_repeats: int = at_least(0, default=2000)  # timed steps -> reports/perf; 0: skip
     fingertips: bool = True  # fingertip error through Shadow Hand forward kinematics
+    gap_free_s: float = at_least(0, default=0.07)  # longest marker gap up to this: never lost
+    head_turned_deg: float = at_least(0, default=45.0)  # |head yaw at onset| past this: turned
 
 
 def _fingertips(enabled: bool) -> Any:
@@ -54,11 +61,26 @@ def _loss_records(history: dict[str, Any], member: str) -> list[dict[str, Any]]:
     return out
 
 
-def evaluate_reach(name: str, model_dir: Path, ep: EvalParams
+def evaluate_reach(name: str, model_dir: Path, ep: EvalParams, datasets: Path | None = None
                    ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Return the metrics and plots of a reach model from its predictions table."""
+    """Return the metrics and plots of a reach model from its predictions table.
+
+    With the reach dataset in `datasets`, the test errors are also broken down by the trials'
+    difficulty (stages.models.reach_eval.DIFFICULTY) and binned by marker gap length.
+    """
     preds = read_parquet(model_dir / "predictions.parquet")
     metrics, plots = reach_metrics(preds, seed=ep.seed, n_boot=ep.bootstrap, level=ep.ci)
+    reach_path = datasets / "reach.parquet" if datasets is not None else None
+    if reach_path is not None and reach_path.exists():
+        reach = read_parquet(reach_path)
+        if set(DIFFICULTY_COLUMNS) <= set(reach.columns):
+            joined = with_difficulty(preds, reach, gap_free_s=ep.gap_free_s,
+                                     head_turned_deg=ep.head_turned_deg)
+            groups, curve = difficulty_metrics(joined, seed=ep.seed, n_boot=ep.bootstrap,
+                                               level=ep.ci)
+            for protocol, entry in groups.items():
+                metrics["protocols"].setdefault(protocol, {})["difficulty"] = entry["fractions"]
+            plots["error_vs_gap.json"] = curve
     hist_path = model_dir / "history.json"
     if hist_path.exists():
         history = read_json(hist_path)
@@ -138,7 +160,7 @@ def evaluate_model(name: str, ep: EvalParams, datasets: Path, models_dir: Path,
     if not (model_dir / "config.json").exists():
         raise ReachcastError(f"{model_dir}: no trained model (run train --model {name} first)")
     if s.problem == "reach":
-        metrics, plots = evaluate_reach(name, model_dir, ep)
+        metrics, plots = evaluate_reach(name, model_dir, ep, datasets)
     else:
         metrics, plots = evaluate_motion(name, model_dir, datasets, ep, perf_dir)
     metrics = {"model": name, "baseline": not s.torch, **metrics}

@@ -54,6 +54,13 @@ def make_reach(n_participants: int = 3, trials: int = 20, n_points: int = 20,
                     "label_x": target[0], "label_y": target[1], "label_z": target[2],
                     "robot_moved": False, "onset_ns": trial * 10**10,
                     "end_ns": trial * 10**10 + int(dur * 1e9),
+                    # difficulty: every 4th trial has a 0.3 s gap bridged, every 6th is lost
+                    # at its end (0.2 s), the rest are never lost (one frame apart at 30 fps)
+                    "gap_s": 0.0, "samples": max(round(t_obs * 30), 1), "staleness_s": 0.0,
+                    "end_source": "minimum_jerk" if trial % 6 == 0 else "hand",
+                    "longest_gap_s": 0.2 if trial % 6 == 0 else 0.3 if trial % 4 == 0 else 1 / 30,
+                    "marker_share": 0.8 if trial % 4 == 0 or trial % 6 == 0 else 1.0,
+                    "lost_at_end": trial % 6 == 0, "face_lost": False,
                 })
     return pl.DataFrame(rows, schema_overrides={"traj": pl.List(pl.Float64)})
 

@@ -66,6 +66,33 @@ def test_reach_metrics_match_the_predictions(evaluated: Path) -> None:
     assert half > 5 * got["mean_cm"]  # half-way, the last point is far from the end
 
 
+def test_reach_errors_by_difficulty_match_the_predictions(evaluated: Path) -> None:
+    """Each group's test error is the mean over its trials' rows; the gap bins hold every row."""
+    m = json.loads((evaluated / "metrics" / "last_point.json").read_text())
+    preds = pl.read_parquet(evaluated / "models" / "last_point" / "predictions.parquet")
+    test = preds.filter((pl.col("protocol") == "lpo") & (pl.col("fraction") == 1.0)
+                        & (pl.col("split") == "test"))
+    d = np.linalg.norm(test.select("pred_x", "pred_y", "pred_z").to_numpy()
+                       - test.select("label_x", "label_y", "label_z").to_numpy(), axis=1) * 100
+    trial = test["trial"].to_numpy()
+    want = {"all": np.ones(len(trial), bool), "lost_at_end": trial % 6 == 0,
+            "gap_bridged": (trial % 4 == 0) & (trial % 6 != 0),
+            "never_lost": (trial % 4 != 0) & (trial % 6 != 0),
+            "head_turned": np.zeros(len(trial), bool)}  # make_reach's heads turn < 45 degrees
+    got = m["protocols"]["lpo"]["difficulty"]["1.0"]
+    for g, sel in want.items():
+        assert got[g]["n"] == sel.sum(), g
+        if sel.any():
+            assert got[g]["mean_cm"] == pytest.approx(d[sel].mean()), g
+            lo, hi = got[g]["mean_cm_ci95"]
+            assert lo <= d[sel].mean() <= hi
+    assert sum(got[g]["n"] for g in ("never_lost", "gap_bridged", "lost_at_end")) == len(d)
+    curve = json.loads((evaluated / "plots" / "last_point" / "error_vs_gap.json").read_text())
+    bins = [r for r in curve if r["protocol"] == "lpo" and r["fraction"] == 1.0]
+    assert sum(r["n"] for r in bins) == len(d)
+    assert {r["gap_lo_s"] for r in bins} == {0.0, 0.2, 0.3}
+
+
 def test_reach_plots_are_dvc_records(evaluated: Path) -> None:
     curve = json.loads((evaluated / "plots" / "traj_mlp" / "error_vs_fraction.json").read_text())
     assert {r["fraction"] for r in curve} == {0.5, 1.0}
