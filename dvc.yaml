@@ -472,6 +472,7 @@ stages:
       - stages/report/models.py
       - stages/report/forecast.py
       - stages/report/seeds.py
+      - stages/report/difficulty.py
       - stages/report/session.py
       - stages/report/search.py
       - stages/plots

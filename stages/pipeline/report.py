@@ -14,6 +14,7 @@ from pathlib import Path
 from stages.core.params import at_least, load_section, param
 from stages.plots.scatter3d import SCRIPT
 from stages.plots.svg import esc
+from stages.report import difficulty as rd
 from stages.report import forecast as rf
 from stages.report import models as rm
 from stages.report import search as rse
@@ -94,7 +95,11 @@ def sections(inputs: Inputs, p: ReportParams) -> list[tuple[str, str, str]]:
     out = [
         ("data", "Dataset", dataset_section(inputs) + rsp.links(rsp.session_names(inputs.root))),
         ("reach-table", "Reach end-point errors (thesis Table 5.1 layout)",
-         rm.reach_table_section(inputs, p.thesis_columns, p.table_fraction)),
+         rm.reach_table_section(inputs, p.thesis_columns, p.table_fraction,
+                                rd.kept_line(inputs))),
+        ("trials", "Reaching trials in and kept", rd.trials_section(inputs)),
+        ("difficulty", "Reach errors by difficulty",
+         rd.difficulty_section(inputs, p.table_fraction)),
         ("fraction", "Error against the observed fraction", rm.fraction_section(inputs)),
         ("endpoints", "Actual and predicted end-points in 3D",
          rm.scatter_section(inputs, p.table_fraction, p.max_scatter_points)),

@@ -90,15 +90,21 @@ def label(inputs: Inputs, name: str) -> str:
     return str(inputs.metrics.get(name, {}).get("label") or name)
 
 
-def reach_table_section(inputs: Inputs, columns: dict[str, str], fraction: float) -> str:
-    """Table 5.1 of the thesis, its numbers beside ours, one table per split protocol."""
+def reach_table_section(inputs: Inputs, columns: dict[str, str], fraction: float,
+                        kept: str = "") -> str:
+    """Table 5.1 of the thesis, its numbers beside ours, one table per split protocol.
+
+    `kept` is a sentence saying which trials the numbers are computed on; the last row gives
+    each model's count of test rows.
+    """
     order = list(THESIS_TABLE5_1)
     models = sorted(models_of(inputs, "reach"), key=lambda n: (
         order.index(columns[n]) if columns.get(n) in order else len(order), n))
     if not models:
         return not_available("no reach model metrics in reports/metrics/")
     out = [f"<p>Observed fraction {num(fraction)} (the thesis used complete reaches). Thesis "
-           "numbers: Table 5.1 of the thesis (section 5.1), 300 train / 30 test trials.</p>"]
+           "numbers: Table 5.1 of the thesis (section 5.1), 300 train / 30 test trials.</p>"
+           + kept]
     for proto, desc in PROTOCOLS:
         if not any(_protocol(inputs.metrics[n], proto) for n in models):
             out.append(f"<h3>{esc(desc)}</h3>" + not_available(f"no '{proto}' metrics"))
@@ -118,6 +124,12 @@ def reach_table_section(inputs: Inputs, columns: dict[str, str], fraction: float
                 ci = reach_stat(inputs.metrics[n], proto, fraction, split, f"{stat}_ci95")
                 row.append(Raw(_with_ci(v, ci)))
             rows.append(row)
+        count: list[object] = ["Test rows (n)"]
+        for n in models:
+            if n in columns:
+                count.append(Thesis(30))
+            count.append(reach_stat(inputs.metrics[n], proto, fraction, "test", "n"))
+        rows.append(count)
         out.append(f"<h3>{esc(desc)} ({esc(proto)})</h3>")
         out.append(table(head, rows, cls="num t51"))
         out.append(_participant_table(inputs, models, proto, fraction))

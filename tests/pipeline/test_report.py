@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import html
 import json
 import math
 import re
@@ -25,6 +26,7 @@ FRACTIONS = [round(0.1 * i, 1) for i in range(1, 11)]
 HORIZONS = ["100", "200", "300", "400", "500"]
 SETTINGS = ["poses1", "poses1-2", "poses1-3", "poses1-4", "poses1-5"]
 # Model names and file layouts as stages/pipeline/evaluate.py writes them.
+DIFFICULTY = (("never_lost", 0.8, 15), ("gap_bridged", 1.5, 12), ("lost_at_end", 2.5, 3))
 REACH_MODELS = {"gaze_mlp": 30.0, "traj_mlp": 2.0, "fusion_mlp": 3.0, "last_point": 12.0}
 FORECASTERS = {"zero_velocity": 20.0, "var": 14.0, "stable_var": 15.0, "gru": 11.0}
 
@@ -43,7 +45,14 @@ def _reach_metrics(name: str, base: float) -> dict:
                          "mean_cm_ci95": [round(mean * 0.9, 4), round(mean * 1.1, 4)],
                          "per_participant_mean_cm": {EVIL: mean}},
             }
-        protos[proto] = {"fractions": fr}
+        protos[proto] = {"fractions": fr, "difficulty": {
+            k: {"all": {**v["test"], "n": 30},
+                **{g: {"mean_cm": round(v["test"]["mean_cm"] * m, 4), "n": c,
+                       "mean_cm_ci95": [round(v["test"]["mean_cm"] * m * 0.9, 4),
+                                        round(v["test"]["mean_cm"] * m * 1.1, 4)]}
+                   for g, m, c in DIFFICULTY},
+                "head_turned": {"n": 0}}
+            for k, v in fr.items()}}
     return {"problem": "reach", "model": name, "baseline": name == "last_point",
             "protocols": protos}
 
@@ -83,6 +92,10 @@ def write_fixture(root: Path, *, participant: str = EVIL, n_points: int = 24) ->
         plots = root / "reports" / "plots" / name
         plots.mkdir(parents=True)
         (plots / "endpoints.json").write_text(json.dumps(recs))
+        gap = [{"protocol": p, "fraction": 1.0, "gap_lo_s": lo, "gap_hi_s": lo + 0.1,
+                "mean_gap_s": lo + 0.05, "mean_cm": round(base * (1 + lo), 4), "ci_lo": 0.0,
+                "ci_hi": 99.0, "n": 5} for p in ("seed", "lpo") for lo in (0.0, 0.2, 0.4)]
+        (plots / "error_vs_gap.json").write_text(json.dumps(gap))
         if name == "last_point":
             continue  # a baseline: nothing trained, no loss
         loss = [{"epoch": e + 1, "train": 1.0 / (e + 1), "test": 1.3 / (e + 1) + 0.01}
@@ -95,7 +108,11 @@ def write_fixture(root: Path, *, participant: str = EVIL, n_points: int = 24) ->
     for name, base in FORECASTERS.items():
         (met / f"{name}.json").write_text(json.dumps(_forecast_metrics(name, base)))
     (met / "reach_dataset.json").write_text(json.dumps(
-        {"trials_in": 12, "kept": 11, "dropped": {"no_label": 1, "gaze_missing": 0}, "rows": 110}))
+        {"trials_in": 12, "kept": 11, "dropped": {"no_label": 1, "gaze_missing": 0}, "rows": 108,
+         "participants": {participant: {"trials_in": 12, "kept": 11}},
+         "fractions": {"0.1": {"kept": 9, "dropped": {"too_few_hand_samples": 2}},
+                       "1.0": {"kept": 11, "dropped": {"too_few_hand_samples": 0}}},
+         "end_source": {"hand": 10, "minimum_jerk": 1, "trial_end": 0, "label_arrival": 0}}))
     session = "s01"
     (root / "data" / "interim" / session).mkdir(parents=True)
     (root / "data" / "interim" / session / "manifest.json").write_text(json.dumps({
@@ -173,6 +190,25 @@ def test_page_carries_thesis_and_our_numbers(page: str) -> None:
     assert "damaged recording, salvaged" in page
     assert "1459 message(s) read; 2 chunk(s) skipped (crc_mismatch 2)" in page
     assert "unknown message encoding" in page and "protobuf" in page
+
+
+def test_trials_kept_and_errors_by_difficulty(page: str) -> None:
+    """Trials in/kept per participant and fraction; each group's error, CI and n per model."""
+    t51 = page.split('id="reach-table"')[1].split("</section>")[0]
+    assert "Computed on the 11 of 12 trials the reach dataset kept" in t51
+    assert re.search(r"<td>Test rows \(n\)</td>(<td[^>]*>[^<]*</td>)+", t51)
+    assert t51.count('<td class="n">3</td>') >= len(REACH_MODELS)  # test n beside each model
+    trials = page.split('id="trials"')[1].split("</section>")[0]
+    assert "11 of 12 trials kept; trials dropped: no_label: 1." in trials
+    assert f"<td>{html.escape(EVIL)}</td><td class=\"n\">12</td><td class=\"n\">11</td>" \
+        in trials  # escaped participant id
+    assert "too_few_hand_samples: 2" in trials and "minimum_jerk: 1" in trials
+    diff = page.split('id="difficulty"')[1].split("</section>")[0]
+    # traj_mlp, seed, fraction 1.0: all = 1.2 cm; lost at the end = 2.5 x 1.2 = 3 cm, n 3
+    assert '1.2 <span class="ci">[1.08, 1.32]</span> (n 30)' in diff
+    assert '3 <span class="ci">[2.7, 3.3]</span> (n 3)' in diff
+    assert "– (n 0)" in diff  # no head turned past 45 degrees: said, not hidden
+    assert diff.count('data-figure="gap-') == 2
 
 
 def test_latency_comes_from_bench_not_from_the_metrics(tmp_path: Path) -> None:
