@@ -2,7 +2,8 @@ table: hand_motion
 description: >
   Hand-motion dataset (stage motion_dataset), one row per 10 fps time step of one pose repetition:
   the glove table's rows inside the /trial window that carries the pose and repetition ids,
-  numbered by step from 0. Joints in the report's Table 2 order (stages.kinematics.rokoko.SHADOW_JOINTS),
+  numbered by step from 0. A repetition spanning a glove gap is kept, its pieces told apart by segment.
+  Joints in the report's Table 2 order (stages.kinematics.rokoko.SHADOW_JOINTS),
   NORMALIZED as data/datasets/hand_motion.norm.json says: degrees = value * std[joint] + mean[joint]
   (divide360: mean 0, std 360; zscore: statistics of the training split of motion_dataset.zscore_fold).
   Keys: "{session}/{pose}/{repetition}".
@@ -12,6 +13,7 @@ columns:
   - {name: pose, dtype: Int64, unit: "", description: "pose id 1..5 (from the /trial start event)"}
   - {name: repetition, dtype: Int64, unit: "", description: "repetition 1..5 (from the /trial start event)"}
   - {name: step, dtype: Int64, unit: "", description: "time step within the repetition, from 0 (10 fps)"}
+  - {name: segment, dtype: Int64, unit: "", description: "piece of the repetition, from 0, one more after each glove gap longer than glove.max_gap_s (no forecast window crosses a change)"}
   - {name: time_ns, dtype: Int64, unit: ns, description: "grid time of the glove sample"}
   - {name: FF1, dtype: Float64, unit: "1", description: "Shadow joint FF1, normalized (see hand_motion.norm.json)"}
   - {name: MF1, dtype: Float64, unit: "1", description: "Shadow joint MF1, normalized (see hand_motion.norm.json)"}

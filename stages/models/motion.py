@@ -77,7 +77,35 @@ def load_norm(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def sequences(df: pl.DataFrame, keys: list[str]) -> list[np.ndarray]:
-    """Return one (T, 24) normalized array per key '{session}/{pose}/{repetition}', keys sorted."""
+    """Return the (T, 24) normalized gap-free pieces of the keys '{session}/{pose}/{repetition}'.
+
+    Keys sorted; a repetition that spans glove gaps (its `segment` changes) gives one array per
+    piece, so no next-step pair or forecast window crosses a gap (a piece of one step has none
+    and is left out). Without a `segment` column, one array per key.
+    """
+    return [p for k in _by_key(df, keys) for p in _pieces(k)]
+
+
+def masked_windows(df: pl.DataFrame, keys: list[str], horizon: int, first_origin: int) -> int:
+    """Count the forecast windows of the keys that cross a glove gap (left out of scoring)."""
+    def windows(n: int) -> int:
+        return max(0, n - horizon - first_origin)
+
+    parts = _by_key(df, keys)
+    return sum(windows(len(k)) - sum(windows(len(p)) for p in _pieces(k)) for k in parts)
+
+
+def _pieces(rows: pl.DataFrame) -> list[np.ndarray]:
+    x = rows.select(JOINTS).to_numpy().astype(np.float32)
+    if "segment" not in rows.columns:
+        return [x]
+    seg = rows["segment"].to_numpy()
+    cuts = np.flatnonzero(np.diff(seg) != 0) + 1
+    return [p for p in np.split(x, cuts) if len(p) >= 2]
+
+
+def _by_key(df: pl.DataFrame, keys: list[str]) -> list[pl.DataFrame]:
+    """Return each key's rows in step order, keys sorted; a key without rows is an error."""
     df = df.with_columns(key=pl.col("session") + "/" + pl.col("pose").cast(pl.String) + "/"
                          + pl.col("repetition").cast(pl.String))
     wanted = sorted(set(keys))
@@ -87,7 +115,7 @@ def sequences(df: pl.DataFrame, keys: list[str]) -> list[np.ndarray]:
     if missing:
         raise ReachcastError(f"hand_motion.parquet lacks {len(missing)} split key(s), e.g. "
                              f"{missing[0]}")
-    return [parts[(k,)].select(JOINTS).to_numpy().astype(np.float32) for k in wanted]
+    return [parts[(k,)] for k in wanted]
 
 
 def train_forecaster(model: Forecaster, cfg: Any, train: list[np.ndarray], val: list[np.ndarray],

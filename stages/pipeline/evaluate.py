@@ -126,6 +126,8 @@ def evaluate_motion(name: str, model_dir: Path, datasets: Path, ep: EvalParams,
         entry, c, j = setting_metrics(model, st, test, horizon=ep.horizon,
                                       first_origin=ep.first_origin, mean=mean, std=std,
                                       fingertips=tips)
+        # forecast windows across a glove gap: not scored (their pieces are scored apart)
+        entry["masked_windows"] = M.masked_windows(df, st.test, ep.horizon, ep.first_origin)
         val = (history.get(st.tag) or {}).get("val") or []
         if val:
             entry["val_l1_best"] = float(min(val))  # what the report's search selects on

@@ -1,7 +1,10 @@
 """Build the hand-motion dataset: the 10 fps glove sequences of each pose repetition, normalized.
 
 Per poses session, every /trial window that carries a pose and a repetition becomes one sequence
-of the glove table's rows inside it (schemas/hand_motion.yaml), numbered by step from 0. The
+of the glove table's rows inside it (schemas/hand_motion.yaml), numbered by step from 0. A
+repetition that spans a glove gap (longer than glove.max_gap_s: the glove table starts a new
+segment there) is kept; its rows carry the piece of the repetition they belong to (`segment`),
+and the forecasting models never train or score a window across a gap (stages.models.motion). The
 joint angles are normalized one of two ways (hand_motion.norm.json, degrees = value*std + mean):
 - divide360, the report's choice: mean 0, std 360 for every joint;
 - zscore: per-joint mean and std fitted on the training repetitions of one fold of split.py's
@@ -35,7 +38,6 @@ DROP_REASONS = (
     "no_pose_ids",  # a trial window without pose or repetition
     "duplicate_key",  # a second window with the same pose and repetition in one session
     "no_glove_rows",  # no glove sample inside the window
-    "spans_gap",  # the window crosses a gap in the glove stream (more than one segment)
     "too_short",  # fewer than motion_dataset.min_steps samples
 )
 STD_FLOOR_DEG = 1e-6  # below this a joint is constant in training: std 1 instead
@@ -71,6 +73,7 @@ def sequences(s: PoseSession, p: MotionDatasetParams) -> tuple[pl.DataFrame, dic
     dropped: Counter[str] = Counter()
     seen: set[tuple[int, int]] = set()
     parts = []
+    gaps = gapped = 0
     for w in windows.iter_rows(named=True):
         pose, rep = w["pose"], w["repetition"]
         if pose is None or rep is None:
@@ -85,15 +88,17 @@ def sequences(s: PoseSession, p: MotionDatasetParams) -> tuple[pl.DataFrame, dic
         if hi <= lo:
             dropped["no_glove_rows"] += 1
             continue
-        if len(np.unique(seg[lo:hi])) > 1:
-            dropped["spans_gap"] += 1
-            continue
         if hi - lo < p.min_steps:
             dropped["too_short"] += 1
             continue
+        # piece within the repetition: +1 after each gap of the glove stream
+        piece = np.concatenate([[0], np.cumsum(np.diff(seg[lo:hi]) != 0)]).astype(np.int64)
+        gaps += int(piece[-1])
+        gapped += int(piece[-1] > 0)
         parts.append(
             g.slice(lo, hi - lo)
             .select(["time_ns", *DEG])
+            .with_columns(pl.Series("segment", piece, pl.Int64))
             .with_columns(
                 pl.lit(s.session).alias("session"),
                 pl.lit(participant).alias("participant"),
@@ -107,9 +112,11 @@ def sequences(s: PoseSession, p: MotionDatasetParams) -> tuple[pl.DataFrame, dic
         "repetitions_in": windows.height,
         "kept": len(parts),
         "dropped": {k: dropped.get(k, 0) for k in DROP_REASONS},
+        "repetitions_with_gaps": gapped,  # kept, their windows across a gap masked
+        "gaps": gaps,  # glove gaps inside kept repetitions
         "event_problems": problems,
     }
-    cols = ["session", "participant", "pose", "repetition", "step", "time_ns", *DEG]
+    cols = ["session", "participant", "pose", "repetition", "step", "segment", "time_ns", *DEG]
     df = pl.concat(parts).select(cols) if parts else pl.DataFrame(schema=_deg_schema())
     return df, books
 
@@ -187,6 +194,8 @@ def build_motion(
         "repetitions_in": sum(b["repetitions_in"] for b in per.values()),
         "kept": sum(b["kept"] for b in per.values()),
         "dropped": {k: sum(b["dropped"][k] for b in per.values()) for k in DROP_REASONS},
+        "repetitions_with_gaps": sum(b["repetitions_with_gaps"] for b in per.values()),
+        "gaps": sum(b["gaps"] for b in per.values()),
         "rows": out.height,
         "normalization": norm["method"],
     }

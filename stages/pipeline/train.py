@@ -94,7 +94,9 @@ def train_model(name: str, tp: TrainParams, datasets: Path, models_dir: Path,
                 states[i] = state
                 history[st.tag] = {"train": [float(f"{v[0]:.6g}") for v in h.train],
                                    "val": [float(f"{v[0]:.6g}") for v in h.val],
-                                   "best_epoch": h.best_epoch, "epochs_run": h.epochs_run}
+                                   "best_epoch": h.best_epoch, "epochs_run": h.epochs_run,
+                                   # next-step pairs across a glove gap, left out of the loss
+                                   "masked_pairs": M.masked_windows(df, st.train, 1, 0)}
                 seconds[st.tag] = round(h.seconds, 3)
         for st, state in zip(sts, states, strict=True):
             model = build_forecaster(s.family, config_dict(cfg), len(M.JOINTS))

@@ -269,9 +269,9 @@ def test_glove_faults_through_the_motion_dataset(tmp_path: Path, params: Path) -
         assert got[stage].rc == 1 and "which is missing" in got[stage].stderr[0]
     b = books(got)
     assert b["glove"] == {"in": 473, "kept": 462, "dropped": {"missing_joint": len(bad)}}
-    assert b["motion_dataset"] == {"in": 12, "kept": 7, "dropped": {
-        "duplicate_key": 1, "no_glove_rows": 1, "no_pose_ids": 1, "spans_gap": 1,
-        "too_short": 1}}, b["motion_dataset"]  # fmt: skip
+    assert b["motion_dataset"] == {"in": 12, "kept": 8, "dropped": {
+        "duplicate_key": 1, "no_glove_rows": 1, "no_pose_ids": 1,
+        "too_short": 1}}, b["motion_dataset"]  # fmt: skip  # the glove hole: kept, masked
     events = got["motion_dataset"].metrics["sessions"]["s01-reach"]["event_problems"]
     assert events["duplicate_trial_events"] == 4  # the two pairs of trial 1
 

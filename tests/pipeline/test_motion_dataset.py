@@ -103,9 +103,30 @@ def test_windows_that_cannot_be_sequences_are_counted():
         orient="row",
     )
     s = s._replace(trials=pl.concat([s.trials, extra]))
-    _, _, m = build_motion([s], MotionDatasetParams(min_steps=2), SplitParams())
-    assert m["dropped"]["spans_gap"] == 1 and m["dropped"]["no_pose_ids"] == 1
-    assert m["repetitions_in"] == 26 and m["kept"] == 24
+    df, _, m = build_motion([s], MotionDatasetParams(min_steps=2), SplitParams())
+    assert "spans_gap" not in m["dropped"] and m["dropped"]["no_pose_ids"] == 1
+    assert m["repetitions_in"] == 26 and m["kept"] == 25  # the repetition with a gap is kept
+    assert m["repetitions_with_gaps"] == 1 and m["gaps"] == 1
+
+
+def test_a_gap_splits_the_repetition_into_pieces_no_window_crosses():
+    """Trial 4 (pose 1, repetition 4) loses steps 5..10 of 16: kept, pieces of 5 and 5 steps."""
+    from stages.models import motion as M
+
+    s = make_session("p01-poses", seed=0, gap_after=4)
+    df, _, m = build_motion([s], MotionDatasetParams(), SplitParams())
+    rep = df.filter((pl.col("pose") == 1) & (pl.col("repetition") == 4))
+    assert rep["segment"].to_list() == [0] * 5 + [1] * 5
+    assert rep["step"].to_list() == list(range(10))
+    assert (df.filter(pl.col("repetition") != 4)["segment"] == 0).all()
+    pieces = M.sequences(df, ["p01-poses/1/4", "p01-poses/1/3"])
+    assert [len(p) for p in pieces] == [16, 5, 5]  # keys sorted: 1/3 whole, then 1/4's pieces
+    np.testing.assert_allclose(pieces[2][0], rep.filter(pl.col("segment") == 1)
+                               .select(M.JOINTS).row(0), rtol=1e-6)
+    # horizon 2 from origin 1: 10 steps give 7 windows, the pieces 2 + 2; 3 are masked
+    assert M.masked_windows(df, ["p01-poses/1/4"], 2, 1) == 3
+    assert M.masked_windows(df, ["p01-poses/1/3"], 2, 1) == 0
+    assert M.masked_windows(df, ["p01-poses/1/4"], 1, 0) == 1  # one next-step pair
 
 
 def test_zscore_bad_fold_is_an_error():
@@ -151,4 +172,4 @@ def test_stage_writes_identical_bytes(tmp_path: Path):
     m = json.loads(outs[0][2])
     assert m["kept"] == 20 and m["skipped_sessions"] == ["p01-reach"]
     df = pl.read_parquet(tmp_path / "hm0.parquet")
-    assert df.columns[6:] == list(SHADOW_JOINTS)
+    assert df.columns[7:] == list(SHADOW_JOINTS)
