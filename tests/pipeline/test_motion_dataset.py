@@ -103,7 +103,7 @@ def test_windows_that_cannot_be_sequences_are_counted():
         orient="row",
     )
     s = s._replace(trials=pl.concat([s.trials, extra]))
-    df, _, m = build_motion([s], MotionDatasetParams(min_steps=2), SplitParams())
+    _, _, m = build_motion([s], MotionDatasetParams(min_steps=2), SplitParams())
     assert "spans_gap" not in m["dropped"] and m["dropped"]["no_pose_ids"] == 1
     assert m["repetitions_in"] == 26 and m["kept"] == 25  # the repetition with a gap is kept
     assert m["repetitions_with_gaps"] == 1 and m["gaps"] == 1
@@ -114,7 +114,7 @@ def test_a_gap_splits_the_repetition_into_pieces_no_window_crosses():
     from stages.models import motion as M
 
     s = make_session("p01-poses", seed=0, gap_after=4)
-    df, _, m = build_motion([s], MotionDatasetParams(), SplitParams())
+    df, _, _ = build_motion([s], MotionDatasetParams(), SplitParams())
     rep = df.filter((pl.col("pose") == 1) & (pl.col("repetition") == 4))
     assert rep["segment"].to_list() == [0] * 5 + [1] * 5
     assert rep["step"].to_list() == list(range(10))
