@@ -15,7 +15,7 @@ from stages.report.models import PROTOCOLS, _figure, _with_ci, dig, label, model
 from stages.report.sections import Raw, not_available, table
 
 GROUPS = (("all", "all kept"), ("never_lost", "never lost"), ("gap_bridged", "gap bridged"),
-          ("lost_at_end", "lost at the end"), ("head_turned", "head turned past 45°"))
+          ("lost_at_end", "lost at the end"), ("head_turned", "head turned"))
 
 
 def reach_books(inputs: Inputs) -> dict[str, Any] | None:
