@@ -314,6 +314,31 @@ def test_gap_at_the_end_takes_the_end_from_the_fit():
     assert df.filter(pl.col("trial") == 2)["end_source"].unique().to_list() == ["hand"]
 
 
+@pytest.mark.parametrize("events", [True, False])
+def test_gap_at_the_end_without_a_fit(events: bool):
+    """refine none, marker lost over the end: the end event, else when tool0 was at rest."""
+    import dataclasses
+
+    s, truth = make_session(n_trials=2, seed=5, noise_m=0.0)
+    tr = truth[0]
+    hand = _without(s.hand, tr["end_s"] - 0.25, tr["end_s"] + 0.2)
+    t = hand["time_ns"].to_numpy()
+    last = t[t < round((tr["end_s"] - 0.25) * NS)][-1]
+    s = s._replace(hand=hand) if events else s._replace(hand=hand, trials=None)
+    df, m = build_reach([s], dataclasses.replace(P, refine="none"))
+    assert m["kept"] == 2 and sum(m["dropped"].values()) == 0
+    row = df.filter((pl.col("trial") == 1) & (pl.col("fraction") == 1.0)).row(0, named=True)
+    if events:
+        assert row["end_source"] == "trial_end"
+        ends = s.trials.filter((pl.col("trial") == 1) & (pl.col("event") == "end"))
+        assert row["end_ns"] == ends["time_ns"][0]
+    else:
+        assert row["end_source"] == "label_arrival"
+        assert last <= row["end_ns"] <= last + round(0.01 * NS)  # tool0 already at rest then
+    np.testing.assert_allclose(  # the robot rests at its target: the label holds either way
+        [row["label_x"], row["label_y"], row["label_z"]], tr["label"], atol=1e-9)
+
+
 def test_trial_without_hand_is_dropped_and_counted():
     """No marker from before trial 2's start to after its end: that trial alone is dropped."""
     s, _ = make_session(n_trials=3, seed=1)
