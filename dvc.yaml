@@ -280,6 +280,45 @@ stages:
     outs:
       - data/datasets/splits.json
 
+  # LeRobot v3.0 (stages/export): the reach and hand_motion datasets with the cameras as video,
+  # for LeRobotDataset(repo_id, root=...) and `dvc push`; README "Using the data in LeRobot"
+  export_lerobot:
+    cmd: >-
+      python -m stages.pipeline.export_lerobot --params params.yaml lerobot
+      --out data/export/lerobot --interim data/interim --features data/features
+      --datasets data/datasets --metrics reports/metrics/export_lerobot.json
+    deps:
+      - stages/__init__.py
+      - stages/cpu.py
+      - stages/core
+      - stages/io
+      - stages/camera
+      - stages/export
+      - stages/vision/__init__.py
+      - stages/vision/lens.py
+      - stages/kinematics/__init__.py
+      - stages/kinematics/rokoko.py
+      - stages/pipeline/export_lerobot.py
+      - stages/cli.py
+      - ${dataset.raw_dir}
+      - data/interim
+      - data/features/hand_track
+      - data/features/head_pose
+      - data/features/ee
+      - data/datasets/reach.parquet
+      - data/datasets/hand_motion.parquet
+      - data/datasets/hand_motion.norm.json
+    params:
+      - dataset.raw_dir
+      - roles
+      - export
+    outs:
+      - data/export/lerobot/reach
+      - data/export/lerobot/hand_motion
+    metrics:
+      - reports/metrics/export_lerobot.json:
+          cache: false
+
   train_reach:
     matrix:
       model: [gaze_mlp, traj_mlp, min_jerk]

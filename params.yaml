@@ -292,6 +292,18 @@ evaluate:                    # stages/pipeline/evaluate.py (EvalParams)
   latency_repeats: 2000      # timed single steps (batch 1, CPU); 0: skip
   fingertips: true           # fingertip error through the Shadow Hand DH kinematics (report 6.1.2)
 
+export:                      # stages/pipeline/export_lerobot.py (ExportParams): data/export/lerobot/{reach,hand_motion}
+  fps: 30                    # reach frame rate: every stream resampled onto an exact 1/fps grid (hand_motion keeps the glove's 10 fps)
+  codec: av1                 # av1 (SVT-AV1, LeRobot's default) | h264 (libx264, no B-frames)
+  crf: 30                    # constant rate factor (lower: better and larger); LeRobot's default 30
+  preset: 12                 # av1: SVT-AV1 preset 0 (slowest) .. 13; h264: 0 (ultrafast) .. 8 (veryslow)
+  gop: 2                     # frames between keyframes (LeRobot's 2: a random frame decodes at once)
+  downscale: 1               # 1: full size; 2: half width and height (area average); up to 8
+  session_regex: ""          # only sessions whose name matches (re.search); "" = every session
+  tolerance_s: 0.025         # a joint state, marker or head pose farther than this from a grid time is NaN there
+  max_frame_gap_s: 0.2       # an episode whose nearest camera frame is farther from some grid time is dropped (camera_gap)
+  workers: 0                 # processes encoding video keys side by side; 0: every core (bytes do not depend on it)
+
 report:                      # stages/pipeline/report.py (ReportParams): reports/index.html
   title: reachcast report
   table_fraction: 1.0        # observed fraction of the Table 5.1 comparison (the thesis used complete reaches)

@@ -25,6 +25,7 @@ COMMANDS: dict[str, str] = {
     "roles": "stages.tools.roles_guess",
     "report": "stages.pipeline.report",
     "annotate": "stages.tools.annotate",
+    "export": "stages.pipeline.export_lerobot",
 }
 
 
@@ -50,6 +51,8 @@ HELP: dict[str, str] = {
     "run's identity.",
     "annotate": "Write one session as an annotated MCAP for Foxglove: frames, overlays, "
     "transforms, logs.",
+    "export": "Export the reach and hand_motion datasets as LeRobot v3.0 folders, videos "
+    "included.",
 }
 
 
@@ -115,6 +118,20 @@ def _annotate_arguments(parser: argparse.ArgumentParser) -> None:
                         "data/datasets)")  # fmt: skip
 
 
+def _export_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("format", choices=("lerobot",), help="target format")
+    parser.add_argument("--out", dest="output", type=Path, required=True,
+                        help="folder to write reach/ and hand_motion/ into")
+    parser.add_argument("--interim", type=Path, default=Path("data/interim"),
+                        help="ingest's folder (trial events, image indexes, manifests)")
+    parser.add_argument("--features", type=Path, default=Path("data/features"),
+                        help="folder of hand_track/, head_pose/ and ee/ tables")
+    parser.add_argument("--datasets", type=Path, default=Path("data/datasets"),
+                        help="folder of reach.parquet, hand_motion.parquet and its norm.json")
+    parser.add_argument("--metrics", type=Path, default=Path("reports/metrics/export_lerobot.json"),
+                        help="metrics JSON to write")
+
+
 ARGUMENTS: dict[str, Callable[[argparse.ArgumentParser], None]] = {
     "simulate": _simulate_arguments,
     "inspect": _inspect_arguments,
@@ -126,6 +143,7 @@ ARGUMENTS: dict[str, Callable[[argparse.ArgumentParser], None]] = {
     "roles": _roles_arguments,
     "report": _report_arguments,
     "annotate": _annotate_arguments,
+    "export": _export_arguments,
 }
 
 

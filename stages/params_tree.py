@@ -30,6 +30,7 @@ TREE: dict[str, str] = {
     "split": "stages.core.folds:SplitParams",
     "train": "stages.pipeline.train:TrainParams",
     "evaluate": "stages.pipeline.evaluate:EvalParams",
+    "export": "stages.pipeline.export_lerobot:ExportParams",
     "report": "stages.pipeline.report:ReportParams",
 }
 

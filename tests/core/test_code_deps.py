@@ -22,7 +22,7 @@ def _stages() -> dict:
 
 def test_every_stage_lists_the_code_it_imports() -> None:
     assert uncovered(_stages()) == {}
-    assert len(expand(_stages())) == 36
+    assert len(expand(_stages())) == 37
 
 
 def test_no_stage_lists_a_module_it_does_not_import() -> None:

@@ -131,7 +131,7 @@ def test_whole_pipeline_twice_from_scratch_gives_the_same_bytes(whole_runs: tupl
                                                                  ) -> None:  # fmt: skip
     """`make determinism-small`: all of dvc.yaml run from scratch in two folders, same bytes."""
     got, work = whole_runs
-    assert got["stages"] == 36 and got["stages_differ"] == [] and got["files_differ"] == []
+    assert got["stages"] == 37 and got["stages_differ"] == [] and got["files_differ"] == []
     assert got["files"] > 150  # every output file of every stage, models and plots included
     assert (work / "reports" / "index.html").stat().st_size > 10_000
     perf = sorted(p.name for p in (work / "reports" / "perf").iterdir())
