@@ -66,7 +66,8 @@ def rgb(record: Any, downscale: int) -> np.ndarray | None:
     return np.ascontiguousarray(img[..., ::-1])
 
 
-def _fetch(recording: Path, job: CameraJob, wanted: set[int]) -> tuple[dict[int, Any], dict[str, Any]]:
+def _fetch(recording: Path, job: CameraJob,
+           wanted: set[int]) -> tuple[dict[int, Any], dict[str, Any]]:
     """Return {time ns: image record} of the wanted frames and what reading the file lost."""
     got: dict[int, Any] = {}
     with open_recording(recording) as rec:

@@ -159,7 +159,8 @@ def write_dataset(root: Path, *, fps: int, features: dict[str, dict[str, Any]],
         tasks.setdefault(ep.task, len(tasks))
     # data files: episodes in order, a new file once one holds DATA_FILE_MB
     places: list[tuple[int, int]] = []
-    chunk, file, batch, offset, first = 0, 0, [], 0, 0
+    chunk, file, offset, first = 0, 0, 0, 0
+    batch: list[Episode] = []
     rows: list[dict[str, Any]] = []
 
     def flush() -> None:

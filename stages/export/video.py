@@ -63,11 +63,11 @@ class VideoWriter:
         self.bytes = 0  # packet bytes muxed so far
         self._container: Any = av.open(str(path), mode="w", format="mp4",
                                        options={"fflags": "+bitexact"})
-        stream = self._container.add_stream(ENCODERS[settings.codec], rate=fps)
+        stream: Any = self._container.add_stream(ENCODERS[settings.codec], rate=fps)
         stream.width, stream.height, stream.pix_fmt = width, height, PIX_FMT
         stream.codec_context.thread_count = 1
         stream.options = {**codec_options(settings), "flags": "+bitexact"}
-        self._stream = stream
+        self._stream: Any = stream
         self._av = av
 
     def add(self, rgb: np.ndarray) -> None:

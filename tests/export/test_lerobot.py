@@ -21,9 +21,9 @@ from lerobot_inputs import (
     JOINT_NAMES,
     N_FRAMES,
     ROOT,
-    S,
     T0,
     TRIALS,
+    S,
     build_inputs,
     export,
     frame_time,
@@ -49,7 +49,7 @@ def _episodes(root: Path) -> list[dict]:
     return pq.read_table(root / "meta/episodes/chunk-000/file-000.parquet").to_pylist()
 
 
-def reference(root: Path):  # noqa: ANN201
+def reference(root: Path):
     """Return the source JPEG (decoded, RGB) that frame k of episode i must show."""
     times, pictures = _frames()
     eps = _episodes(root)
@@ -130,7 +130,7 @@ def test_metrics_count_repeated_and_dropped_frames(export_folder: Path) -> None:
     assert m["reach"]["dropped"] == {"camera_gap": 0} and m["reach"]["salvaged"] == {}
 
 
-def _rewrite(path: Path, edit) -> None:  # noqa: ANN001
+def _rewrite(path: Path, edit) -> None:
     t = pq.read_table(path)
     pq.write_table(edit(t), path)
 
