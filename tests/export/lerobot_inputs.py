@@ -81,9 +81,13 @@ def write_reach_recording(path: Path) -> None:
                                 log_time=te + 2)
 
 
-def write_poses_recording(path: Path) -> None:
-    """Write the poses session: no camera, only trial events with pose and repetition ids."""
+def write_poses_recording(path: Path, *, cameras: bool = False) -> None:
+    """Write the poses session: trial events with pose and repetition ids (and the cameras)."""
     with RecordingWriter(path) as w:
+        for i in range(N_FRAMES if cameras else 0):
+            t = frame_time(i)
+            for topic, cam in CAMERAS.items():
+                w.write(topic, CompressedImage(t, t, "camera", "jpeg", jpeg(i, cam)), log_time=t)
         k = 0
         for pose in (1, 2):
             for rep in (1, 2):
@@ -174,12 +178,13 @@ def params_file(work: Path, **export: Any) -> Path:
     return path
 
 
-def build_inputs(work: Path, *, trials: list[int] | None = None) -> Path:
+def build_inputs(work: Path, *, trials: list[int] | None = None,
+                 poses_cameras: bool = False) -> Path:
     """Write the two recordings, ingest them and write the tables; return the work folder."""
     raw = work / "raw"
     raw.mkdir(parents=True)
     write_reach_recording(raw / "p01-reach.mcap")
-    write_poses_recording(raw / "p01-poses.mcap")
+    write_poses_recording(raw / "p01-poses.mcap", cameras=poses_cameras)
     for s in ("p01-reach", "p01-poses"):
         ingest_to(raw / f"{s}.mcap", work / "interim" / s, Roles(), IngestParams())
     write_features(work, "p01-reach")

@@ -218,6 +218,29 @@ def test_a_damaged_recording_exports_what_was_salvaged(tmp_path: Path) -> None:
     assert problems(out / "reach", reference(out / "reach")) == []
 
 
+def test_hand_motion_takes_the_cameras_when_its_sessions_have_them(tmp_path: Path) -> None:
+    work = build_inputs(tmp_path / "work", poses_cameras=True)
+    out = tmp_path / "lerobot"
+    assert export(work, out, params_file(work), tmp_path / "m.json") == 0
+    root = out / "hand_motion"
+    info = json.loads((root / "meta/info.json").read_text())
+    assert [k for k, f in info["features"].items() if f["dtype"] == "video"] == list(KEYS)
+    assert info["features"]["observation.images.face"]["info"]["video.fps"] == 10
+    times = np.array([frame_time(i) for i in range(N_FRAMES)])
+    eps = _episodes(root)
+
+    def ref(key: str, i: int, k: int) -> np.ndarray:  # steps are 100 ms apart
+        n = int(np.argmin(np.abs(times - (eps[i]["reachcast/start_ns"] + k * S // 10))))
+        return cv2.imdecode(np.frombuffer(jpeg(n, KEYS[key]), np.uint8), cv2.IMREAD_COLOR)[
+            ..., ::-1]
+
+    assert problems(root, ref) == []
+    cams = json.loads((tmp_path / "m.json").read_text())["hand_motion"]["cameras"]
+    assert cams["observation.images.hand"]["repeated"] == 0
+    # 30 fps frames on a 10 fps grid: two of every three frames inside an episode are not shown
+    assert cams["observation.images.hand"]["dropped"] == 4 * 8
+
+
 def test_bad_params_and_missing_input_are_one_error_line(inputs: Path, tmp_path: Path) -> None:
     params = params_file(inputs, codec="h265")
     cmd = [sys.executable, "-m", "stages.cli", "export", "lerobot", "--params", str(params),
@@ -234,4 +257,4 @@ def test_bad_params_and_missing_input_are_one_error_line(inputs: Path, tmp_path:
 def test_psnr_tells_neighbouring_frames_apart() -> None:
     a = cv2.imdecode(np.frombuffer(jpeg(10, 0), np.uint8), cv2.IMREAD_COLOR)
     b = cv2.imdecode(np.frombuffer(jpeg(11, 0), np.uint8), cv2.IMREAD_COLOR)
-    assert psnr(a, a) == float("inf") and psnr(a, b) < MIN_PSNR_DB - 5  # one frame apart: ~21 dB
+    assert psnr(a, a) == float("inf") and psnr(a, b) < MIN_PSNR_DB - 4  # one frame apart: ~21 dB

@@ -24,7 +24,7 @@ ARROW = {"float32": pa.float32(), "float64": pa.float64(), "int64": pa.int64(),
          "bool": pa.bool_()}
 STAT_KEYS = ("min", "max", "mean", "std", "count", "q01", "q10", "q50", "q90", "q99")
 TOLERANCE_S = 1e-4  # the loader's default tolerance_s
-MIN_PSNR_DB = 28.0
+MIN_PSNR_DB = 26.0  # AV1 at CRF 30 gives 28 to 40 dB on the test frames; a frame 3 px off ~21
 
 Reference = Callable[[str, int, int], np.ndarray | None]
 
