@@ -146,8 +146,7 @@ def export_one(name: str, root: Path, planned: list[eps.Planned], features: dict
         encode_key, jobs, workers=min(len(jobs), resolve_workers(p.workers or None)) or 1))
     cams = {r.key: video_feature(r.height, r.width, fps, CANONICAL[p.codec], PIX_FMT)
             for r in results}
-    feats = {**{k: v for k, v in features.items() if k not in CAMERAS.values()}}
-    feats = {**cams, **feats}
+    feats = {**cams, **features}
     videos: dict[str, list[VideoPlace]] = {r.key: r.places for r in results}
     totals = write_dataset(root, fps=fps, features=feats, episodes=[e.episode for e in planned],
                            videos=videos, image_stats={r.key: r.stats for r in results},
@@ -184,7 +183,11 @@ def run(args: argparse.Namespace) -> int:
     planned_r, dropped_r = eps.reach_episodes(reach, sessions, fps=p.fps,
                                               tolerance_s=p.tolerance_s,
                                               max_frame_gap_s=p.max_frame_gap_s)
-    joints = eps.joint_names(next(iter(sessions.values())).ee) if sessions else []
+    names = {s: eps.joint_names(v.ee) for s, v in sessions.items()}
+    joints = next(iter(names.values()), [])
+    if other := next((s for s, n in names.items() if n != joints), None):
+        raise ReachcastError(f"{args.features / 'ee' / other}.parquet: joints {names[other]}, "
+                             f"while other sessions have {joints}: one reach dataset, one arm")
     motion = _read(args.datasets / "hand_motion.parquet", "hand-motion dataset")
     motion = _matching(motion, p.session_regex)
     norm = read_json(args.datasets / "hand_motion.norm.json")

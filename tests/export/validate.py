@@ -196,9 +196,7 @@ def _videos(root: Path, info: dict[str, Any], rows: list[dict], reference: Refer
                 continue
             with av.open(str(root / path)) as c:
                 s = c.streams.video[0]
-                if s.codec_context.codec.name not in (ft["info"]["video.codec"],
-                                                      f"lib{ft['info']['video.codec']}") and \
-                        s.codec.canonical_name != ft["info"]["video.codec"]:
+                if s.codec.canonical_name != ft["info"]["video.codec"]:
                     out.append(f"{path}: codec {s.codec.canonical_name}, info says "
                                f"{ft['info']['video.codec']}")
                 if s.pix_fmt != "yuv420p":
