@@ -32,6 +32,7 @@ from stages.models.rnn import RNNConfig
 from stages.models.transformer import TransformerConfig
 from stages.pipeline.ee_labels import EeParams
 from stages.pipeline.evaluate import EvalParams
+from stages.pipeline.export_lerobot import ExportParams
 from stages.pipeline.glove import GloveParams
 from stages.pipeline.hand_track import HandTrackParams
 from stages.pipeline.head_pose import HeadPoseParams
@@ -71,6 +72,7 @@ SECTIONS: dict[str, type] = {
     "train.models.gru": RNNConfig,
     "train.models.transformer": TransformerConfig,
     "evaluate": EvalParams,
+    "export": ExportParams,
     "sample": SampleParams,
     "sample.small": SmallPreset,
     "sample.lab": LabParams,
@@ -91,7 +93,7 @@ ENUMS = {  # string fields with a fixed vocabulary -> one allowed value
     "hand_track.dictionary": "DICT_6X6_250", "hand_track.board.type": "charuco",
     "glove.hand": "left", "reach_dataset.refine": "none", "motion_dataset.normalization": "zscore",
     "train.device": "cpu", "train.reach.gaze": "mean", "train.models.gaze_mlp.activation": "relu",
-    "sample.preset": "clean", "cluster.executor": "ray",
+    "sample.preset": "clean", "cluster.executor": "ray", "export.codec": "h264",
 }  # fmt: skip
 
 
