@@ -162,7 +162,9 @@ def export_one(name: str, root: Path, planned: list[eps.Planned], features: dict
                 if (d := describe_record(s))}
     return {**totals, "fps": fps, "video_keys": keys, "cameras": cameras,
             "salvaged_while_encoding": salvaged,
-            "bytes": sum(f.stat().st_size for f in sorted(root.rglob("*")) if f.is_file())}
+            # a float: the encoder's bytes differ across CPU families (make compare: a tolerance)
+            "size_mb": round(sum(f.stat().st_size for f in root.rglob("*") if f.is_file())
+                             / 2**20, 3)}
 
 
 def _ours(folder: Path) -> bool:
