@@ -311,6 +311,7 @@ stages:
     params:
       - dataset.raw_dir
       - roles
+      - ee_labels.robot
       - export
     outs:
       - data/export/lerobot/reach

@@ -21,7 +21,15 @@ import polars as pl
 from stages.core.errors import ParamsError, ReachcastError
 from stages.core.outputs import replace_folder
 from stages.core.parallel import parallel_map, resolve_workers
-from stages.core.params import at_least, choice, load_section, param, pattern, positive
+from stages.core.params import (
+    at_least,
+    choice,
+    load_section,
+    load_yaml,
+    param,
+    pattern,
+    positive,
+)
 from stages.core.recordings import DatasetParams, find_recordings, session_name
 from stages.core.schema import read_json, write_json
 from stages.core.trials import session_matches
@@ -124,8 +132,15 @@ def _recordings(raw_dir: str) -> dict[str, Path]:
     return {session_name(r): r for r in find_recordings(raw_dir)}
 
 
+def robot_type(params: str | Path) -> str | None:
+    """Return the arm's name for info.json: ee_labels.robot (ur5, or a URDF file's stem)."""
+    robot = (load_yaml(params).get("ee_labels") or {}).get("robot")
+    return Path(robot).stem if isinstance(robot, str) and robot else None
+
+
 def export_one(name: str, root: Path, planned: list[eps.Planned], features: dict[str, Any],
-               fps: int, p: ExportParams, roles: Roles, raw_dir: str) -> dict[str, Any]:
+               fps: int, p: ExportParams, roles: Roles, raw_dir: str,
+               robot: str | None) -> dict[str, Any]:
     """Write one dataset folder (videos first, then the tables); return its metrics."""
     keys = sorted(planned[0].frames) if planned else []
     recs = _recordings(raw_dir) if keys else {}
@@ -150,7 +165,7 @@ def export_one(name: str, root: Path, planned: list[eps.Planned], features: dict
     videos: dict[str, list[VideoPlace]] = {r.key: r.places for r in results}
     totals = write_dataset(root, fps=fps, features=feats, episodes=[e.episode for e in planned],
                            videos=videos, image_stats={r.key: r.stats for r in results},
-                           robot_type="ur5" if name == "reach" else "shadow_hand")
+                           robot_type=robot)
     cameras = {}
     for r in results:
         books = [e.books[r.key] for e in planned]
@@ -198,6 +213,7 @@ def run(args: argparse.Namespace) -> int:
                                                m_images, max_frame_gap_s=p.max_frame_gap_s)
     fps_m = eps.motion_fps(motion)
     metrics: dict[str, Any] = {}
+    robots = {"reach": robot_type(args.params), "hand_motion": "shadow_hand"}
     plan = {
         "reach": (planned_r, dropped_r, eps.reach_features(joints, {}), p.fps,
                   reach.select("session", "trial").unique().height),
@@ -209,7 +225,8 @@ def run(args: argparse.Namespace) -> int:
 
         def fill(tmp: Path, planned: list[eps.Planned] = planned, features: dict[str, Any] =
                  features, fps: int = fps, name: str = name, out: dict[str, Any] = out) -> None:
-            out.update(export_one(name, tmp, planned, features, fps, p, roles, raw_dir))
+            out.update(export_one(name, tmp, planned, features, fps, p, roles, raw_dir,
+                                  robots[name]))
 
         replace_folder(args.output / name, fill, ours=_ours)
         books = {k: dropped.get(k, 0) for k in eps.DROP_REASONS}
