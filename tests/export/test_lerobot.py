@@ -254,6 +254,21 @@ def test_bad_params_and_missing_input_are_one_error_line(inputs: Path, tmp_path:
     assert "Traceback" not in r.stderr
 
 
+def test_the_cli_exports_an_empty_selection_as_empty_datasets(inputs: Path, tmp_path: Path) -> None:
+    out = tmp_path / "o"
+    cmd = [sys.executable, "-m", "stages.cli", "export", "lerobot", "--params",
+           str(params_file(inputs, session_regex="^nothing$")), "--out", str(out),
+           "--interim", str(inputs / "interim"), "--features", str(inputs / "features"),
+           "--datasets", str(inputs / "datasets"), "--metrics", str(tmp_path / "m.json")]
+    r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    for name in ("reach", "hand_motion"):
+        info = json.loads((out / name / "meta/info.json").read_text())
+        assert (info["total_episodes"], info["total_frames"]) == (0, 0)
+    m = json.loads((tmp_path / "m.json").read_text())
+    assert m["reach"]["episodes_in"] == 0 and m["hand_motion"]["episodes"] == 0
+
+
 def test_psnr_tells_neighbouring_frames_apart() -> None:
     a = cv2.imdecode(np.frombuffer(jpeg(10, 0), np.uint8), cv2.IMREAD_COLOR)
     b = cv2.imdecode(np.frombuffer(jpeg(11, 0), np.uint8), cv2.IMREAD_COLOR)
