@@ -207,6 +207,65 @@ def test_an_unreachable_head_is_one_error_line_and_nothing_written(
     assert not out.exists() and not perf.exists()
 
 
+@contextlib.contextmanager
+def _listener(behaviour: str) -> Iterator[str]:
+    """Yield the address of a plain TCP server (not Ray) that stays silent, closes each
+    connection at once, or answers HTTP/1; its thread ends with the block."""
+    srv = socket.create_server(("127.0.0.1", 0))
+    srv.settimeout(0.2)
+    stop = threading.Event()
+    held: list[socket.socket] = []
+
+    def serve() -> None:
+        while not stop.is_set():
+            try:
+                conn, _ = srv.accept()
+            except TimeoutError:
+                continue
+            if behaviour == "close":
+                conn.close()
+            elif behaviour == "http":
+                conn.sendall(b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n")
+                held.append(conn)
+            else:
+                held.append(conn)  # accepted, never answered
+
+    t = threading.Thread(target=serve, daemon=True)
+    t.start()
+    try:
+        yield f"127.0.0.1:{srv.getsockname()[1]}"
+    finally:
+        stop.set()
+        t.join(timeout=10)
+        for c in held:
+            c.close()
+        srv.close()
+
+
+@pytest.mark.parametrize(("behaviour", "why"), [
+    ("silent", "a server listens there but gave no gRPC answer within 2 s: not a Ray head"),
+    ("close", "the server there closed the connection without answering: not a Ray head"),
+    ("http", "the server there does not speak gRPC: not a Ray head"),
+])  # fmt: skip
+def test_a_port_where_another_server_listens_is_one_error_within_the_timeout(
+        raw: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], behaviour: str,
+        why: str) -> None:  # fmt: skip
+    """Issue 27, case 19: ray.init waited for ever there, deaf to signals; now the connect
+    honours connect_timeout_s and names the address as given, and why."""
+    with _listener(behaviour) as address:
+        p = params(tmp_path / "p.yaml", raw, executor="ray", ray_address=address,
+                   connect_timeout_s=2.0)  # fmt: skip
+        out = tmp_path / "out"
+        t0 = time.monotonic()
+        rc = main(["head-pose", "--out", str(out), "--params", p, "--sections", "roles",
+                   "head_pose", "--perf-dir", str(tmp_path / "perf")])  # fmt: skip
+        took = time.monotonic() - t0
+    err = capsys.readouterr().err.splitlines()
+    assert rc == 1 and len(err) == 1 and took < 120, (took, err)  # a hang's deadline, no speed
+    assert err[0].startswith(f"error: cluster.ray_address '{address}': {why}"), err
+    assert not out.exists()
+
+
 def _ray_task_pids(node: subprocess.Popen[bytes]) -> list[int]:
     """Return the processes under this node that run a recording's task now (`ray::_ray_one`)."""
     try:

@@ -328,25 +328,58 @@ def _import_ray() -> Any:
     return ray
 
 
-def _reachable(ray: Any, address: str, timeout_s: float) -> str:
-    """Return the head's host:port once a TCP connection to it succeeds within timeout_s.
+_H2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n"  # every gRPC (HTTP/2) client opens so
+_H2_SETTINGS = b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"  # an empty SETTINGS frame
 
-    ray.init itself waits for an unreachable head for minutes; this answers in seconds.
+
+def _reachable(ray: Any, address: str, timeout_s: float) -> str:
+    """Return the head's host:port once it answers as a gRPC server within timeout_s.
+
+    ray.init itself waits for an unreachable head for minutes, and for a port where some other
+    server listens, for ever, deaf to SIGINT and SIGTERM; this answers in at most timeout_s:
+    a TCP connection, then the HTTP/2 opening that Ray's GCS (a gRPC server) must answer with
+    a SETTINGS frame. Errors name the address as the user gave it (Ray rewrites 127.0.0.1 to
+    the machine's address) and why.
     """
     from ray._private import services
 
+    where = f"cluster.ray_address {address!r}"
     try:
         canon = services.canonicalize_bootstrap_address_or_die(address)
     except (ConnectionError, ValueError) as err:
-        raise ReachcastError(f"cluster.ray_address {address!r}: no Ray cluster found ({err}); "
+        raise ReachcastError(f"{where}: no Ray cluster found ({err}); "
                              "start one with `ray start --head` or set the address") from None
-    host, _, port = canon.rpartition(":")
+    given = address.removeprefix("ray://")
+    # the address as the user gave it where it names a port: the one they can check
+    host, _, port = (given if given.rpartition(":")[2].isdigit() else canon).rpartition(":")
+    shown = where
+    resolved = f"; Ray resolved it to {canon}" if canon not in address else ""
+    deadline = time.monotonic() + timeout_s
     try:
-        with socket.create_connection((host, int(port)), timeout=timeout_s):
-            pass
+        sock = socket.create_connection((host, int(port)), timeout=timeout_s)
     except (OSError, ValueError) as err:
-        raise ReachcastError(f"cluster.ray_address {address!r}: cannot reach the Ray head at "
-                             f"{canon} within {timeout_s:g} s ({err})") from None
+        raise ReachcastError(f"{shown}: cannot reach the Ray head within {timeout_s:g} s "
+                             f"({err}{resolved})") from None
+    with sock:
+        try:
+            sock.sendall(_H2_PREFACE + _H2_SETTINGS)
+            reply = b""
+            while len(reply) < 9:
+                sock.settimeout(max(0.01, deadline - time.monotonic()))
+                block = sock.recv(9 - len(reply))
+                if not block:
+                    raise ReachcastError(f"{shown}: the server there closed the connection "
+                                         f"without answering: not a Ray head{resolved}")
+                reply += block
+        except TimeoutError:
+            raise ReachcastError(f"{shown}: a server listens there but gave no gRPC answer "
+                                 f"within {timeout_s:g} s: not a Ray head "
+                                 f"(cluster.connect_timeout_s sets the wait{resolved})") from None
+        except OSError as err:
+            raise ReachcastError(f"{shown}: the connection failed ({err}{resolved})") from None
+    if reply[3] != 0x04:  # frame type SETTINGS
+        raise ReachcastError(f"{shown}: the server there does not speak gRPC: not a Ray "
+                             f"head{resolved}")
     return canon
 
 

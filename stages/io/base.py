@@ -23,7 +23,6 @@ CHUNK_REASONS = frozenset({
     "unsupported_compression",  # a compression reachcast does not read (e.g. bz2 in MCAP)
     "size_lies",  # the declared uncompressed size differs from what the data holds
     "too_large",  # a chunk claiming more than the per-chunk memory budget
-    "ratio_refused",  # a chunk claiming an absurd compression ratio (a decompression bomb)
     "malformed_record",  # a record inside the chunk runs past its end or is cut short
     "index_mismatch",  # the file's index points at something that is not that chunk
     "unreadable",  # the chunk's own header cannot be read

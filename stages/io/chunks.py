@@ -1,9 +1,10 @@
 """Decompress one chunk within a memory budget, and merge chunks' messages into log-time order.
 
 The budget, whatever a file claims (a 132 KB file can claim four 1 GiB chunks):
-- a chunk may hold at most MAX_CHUNK_BYTES uncompressed (refused as `too_large`);
-- a chunk claiming more than MIN_RATIO_CHECK_BYTES may not claim more than MAX_RATIO times its
-  compressed size (refused as `ratio_refused`: real sensor data compresses 2-50x, zeros ~10^4x);
+- a chunk may hold at most MAX_CHUNK_BYTES uncompressed (refused as `too_large`), whatever its
+  compression ratio: the bound is on the bytes memory must hold, and a real chunk may compress
+  over 1000x (a JPEG padded with zeros) next to the CameraInfo and tf it carries, which a ratio
+  cap threw away with it (issue 27, case 10);
 - output is produced in PIECE_BYTES pieces into one buffer of the declared size, and a stream
   that would grow past it is stopped there (`size_lies`), so nothing is ever allocated beyond
   the declared (and already capped) size;
@@ -27,8 +28,6 @@ import zstandard
 from stages.io.records import RawMessage
 
 MAX_CHUNK_BYTES = 128 << 20  # uncompressed bytes of one chunk
-MAX_RATIO = 1000  # uncompressed / compressed, checked for chunks over MIN_RATIO_CHECK_BYTES
-MIN_RATIO_CHECK_BYTES = 16 << 20  # small chunks cannot hurt memory, whatever their ratio
 MAX_REORDER_BYTES = 64 << 20  # message bytes held back to restore log-time order
 PIECE_BYTES = 1 << 20  # decompressed per step
 
@@ -49,12 +48,6 @@ def check_claim(claimed: int, compressed: int, compression: str) -> None:
         raise ChunkError(
             "too_large",
             f"chunk claims {claimed} bytes uncompressed (over {MAX_CHUNK_BYTES}): refused",
-        )
-    if compression and claimed > MIN_RATIO_CHECK_BYTES and claimed > MAX_RATIO * max(compressed, 1):
-        raise ChunkError(
-            "ratio_refused",
-            f"chunk claims {claimed} bytes from {compressed} {compression} bytes "
-            f"(over {MAX_RATIO}x): refused",
         )
 
 

@@ -396,18 +396,35 @@ def test_chunks_that_are_read_are_held_one_at_a_time(tmp_path: Path) -> None:
     assert peak_mib < 1000, f"peak RSS {peak_mib:.0f} MiB"
 
 
-def test_ratio_cap_refuses_a_small_absurd_chunk(tmp_path: Path) -> None:
-    """100 MiB claimed (under the size cap) from ~3 KB of zstd: refused for its ratio."""
-    size = 100 << 20
-    comp = zstandard.ZstdCompressor().compress(bytes(size))
-    body = struct.pack("<QQQI", 5, 6, size, 0) + _s("zstd") + struct.pack("<Q", len(comp)) + comp
-    path = tmp_path / "ratio.mcap"
-    path.write_bytes(_mcap(_rec(6, body)))
+def test_a_chunk_compressed_over_1000x_within_the_budget_is_read_whole(tmp_path: Path) -> None:
+    """Issue 27, case 10: a valid 640x480 JPEG padded to 50 MB (a zstd ratio over 1000x) shares
+    its chunk with CameraInfo and tf. The bound is the chunk's uncompressed bytes against the
+    memory budget (128 MiB), not its ratio: every message is read, nothing is salvaged."""
+    sys.path.insert(0, str(ROOT / "tests" / "faults"))
+    import cv2
+    import inject as inj
+    import numpy as np
+
+    from stages.io.records import CompressedImage
+
+    _, enc = cv2.imencode(".jpg", np.full((480, 640, 3), 128, np.uint8))  # a flat grey frame
+    jpeg = enc.tobytes()
+    padded = jpeg + bytes((50 << 20) - len(jpeg))  # decoders stop at the JPEG's end marker
+    msgs = inj.session_messages(frames=0, joints=10, glove=10)
+    t = msgs[0].log_time
+    msgs.append(inj.Message(inj.HAND_TOPIC, CompressedImage(t, t, "camera_b_optical", "jpeg",
+                                                            padded), t))  # fmt: skip
+    msgs.sort(key=lambda m: m.log_time)
+    path = tmp_path / "padded.mcap"
+    inj.write(path, msgs, chunk_size=64 << 20)  # one chunk holds the image, CameraInfo and tf
+    assert path.stat().st_size < (50 << 20) // 1000  # over 1000x: the old cap refused it
     with open_recording(path) as rec:
-        assert list(rec.messages()) == []
+        got = list(rec.messages())
         s = rec.salvage
-    assert s.skipped_by_reason == {"ratio_refused": 1} and s.reason == "ratio_refused"
-    assert s.lost_time_ranges == [(5, 6)] and "1000x" in s.problems[0]
+    assert not s.damaged and s.skipped_by_reason == {}
+    topics = [m.topic for m in got]
+    assert topics.count(inj.HAND_TOPIC) == 1 and inj.HAND_INFO in topics and inj.TF in topics
+    assert len(got) == len(msgs)
 
 
 # --- 4. a FIFO is refused at once -------------------------------------------------------------
