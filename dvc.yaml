@@ -6,6 +6,7 @@ stages:
     deps:
       - stages/__init__.py
       - stages/cpu.py
+      - stages/core/environment.py
       - stages/core/code_deps.py
       - stages/pipeline/sample.py
       - stages/sim
@@ -49,6 +50,7 @@ stages:
     deps:
       - stages/__init__.py
       - stages/cpu.py
+      - stages/core/environment.py
       - ${dataset.raw_dir}
       - stages/pipeline/ingest.py
       - stages/per_recording.py
@@ -77,6 +79,7 @@ stages:
     deps:
       - stages/__init__.py
       - stages/cpu.py
+      - stages/core/environment.py
       - ${dataset.raw_dir}
       - stages/pipeline/head_pose.py
       - stages/per_recording.py
@@ -107,6 +110,7 @@ stages:
     deps:
       - stages/__init__.py
       - stages/cpu.py
+      - stages/core/environment.py
       - ${dataset.raw_dir}
       - stages/pipeline/hand_track.py
       - stages/per_recording.py
@@ -135,6 +139,7 @@ stages:
     deps:
       - stages/__init__.py
       - stages/cpu.py
+      - stages/core/environment.py
       - ${dataset.raw_dir}
       - stages/pipeline/ee_labels.py
       - stages/per_recording.py
@@ -160,6 +165,7 @@ stages:
     deps:
       - stages/__init__.py
       - stages/cpu.py
+      - stages/core/environment.py
       - ${dataset.raw_dir}
       - stages/pipeline/glove.py
       - stages/per_recording.py
@@ -187,6 +193,7 @@ stages:
     deps:
       - stages/__init__.py
       - stages/cpu.py
+      - stages/core/environment.py
       - stages/core/code_deps.py
       - data/interim
       - data/features/hand_track
@@ -226,6 +233,7 @@ stages:
     deps:
       - stages/__init__.py
       - stages/cpu.py
+      - stages/core/environment.py
       - stages/core/code_deps.py
       - data/interim
       - data/features/glove
@@ -266,6 +274,7 @@ stages:
     deps:
       - stages/__init__.py
       - stages/cpu.py
+      - stages/core/environment.py
       - stages/core/code_deps.py
       - data/datasets/reach.parquet
       - data/datasets/hand_motion.parquet
@@ -298,6 +307,7 @@ stages:
     deps:
       - stages/__init__.py
       - stages/cpu.py
+      - stages/core/environment.py
       - stages/core
       - stages/io
       - stages/camera
@@ -335,6 +345,7 @@ stages:
     deps:
       - stages/__init__.py
       - stages/cpu.py
+      - stages/core/environment.py
       - stages/core/code_deps.py
       - data/datasets/reach.parquet
       - data/datasets/splits.json
@@ -373,6 +384,7 @@ stages:
     deps:
       - stages/__init__.py
       - stages/cpu.py
+      - stages/core/environment.py
       - stages/core/code_deps.py
       - data/datasets/reach.parquet
       - data/datasets/splits.json
@@ -413,6 +425,7 @@ stages:
     deps:
       - stages/__init__.py
       - stages/cpu.py
+      - stages/core/environment.py
       - stages/core/code_deps.py
       - data/datasets/hand_motion.parquet
       - data/datasets/hand_motion.norm.json
@@ -452,6 +465,7 @@ stages:
     deps:
       - stages/__init__.py
       - stages/cpu.py
+      - stages/core/environment.py
       - stages/core/code_deps.py
       - data/datasets/splits.json
       - stages/pipeline/train.py
@@ -486,6 +500,7 @@ stages:
     deps:
       - stages/__init__.py
       - stages/cpu.py
+      - stages/core/environment.py
       - stages/core/code_deps.py
       - data/models/${item.model}
       - data/datasets
@@ -522,6 +537,7 @@ stages:
     deps:
       - stages/__init__.py
       - stages/cpu.py
+      - stages/core/environment.py
       - stages/core/code_deps.py
       - stages/pipeline/report.py
       - stages/report/inputs.py

@@ -5,7 +5,10 @@ Importing the package first pins every CPU-dispatching library to one instructio
 """
 
 from stages import cpu as _cpu
-from stages.core import interrupts as _interrupts  # stdlib only: loads no CPU-dispatching library
+from stages.core import environment as _environment  # these two: the stdlib only
+from stages.core import interrupts as _interrupts
 
 _cpu.apply()
 _interrupts.early()  # a signal while the libraries import: one line, not a traceback
+if _interrupts.is_command():
+    _environment.check()  # a Python without the project's libraries: one line naming the fix
