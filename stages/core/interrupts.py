@@ -7,8 +7,9 @@ Four phases, one handler each:
   which unwinds through every `finally` (temps removed, workers stopped).
 - `deferred()`, around writing and renaming an output: a signal is held, and raised at the
   block's end or at a `check()` the writer makes between its own steps. Raised anywhere else, the
-  exception could land in the middle of a library's multi-step work: the mcap writer feeding
-  zstd was seen to crash with SIGSEGV in `HUF_encodeSymbol` that way (issue 27, case 15).
+  exception could land in the middle of a library's multi-step work. (The SIGSEGV of issue 27,
+  case 15, seen in zstd under the mcap writer, was not this but the kernel failing to deliver
+  the signal at all: see stages.vision.face._openvino_core.)
 - `settle()`, once the command's outcome is decided (its output renamed into place, its line
   printed): later signals are ignored, so the exit status is the outcome's, not -2 or -15.
 """

@@ -212,15 +212,30 @@ def _fill_input(x: np.ndarray, rgb: np.ndarray, scale: float, offset: float) -> 
         np.subtract(x, np.float32(offset), out=x)
 
 
+@cache
+def _openvino_core() -> Any:
+    """Return the process's one OpenVINO Core: every model is compiled on it.
+
+    Why one: each Core loads its own CPU plugin, and the plugin (OpenVINO 2026.5) installs a
+    signal stack (sigaltstack) for its thread; on destruction it unmaps that stack and puts
+    back the one it replaced, even when that one, another plugin's, is unmapped already. Once
+    the face models were freed other than newest first (as head pose leaves them), the main
+    thread's signal stack was unmapped memory; Python's handlers run on it (SA_ONSTACK), so the
+    kernel could not deliver the next SIGTERM or SIGINT and killed the process with SIGSEGV
+    wherever it was (issue 27, case 15). One plugin, kept for the process: one stack, mapped.
+    """
+    import openvino as ov
+
+    return ov.Core()
+
+
 def _openvino_request(blob: bytes, batch: int = 1) -> tuple[Any, Any, list[tuple[str, int]]]:
     """Compile a TFLite model on OpenVINO's CPU plugin: one thread, float32, `batch` images.
 
     Returns (infer request, its input tensor, [(output name, output index)]). OpenVINO reads
     TFLite from a file only, so the blob goes through a temporary file.
     """
-    import openvino as ov
-
-    core = ov.Core()
+    core = _openvino_core()
     with tempfile.TemporaryDirectory(prefix="reachcast-ov-") as tmp:
         path = Path(tmp) / "model.tflite"
         path.write_bytes(blob)
