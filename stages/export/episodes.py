@@ -148,10 +148,16 @@ def reach_episodes(reach: pl.DataFrame, sessions: dict[str, ReachSession], *, fp
     return out, dropped
 
 
+def _pieces(motion: pl.DataFrame) -> list[str]:
+    """Return the columns that name one gap-free piece of a repetition (motion_dataset numbers
+    the pieces of a repetition that spans a glove gap in `segment`)."""
+    return ["session", "pose", "repetition", *(["segment"] if "segment" in motion.columns else [])]
+
+
 def motion_fps(motion: pl.DataFrame) -> int:
     """Return the motion dataset's frame rate: its step, which must divide a second exactly."""
-    d = (motion.sort(["session", "pose", "repetition", "step"])
-         .select(pl.col("time_ns").diff().over(["session", "pose", "repetition"]))
+    d = (motion.sort([*_pieces(motion), "step"])
+         .select(pl.col("time_ns").diff().over(_pieces(motion)))
          .drop_nulls()["time_ns"].unique().to_list())
     if not d:
         return 10
@@ -171,7 +177,11 @@ def motion_features(cameras: dict[str, dict[str, Any]]) -> dict[str, Any]:
 def motion_episodes(motion: pl.DataFrame, norm: dict[str, Any],
                     images: dict[str, dict[str, np.ndarray]], *, max_frame_gap_s: float
                     ) -> tuple[list[Planned], Counter[str]]:
-    """Return the hand_motion episodes in (session, pose, repetition) order, and the drops."""
+    """Return the hand_motion episodes in (session, pose, repetition) order, and the drops.
+
+    A repetition that spans a glove gap becomes one episode per gap-free piece: LeRobot's frames
+    lie on one exact 1/fps grid from each episode's start, so a gap cannot sit inside one.
+    """
     try:
         mean = np.array([float(norm["mean"][j]) for j in SHADOW_JOINTS])
         std = np.array([float(norm["std"][j]) for j in SHADOW_JOINTS])
@@ -180,8 +190,9 @@ def motion_episodes(motion: pl.DataFrame, norm: dict[str, Any],
                              ) from err
     out: list[Planned] = []
     dropped: Counter[str] = Counter()
-    keys = ["session", "pose", "repetition"]
-    for (name, pose, rep), g in motion.sort([*keys, "step"]).group_by(keys, maintain_order=True):
+    keys = _pieces(motion)
+    for key, g in motion.sort([*keys, "step"]).group_by(keys, maintain_order=True):
+        name, pose, rep = key[:3]
         grid = g["time_ns"].to_numpy()
         cams = _cameras(images.get(str(name), {}), grid, max_frame_gap_s * NS_PER_S)
         if cams is None:
@@ -191,6 +202,7 @@ def motion_episodes(motion: pl.DataFrame, norm: dict[str, Any],
         action = np.concatenate([deg[1:], deg[-1:]])
         meta = {"reachcast/session": name, "reachcast/participant": g["participant"][0],
                 "reachcast/pose": int(pose), "reachcast/repetition": int(rep),
+                "reachcast/segment": int(key[3]) if len(key) > 3 else 0,
                 "reachcast/start_ns": int(grid[0])}
         task = f"hold glove pose {int(pose)}"
         out.append(Planned(str(name), Episode(task, {"observation.state": deg, "action": action},
