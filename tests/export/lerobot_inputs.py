@@ -150,7 +150,10 @@ def write_datasets(work: Path, reach_session: str, poses_session: str,
                      "gaze_roll": 0.0, "gaze_pitch": 0.0, "gaze_yaw": 0.0,
                      "gaze_mean_roll": 0.0, "gaze_mean_pitch": 0.0, "gaze_mean_yaw": 0.0,
                      "label_x": 0.5, "label_y": -0.1 * n, "label_z": 0.2, "robot_moved": False,
-                     "onset_ns": T0 + round((a + 0.1) * S), "end_ns": T0 + round((b - 0.1) * S)})
+                     "onset_ns": T0 + round((a + 0.1) * S), "end_ns": T0 + round((b - 0.1) * S),
+                     "gap_s": 0.0, "samples": 2, "staleness_s": 0.0, "end_source": "hand",
+                     "longest_gap_s": 0.0, "marker_share": 1.0, "lost_at_end": False,
+                     "face_lost": False})
     write_table(pl.DataFrame(rows), "reach", work / "datasets/reach.parquet")
     motion = []
     k = 0
@@ -158,7 +161,7 @@ def write_datasets(work: Path, reach_session: str, poses_session: str,
         for rep in (1, 2):
             for step in range(5):
                 motion.append({"session": poses_session, "participant": "p01", "pose": pose,
-                               "repetition": rep, "step": step,
+                               "repetition": rep, "step": step, "segment": 0,
                                "time_ns": T0 + k * S + 100_000_000 * (step + 1),
                                **{jn: (10.0 * pose + step + i) / 360.0
                                   for i, jn in enumerate(SHADOW_JOINTS)}})

@@ -77,3 +77,28 @@ def test_the_task_table_carries_pandas_index_metadata() -> None:
     t = tasks_table({"b": 1, "a": 0})
     meta = json.loads(t.schema.metadata[b"pandas"])
     assert meta["index_columns"] == ["task"] and t.column("task").to_pylist() == ["a", "b"]
+
+
+def test_a_repetition_that_spans_a_glove_gap_is_one_episode_per_piece() -> None:
+    """motion_dataset keeps a repetition across a glove gap (issue 28), its pieces numbered in
+    `segment`; a LeRobot episode lies on one exact grid, so each piece is an episode."""
+    import polars as pl
+
+    from stages.export.episodes import motion_episodes, motion_fps
+    from stages.kinematics.rokoko import SHADOW_JOINTS
+
+    times = [0, 100, 200, 800, 900, 1000, 1100]  # ms: a 600 ms glove gap after the third step
+    motion = pl.DataFrame({
+        "session": ["p01-poses"] * 7, "participant": ["p01"] * 7, "pose": [1] * 7,
+        "repetition": [1] * 7, "step": list(range(7)), "segment": [0, 0, 0, 1, 1, 1, 1],
+        "time_ns": [t * 1_000_000 for t in times],
+        **{j: [float(k) for k in range(7)] for j in SHADOW_JOINTS}})  # fmt: skip
+    assert motion_fps(motion) == 10
+    norm = {"mean": dict.fromkeys(SHADOW_JOINTS, 0.0), "std": dict.fromkeys(SHADOW_JOINTS, 1.0)}
+    eps, dropped = motion_episodes(motion, norm, {}, max_frame_gap_s=0.2)
+    assert not dropped
+    assert [e.episode.meta["reachcast/segment"] for e in eps] == [0, 1]
+    first, second = (e.episode.columns["observation.state"][:, 0].tolist() for e in eps)
+    assert first == [0.0, 1.0, 2.0] and second == [3.0, 4.0, 5.0, 6.0]
+    # the last step of each piece holds its own angles: no action reaches across the gap
+    assert eps[0].episode.columns["action"][:, 0].tolist() == [1.0, 2.0, 2.0]
