@@ -52,8 +52,10 @@ def test_a_stage_may_still_write_its_own_folder(tmp_path: Path) -> None:
     check_not_pipeline(ROOT / "data/features/head_pose/p01-reach.parquet", protected, own=own)
     with pytest.raises(OutputError, match="is inside data/features, an input"):
         check_not_pipeline(ROOT / "data/features/head_pose/p01-reach.parquet", protected)
-    with pytest.raises(OutputError, match=r"contains .*, the recordings folder"):
-        check_not_pipeline(ROOT / "data", protected, folder=True)
+    with pytest.raises(OutputError, match=r"contains data/.*: replacing it would delete it"):
+        check_not_pipeline(ROOT / "data", protected, folder=True)  # the deepest one it holds
+    with pytest.raises(OutputError, match=r"contains data/raw/sample, the recordings folder"):
+        check_not_pipeline(ROOT / "data/raw", protected, folder=True)
     # every stage module run as dvc.yaml runs it may write its outputs, matrix stages included
     for module, out in (("stages.pipeline.reach_dataset", "data/datasets/reach.parquet"),
                         ("stages.pipeline.train", "data/models/fusion_mlp/config.json"),
