@@ -549,6 +549,7 @@ stages:
       - stages/report/difficulty.py
       - stages/report/session.py
       - stages/report/search.py
+      - stages/report/provenance.py
       - stages/plots
       - reports/metrics
       - reports/plots

@@ -17,6 +17,7 @@ from stages.plots.svg import esc
 from stages.report import difficulty as rd
 from stages.report import forecast as rf
 from stages.report import models as rm
+from stages.report import provenance as rp
 from stages.report import search as rse
 from stages.report import session as rsp
 from stages.report.inputs import Inputs, gather
@@ -43,6 +44,10 @@ class ReportParams:
     # our model -> the seed report's Table 3 column it reproduces
     report_columns: dict[str, str] = field(default_factory=lambda: {
         "var": "Linear", "stable_var": "Stable Linear"})
+    # the sample that the committed reports/bench.json and reports/search/ were measured on (the
+    # default): beside a run of another size their figures are folded away, marked
+    figures_measured_on: dict[str, int] = field(default_factory=lambda: {
+        "participants": 5, "trials": 330})
 
 
 CSS = """
@@ -59,6 +64,8 @@ thead th { border-bottom: 2px solid var(--ink); background: var(--band); }
 td.n { text-align: right; font-variant-numeric: tabular-nums; }
 td.seed { color: #6b4a00; background: #fbf6ea; }
 .ci { color: var(--muted); font-size: 12px; } .up { color: #a33; } .down { color: #26733d; }
+.met { color: #26733d; font-weight: 600; } .unmet { color: #a33; font-weight: 600; }
+.elsewhere { border-left: 4px solid #b7791f; background: #fdf6e7; padding: 4px 10px; }
 .na { color: var(--muted); font-style: italic; border-left: 3px solid var(--rule);
   padding-left: 8px; }
 .problems { border: 2px solid #a33; padding: 6px 12px; }
@@ -67,7 +74,8 @@ figure.fig { display: inline-flex; flex-direction: column; margin: 8px 18px 18px
   vertical-align: top; }
 figcaption { font-size: 13px; color: var(--muted); width: 0; min-width: 100%; }
 .grid { display: flex; flex-wrap: wrap; }
-pre.params { background: var(--band); padding: 10px; font-size: 12.5px; overflow-x: auto; }
+pre.params { background: var(--band); padding: 10px; font-size: 12.5px; overflow-x: auto;
+  white-space: pre-wrap; overflow-wrap: anywhere; max-width: 100%; box-sizing: border-box; }
 svg.chart { max-width: 100%; height: auto; font-size: 12px; }
 svg .grid { stroke: #e4e4e4; } svg .frame { fill: none; stroke: #888; }
 svg .ttl { font-weight: 600; font-size: 13px; } svg .tk { fill: #444; font-size: 11px; }
@@ -92,6 +100,12 @@ def _csp_hash(text: str) -> str:
 
 def sections(inputs: Inputs, p: ReportParams) -> list[tuple[str, str, str]]:
     """Return the page's (anchor, heading, body) sections in reading order."""
+
+    def bench(body: str, *, size_bound: bool = True) -> str:
+        return rp.mark(inputs, body, path="reports/bench.json", command="make bench",
+                       data=inputs.bench, measured_on=p.figures_measured_on,
+                       size_bound=size_bound)
+
     out = [
         ("data", "Dataset", dataset_section(inputs) + rsp.links(rsp.session_names(inputs.root))),
         ("reach-table", "Reach end-point errors (thesis Table 5.1 layout)",
@@ -109,13 +123,17 @@ def sections(inputs: Inputs, p: ReportParams) -> list[tuple[str, str, str]]:
         ("spectral", "Spectral radius of the linear models (report Table 3)",
          rf.spectral_section(inputs, p.report_columns)),
         ("fingertip", "Fingertip errors", rf.fingertip_section(inputs)),
-        ("latency", "Inference latency", rf.latency_section(inputs)),
-        ("search", "Hyperparameter search (report 5.1.1)", rse.search_section(inputs)),
+        ("latency", "Inference latency", bench(rf.latency_section(inputs), size_bound=False)),
+        ("search", "Hyperparameter search (report 5.1.1)",
+         rp.mark(inputs, rse.search_section(inputs), path=rse.SEARCH_DIR.as_posix() + "/",
+                 command="python -m stages.tools.search --collect",
+                 data=None,
+                 measured_on=p.figures_measured_on)),
     ]
     if inputs.against:
         out.append(("against", f"Difference against {inputs.against}",
                     against_section(inputs, p.max_diff_rows)))
-    out.append(("bench", "Benchmarks", bench_section(inputs)))
+    out.append(("bench", "Benchmarks", bench(bench_section(inputs))))
     out.append(("identity", "Run identity", identity_section(inputs)))
     return out
 
@@ -165,12 +183,28 @@ def load_params(path: str | Path) -> ReportParams:
     return load_section(ReportParams, "report", path)
 
 
+PAGE = Path("reports/index.html")  # the DVC output (dvc.yaml's report stage)
+COMPARE_PAGE = Path("reports/compare/index.html")  # --against's page: no DVC output
+
+
+def default_output(root: Path, against: str | None) -> Path:
+    """Return where the page goes without -o: the stage's output, or beside it for --against.
+
+    A page compared against another revision is not what the stage's inputs decide, so it is
+    written outside DVC's outputs: `dvc status` stays clean after `reachcast report --against`.
+    """
+    return root / (COMPARE_PAGE if against else PAGE)
+
+
 def run(args: argparse.Namespace) -> int:
     """Gather the inputs under --root and write the page."""
     p = load_params(args.params)
     root = args.root.resolve()
     inputs = gather(root, against=args.against)
-    out = args.output or root / "reports" / "index.html"
+    out = args.output or default_output(root, args.against)
+    if args.against and args.output is None:
+        # a comparison is no DVC output: kept out of git too, so `git status` stays clean
+        write_text_atomic("*\n", out.parent / ".gitignore")
     inputs.problems += rsp.write_pages(root, out.parent / "sessions", write_text_atomic)
     write_text_atomic(render(inputs, p), out)
     for problem in inputs.problems:

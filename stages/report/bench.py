@@ -165,7 +165,7 @@ def rows_of(bench: dict[str, Any], area: list[Row]) -> list[tuple[str, ...]]:
         if finite(target) and finite(bounded):
             ok = float(bounded) >= float(target) if r.higher_is_better else \
                 float(bounded) <= float(target)  # fmt: skip
-            met = '<span class="up">met</span>' if ok else '<span class="down">not met</span>'
+            met = '<span class="met">met</span>' if ok else '<span class="unmet">not met</span>'
             sign = "≥" if r.higher_is_better else "≤"
             tgt = f"{sign} {_fmt(target, r.unit if r.target_of == 'ours' else 'x')}"
         else:

@@ -31,12 +31,14 @@ class Inputs:
     plots: dict[str, dict[str, Any]] = field(default_factory=dict)  # model -> {file: JSON}
     histories: dict[str, Any] = field(default_factory=dict)  # model -> training history JSON
     manifests: dict[str, dict[str, Any]] = field(default_factory=dict)  # session -> manifest
+    kinds: dict[str, str] = field(default_factory=dict)  # session -> poses | reach (its trials)
     stage_metrics: list[tuple[str, str, dict[str, Any]]] = field(default_factory=list)
     datasets: dict[str, dict[str, Any]] = field(default_factory=dict)  # table -> summary
     dvc_lock: dict[str, Any] | None = None
     params_text: str | None = None
     git: dict[str, str] = field(default_factory=dict)
     bench: dict[str, Any] | None = None
+    splits: dict[str, Any] | None = None  # data/datasets/splits.json: the run's folds
     baseline: dict[str, dict[str, Any]] | None = None  # model -> metrics at the --against rev
     against: str | None = None
     problems: list[str] = field(default_factory=list)  # unreadable files, shown on the page
@@ -93,6 +95,19 @@ def baseline_metrics(root: Path, rev: str, models: list[str], inputs: Inputs) ->
         except json.JSONDecodeError as err:
             inputs.problems.append(f"{rev}:{METRICS_DIR}/{m}.json: cannot read ({err})")
     return out
+
+
+def session_kind(trials: Path) -> str:
+    """Return 'poses' when a session's trial events name hand poses, 'reach' when they name none.
+
+    A poses session records the glove only: the cameras and the robot's joints are not missing
+    from it. '' when the session has no readable trial events.
+    """
+    try:
+        pose = pl.read_parquet(trials, columns=["pose"])["pose"]
+    except (OSError, pl.exceptions.PolarsError):
+        return ""
+    return "poses" if pose.is_not_null().any() else "reach"
 
 
 def _summarise_reach(path: Path) -> dict[str, Any]:
@@ -176,8 +191,14 @@ def gather(root: Path, *, against: str | None = None) -> Inputs:
         data = _json(path, inputs)
         if isinstance(data, dict):
             inputs.manifests[path.parent.name] = data
+            kind = session_kind(path.parent / "trials.parquet")
+            if kind:
+                inputs.kinds[path.parent.name] = kind
     _stage_metrics(root, inputs)
     _datasets(root, inputs)
+    if (root / DATASETS_DIR / "splits.json").exists():
+        splits = _json(root / DATASETS_DIR / "splits.json", inputs)
+        inputs.splits = splits if isinstance(splits, dict) else None
     lock = root / "dvc.lock"
     if lock.exists():
         try:

@@ -90,6 +90,32 @@ def label(inputs: Inputs, name: str) -> str:
     return str(inputs.metrics.get(name, {}).get("label") or name)
 
 
+THESIS_SPLIT = "300 train / 30 test trials"  # the thesis's own split, section 5.1
+
+
+def _span(values: list[int]) -> str:
+    lo, hi = min(values), max(values)
+    return str(lo) if lo == hi else f"{lo}–{hi}"
+
+
+def split_counts(inputs: Inputs, problem: str = "reach") -> str:
+    """One sentence: this run's train / test trials per protocol, from data/datasets/splits.json."""
+    folds = (inputs.splits or {}).get(problem)
+    if not isinstance(folds, dict) or not folds:
+        return "This run's split: not available (no data/datasets/splits.json)."
+    parts = []
+    for proto, _desc in PROTOCOLS:
+        fs = [f for f in folds.get(proto) or [] if isinstance(f, dict)]
+        if not fs:
+            continue
+        train = [len(f.get("train") or []) for f in fs]
+        test = [len(f.get("test") or []) for f in fs]
+        fold = "" if len(fs) == 1 else f"{len(fs)} folds of "
+        parts.append(f"{esc(proto)}: {fold}{_span(train)} train / {_span(test)} test trials")
+    return ("This run: " + "; ".join(parts) + ".") if parts else \
+        "This run's split: no reach folds in data/datasets/splits.json."
+
+
 def reach_table_section(inputs: Inputs, columns: dict[str, str], fraction: float,
                         kept: str = "") -> str:
     """Table 5.1 of the thesis, its numbers beside ours, one table per split protocol.
@@ -103,8 +129,8 @@ def reach_table_section(inputs: Inputs, columns: dict[str, str], fraction: float
     if not models:
         return not_available("no reach model metrics in reports/metrics/")
     out = [f"<p>Observed fraction {num(fraction)} (the thesis used complete reaches). Thesis "
-           "numbers: Table 5.1 of the thesis (section 5.1), 300 train / 30 test trials.</p>"
-           + kept]
+           f"numbers: Table 5.1 of the thesis (section 5.1), on its {THESIS_SPLIT}. "
+           f"{split_counts(inputs)}</p>" + kept]
     for proto, desc in PROTOCOLS:
         if not any(_protocol(inputs.metrics[n], proto) for n in models):
             out.append(f"<h3>{esc(desc)}</h3>" + not_available(f"no '{proto}' metrics"))

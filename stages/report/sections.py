@@ -10,6 +10,8 @@ from stages.plots.svg import esc, finite, num
 from stages.report.inputs import Inputs
 
 NA = '<p class="na">Not available: {what}.</p>'
+# the roles a session of hand poses is not meant to have: it records the glove, not the rig
+POSES_NEEDS_NOT = frozenset({"face_image", "face_info", "hand_image", "hand_info", "joints"})
 REPORT_STAGE = "report"  # dvc.yaml's name for the stage that writes this page
 
 
@@ -100,7 +102,8 @@ def dataset_section(inputs: Inputs) -> str:
     ]
     out.append(table(["quantity", "value"], summary, cls="kv"))
     if inputs.manifests:
-        out.append("<h3>Ingest: messages per topic role</h3>" + _ingest(inputs.manifests))
+        out.append("<h3>Ingest: messages per topic role</h3>"
+                   + _ingest(inputs.manifests, inputs.kinds))
     else:
         out.append(not_available("no ingest manifests in data/interim/"))
     if inputs.stage_metrics:
@@ -122,7 +125,13 @@ def _details(summary: str, html: str) -> str:
     return f"<details><summary>{esc(summary)}</summary>{html}</details>"
 
 
-def _ingest(manifests: dict[str, dict[str, Any]]) -> str:
+def missing_roles(manifest: dict[str, Any], kind: str) -> list[str]:
+    """Return the roles a session lacks that its kind needs (a poses session needs no camera)."""
+    missing = [str(r) for r in manifest.get("roles_missing") or []]
+    return [r for r in missing if not (kind == "poses" and r in POSES_NEEDS_NOT)]
+
+
+def _ingest(manifests: dict[str, dict[str, Any]], kinds: dict[str, str] | None = None) -> str:
     """Sum each role over the sessions; list damaged recordings; per-session rows folded away."""
     keys = ("messages", "rows", "gaps", "duplicates", "out_of_order")
     roles: dict[str, dict[str, Any]] = {}
@@ -145,8 +154,9 @@ def _ingest(manifests: dict[str, dict[str, Any]]) -> str:
         for role, u in sorted((m.get("roles_undecodable") or {}).items()):
             problems.append((session, "role skipped: unknown message encoding",
                              f"{role}: {u.get('topic')} ({u.get('encoding')})"))
-        if m.get("roles_missing"):
-            problems.append((session, "roles missing", ", ".join(map(str, m["roles_missing"]))))
+        missing = missing_roles(m, (kinds or {}).get(session, ""))
+        if missing:
+            problems.append((session, "roles missing", ", ".join(missing)))
     head = ["messages", "rows", "gaps", "duplicates", "out of order"]
     out = table(["role", "topic", "sessions", *head, "dropped (reason: count)"], [
         (role, ", ".join(sorted(r["topics"])), r["sessions"], *[r[k] for k in keys],

@@ -23,6 +23,7 @@ import polars as pl
 from stages.plots.svg import PALETTE, esc, num
 from stages.plots.timeline import chart, runs, timeline
 from stages.report.inputs import DATASETS_DIR, FEATURES_DIR, INTERIM_DIR
+from stages.report.sections import missing_roles
 
 SESSIONS_DIR = Path("reports/sessions")  # pages, relative to the repository root
 GENERATOR = "reachcast session page"  # in every page's head: the report removes only these
@@ -269,9 +270,16 @@ def drop_rows(s: SessionData) -> list[tuple[str, str, int]]:
 
 
 def _summary(s: SessionData) -> list[tuple[str, str]]:
+    trials = s.tables.get("raw_trials")
+    kind = ("poses" if trials is not None and "pose" in trials.columns
+            and trials["pose"].is_not_null().any() else "reach")  # fmt: skip
+    missing = missing_roles(s.manifest, kind)
+    not_needed = sorted(set(map(str, s.manifest.get("roles_missing") or [])) - set(missing))
     rows = [("roles present", ", ".join(sorted(s.manifest.get("roles") or {})) or "–"),
-            ("roles missing", ", ".join(map(str, s.manifest.get("roles_missing") or [])) or "none"),
-            ("trial cut", cut_method(s))]  # fmt: skip
+            ("roles missing", ", ".join(missing) or "none")]
+    if not_needed:
+        rows.append(("roles a poses session does not record", ", ".join(not_needed)))
+    rows.append(("trial cut", cut_method(s)))
     if (h := s.tables.get("head_pose")) is not None:
         rows.append(("face found", f"{int(h['face_found'].sum())} of {h.height} frames"))
     if (m := s.tables.get("hand_track")) is not None:

@@ -158,7 +158,8 @@ def build(root: Path, *extra: str) -> str:
     cli.configure("report", parser)
     args = parser.parse_args(["--params", str(root / "params.yaml"), "--root", str(root), *extra])
     assert report.run(args) == 0
-    return (root / "reports" / "index.html").read_text()
+    against = "--against" in extra
+    return (root / "reports" / ("compare" if against else "") / "index.html").read_text()
 
 
 @pytest.fixture
@@ -303,6 +304,9 @@ def test_against_revision_shows_deltas(tmp_path: Path, capsys: pytest.CaptureFix
     m["protocols"]["seed"]["fractions"]["1.0"]["test"]["mean_cm"] = 1.5  # was 1.2
     path.write_text(json.dumps(m))
     text = build(tmp_path, "--against", "HEAD")
+    # the comparison goes beside the stage's output, never over it: `dvc status` stays clean
+    assert not (tmp_path / "reports" / "index.html").exists()
+    assert (tmp_path / "reports" / "compare" / ".gitignore").read_text() == "*\n"
     section = text.split('id="against"')[1].split("</section>")[0]
     assert "protocols.seed.fractions.1.0.test.mean_cm" in section
     assert ('<td class="n">1.2</td><td class="n">1.5</td><td><span class="up">+0.3</span></td>'

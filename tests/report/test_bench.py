@@ -20,15 +20,15 @@ def test_each_row_shows_ours_reference_ratio_target_and_whether_met() -> None:
     rows = rows_of(BENCH, AREAS["Reading recordings"])
     assert rows[0] == ("ingest throughput (1 GB recording)", "143.6 MB/s",
                        "161.1 MB/s (mcap&#x27;s decode loop)", "0.891 x", "≥ 0.8 x",
-                       '<span class="up">met</span>')  # fmt: skip
-    assert rows[1][4:] == ("≤ 500 MB", '<span class="down">not met</span>')  # 600 MB > 500
+                       '<span class="met">met</span>')  # fmt: skip
+    assert rows[1][4:] == ("≤ 500 MB", '<span class="unmet">not met</span>')  # 600 MB > 500
     assert len(rows) == 2  # figures the bench did not produce are left out, not guessed
     vision = rows_of(BENCH, AREAS["Vision"])
     assert vision == [("head pose on 2 idle cores, from CPU-seconds (a sample recording)",
                        "212 frames/s", "–", "–", "≥ 250 frames/s",
-                       '<span class="down">not met</span>')]  # fmt: skip
+                       '<span class="unmet">not met</span>')]  # fmt: skip
     fk = rows_of(BENCH, AREAS["Kinematics"])
-    assert fk[0][1] == "3.30e-16 m" and fk[0][5] == '<span class="up">met</span>'
+    assert fk[0][1] == "3.30e-16 m" and fk[0][5] == '<span class="met">met</span>'
 
 
 def test_tables_only_for_areas_with_figures() -> None:
@@ -44,7 +44,7 @@ def test_stage_time_chart_draws_each_stage_longest_first() -> None:
     html = bench_tables(bench)
     first = rows_of(bench, AREAS["First run"])
     assert first[0][1] == "655 s"
-    assert first[0][4:] == ("≤ 600 s", '<span class="down">not met</span>')
+    assert first[0][4:] == ("≤ 600 s", '<span class="unmet">not met</span>')
     assert "Where a first run" in html and html.count('<g class="bar">') == 3
     order = [html.index(f">{s}</text>") for s in ("sample", "train@gru", "ingest")]
     assert order == sorted(order)  # longest first

@@ -291,3 +291,79 @@ def test_session_page_loads_offline_with_every_plot_drawn(browser: Browser, tmp_
     assert browser.evaluate(s, "document.title") == "session p01-reach"
     errors, warnings, requests = browser.problems(url)
     assert errors == [] and warnings == [] and requests == [], (errors, warnings, requests)
+
+
+def _issue29_fixture(root: Path, *, measured_on: str) -> None:
+    """The report fixture plus what point 8 of issue 29 reads: bench targets met and not, the
+    run's splits, a poses session without cameras, and a params line wider than the page."""
+    _fixture.write_fixture(root)
+    bench = json.loads((root / "reports" / "bench.json").read_text())
+    bench["benchmarks"]["kinematics_fk"] = {"max_abs_diff_fk_vs_pinocchio_m": 1e-12}  # <= 1e-9
+    bench["benchmarks"]["executor"] = {"speedup_2_over_1_processes": 1.2}  # < 1.7: not met
+    bench["benchmarks"]["repro"] = {"total_s": 687.9, "target_s": 900.0}
+    (root / "reports" / "bench.json").write_text(json.dumps(bench))
+    folds = {"seed": [{"name": "seed", "train": ["s01/1", "s01/2", "s01/3"], "test": ["s01/4"],
+                       "val": []}],
+             "lpo": [{"name": f"lpo-{p}", "train": ["a"] * n, "test": ["b"] * (5 - n), "val": []}
+                     for p, n in (("p01", 3), ("p02", 4))]}
+    (root / "data" / "datasets" / "splits.json").write_text(json.dumps({"reach": folds}))
+    poses = root / "data" / "interim" / "p01-poses"
+    poses.mkdir(parents=True)
+    (poses / "manifest.json").write_text(json.dumps({
+        "session": "p01-poses", "recording": "data/raw/p01-poses.mcap", "roles": {},
+        "roles_missing": ["face_image", "hand_image", "joints"], "salvage": {}}))
+    import polars as pl
+
+    pl.DataFrame({"time_ns": [1, 2], "trial": [1, 1], "event": ["start", "end"],
+                  "pose": [1, 1], "repetition": [1, 1]}).write_parquet(poses / "trials.parquet")
+    params = (root / "params.yaml").read_text()
+    (root / "params.yaml").write_text(
+        params.replace("report:\n", f"report:\n  figures_measured_on: {measured_on}\n")
+        + "long: '" + "x" * 400 + "'\n")
+
+
+ISSUE29_JS = """(() => {
+  const colour = sel => { const e = document.querySelector(sel);
+    return e ? [e.textContent, getComputedStyle(e).color] : null; };
+  const pre = document.querySelector('pre.params').getBoundingClientRect();
+  const notes = {}; for (const id of ['latency', 'search', 'bench']) {
+    const n = document.querySelector(`#${id} .elsewhere`); notes[id] = n ? n.innerText : null; }
+  const bench = document.querySelector('#bench table.bench');
+  const rows = Array.from(document.querySelectorAll('#data table tr')).map(r => r.innerText);
+  return {met: colour('#bench .met'), unmet: colour('#bench .unmet'), notes,
+          benchShown: !!bench && bench.checkVisibility(),
+          caption: document.querySelector('#reach-table p').innerText,
+          preRight: pre.right, page: document.documentElement.clientWidth,
+          wide: document.documentElement.scrollWidth, problems: rows}; })()"""
+
+
+@pytest.mark.parametrize("same_size", [True, False])
+def test_issue29_colours_captions_sources_and_problems(browser: Browser, tmp_path: Path,
+                                                        same_size: bool) -> None:
+    """Read in the browser: met green and not met red, the run's own split counts, figures not
+    from this run marked (folded away beside a run of another size), long params wrapped, and a
+    poses session's absent cameras not listed as a problem."""
+    _issue29_fixture(tmp_path, measured_on="{participants: 1, trials: 12}" if same_size
+                     else "{participants: 5, trials: 330}")
+    _fixture.build(tmp_path)
+    s = browser.open((tmp_path / "reports" / "index.html").as_uri())
+    got = browser.evaluate(s, ISSUE29_JS)
+    assert got["met"] == ["met", "rgb(38, 115, 61)"], got["met"]  # green
+    assert got["unmet"] == ["not met", "rgb(170, 51, 51)"], got["unmet"]  # red
+    assert "on its 300 train / 30 test trials" in got["caption"]  # the thesis's, said as such
+    assert ("This run: seed: 3 train / 1 test trials; lpo: 2 folds of 3–4 train / 1–2 test "
+            "trials.") in got["caption"], got["caption"]
+    for section in ("latency", "search", "bench"):
+        note = got["notes"][section]
+        if section == "search":
+            continue  # the fixture has no search: the section says so instead
+        assert note and note.startswith("Not from this run."), (section, note)
+        assert "reports/bench.json" in note and "make bench" in note and "undated" in note
+    bench_note = got["notes"]["bench"]
+    assert ("the size of this run" in bench_note) == same_size, bench_note
+    assert got["benchShown"] == same_size  # another size: folded away behind the note
+    if not same_size:
+        assert "while this run has 1 participant, 12 trials" in bench_note
+    assert got["preRight"] <= got["page"] and got["wide"] <= got["page"], got
+    problems = [r for r in got["problems"] if "roles missing" in r]
+    assert problems == ["s01\troles missing\thand_image"], problems  # p01-poses needs no camera
