@@ -23,6 +23,7 @@ from stages.kinematics.rokoko import SHADOW_JOINTS
 from stages.pipeline import ee_labels, glove, hand_track, head_pose, ingest
 from stages.pipeline.evaluate import EvalParams
 from stages.pipeline.reach_dataset import ReachDatasetParams
+from stages.tools.annotate_features import stored
 from stages.tools.annotate_forecast import DEG, Forecast, forecast_layer
 from stages.tools.annotate_layers import (
     CameraLayer,
@@ -63,6 +64,7 @@ class Session(NamedTuple):
     trials: pl.DataFrame  # trial, start_ns, end_ns
     cut: str  # events | automatic | none
     dropped: dict[str, dict[str, int]]  # stage -> {reason: count}
+    reused: list[str]  # the stages whose tables came from data/features, not computed
 
 
 def _section(data: dict[str, Any], cls: type, name: str, path: str) -> Any:
@@ -99,8 +101,22 @@ def _trial_windows(path: Path, roles: Roles, ing: Any, hand: CameraLayer | None,
         "none")  # fmt: skip
 
 
-def load_session(path: Path, params: str) -> Session:
-    """Compute every layer the recording's roles allow (stage functions on the recording)."""
+def _tables(path: Path, params: str, recompute: bool) -> dict[str, Any]:
+    """Return {command: (table, metrics)} of the stage tables data/features holds up to date."""
+    if recompute:
+        return {}
+    out = {}
+    for command in ("head-pose", "hand-track", "ee-labels", "glove"):
+        got = stored(path, params, command)
+        if got is not None:
+            out[command] = got
+    return out
+
+
+def load_session(path: Path, params: str, *, recompute: bool = False) -> Session:
+    """Build every layer the recording's roles allow: the stage tables from data/features where
+    they are up to date for this recording, params and code (unless `recompute`), else computed
+    by the stage functions on the recording."""
     data = load_yaml(params)
     roles = _section(data, Roles, "roles", params)
     hp = _section(data, head_pose.HeadPoseParams, "head_pose", params)
@@ -111,16 +127,20 @@ def load_session(path: Path, params: str) -> Session:
     ing = _section(data, ingest.IngestParams, "ingest", params)
     with open_recording(path) as rec:
         topics = [c.topic for c in rec.channels()]
-    head = face_layer(path, hp, roles, topics)
-    hand = hand_layer(path, hpp, roles, topics)
-    ee = _optional(ee_labels.ee_labels, path, eep, roles) if roles.joints in topics else None
-    gl = _optional(glove.glove, path, gp, roles) if roles.glove in topics else None
+    have = _tables(path, params, recompute)
+    head = face_layer(path, hp, roles, topics, have.get("head-pose"))
+    hand = hand_layer(path, hpp, roles, topics, have.get("hand-track"))
+    ee = (have.get("ee-labels") or _optional(ee_labels.ee_labels, path, eep, roles)
+          if roles.joints in topics else None)  # fmt: skip
+    gl = (have.get("glove") or _optional(glove.glove, path, gp, roles)
+          if roles.glove in topics else None)  # fmt: skip
     windows, cut = _trial_windows(path, roles, ing, hand, rp)
     metrics = (("head_pose", head.metrics if head else None),
                ("hand_track", hand.metrics if hand else None),
                ("ee_labels", ee[1] if ee else None), ("glove", gl[1] if gl else None))
     dropped = {name: dict(m["dropped"]) for name, m in metrics if m}
-    return Session(head, hand, ee[0] if ee else None, gl[0] if gl else None, windows, cut, dropped)
+    return Session(head, hand, ee[0] if ee else None, gl[0] if gl else None, windows, cut, dropped,
+                   sorted(have))
 
 
 def _camera_tf(layer: CameraLayer, base: str) -> list[Msg]:
@@ -345,9 +365,9 @@ def write_mcap(path: Path, recording: Path, s: Session, msgs: list[Msg], *, imag
 
 def annotate(recording: Path, out: Path, params: str, *, images: bool = True,
              models: Path | None = None, datasets: Path = Path("data/datasets"),
-             forecaster: str | None = None) -> dict[str, Any]:  # fmt: skip
+             forecaster: str | None = None, recompute: bool = False) -> dict[str, Any]:  # fmt: skip
     """Build the session's layers and write the annotated MCAP; return a summary."""
-    s = load_session(recording, params)
+    s = load_session(recording, params, recompute=recompute)
     name = session_name(recording)
     preds = load_predictions(models, name)
     ep = _section(load_yaml(params), EvalParams, "evaluate", params)
@@ -365,15 +385,17 @@ def annotate(recording: Path, out: Path, params: str, *, images: bool = True,
     return {"layers": [n for n, v in (("head", s.head), ("hand", s.hand), ("ee", s.ee),
                                       ("glove", s.glove)) if v is not None],
             "messages": dict(sorted(counts.items())), "cut": s.cut,
-            "predictions": preds is not None,
+            "predictions": preds is not None, "reused": s.reused,
             "forecast": f"{fc.model} ({fc.setting})" if fc is not None else None}  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
-    """`reachcast annotate SESSION -o OUT.mcap [--no-images] [--forecaster NAME]`."""
+    """`reachcast annotate SESSION -o OUT.mcap [--no-images] [--forecaster NAME] [--recompute]`."""
     summary = annotate(args.recording, args.output, args.params, images=args.images,
-                       models=args.models, datasets=args.datasets,
-                       forecaster=args.forecaster)  # fmt: skip
+                       models=args.models, datasets=args.datasets, forecaster=args.forecaster,
+                       recompute=getattr(args, "recompute", False))  # fmt: skip
+    reused = ", ".join(summary["reused"]) or "none (computed from the recording)"
     print(f"annotate: layers {', '.join(summary['layers']) or 'none'}, trials cut by "
-          f"{summary['cut']}, forecast {summary['forecast'] or 'none'} -> {args.output}")
+          f"{summary['cut']}, forecast {summary['forecast'] or 'none'}, tables read from "
+          f"data/features: {reused} -> {args.output}")
     return 0

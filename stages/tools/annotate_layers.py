@@ -97,13 +97,17 @@ def _project(obj: np.ndarray, rvec: np.ndarray, tvec: np.ndarray, k: np.ndarray,
     return np.asarray(pts).reshape(-1, 2)
 
 
-def face_layer(path: Path, p: head_pose.HeadPoseParams, roles: Roles,
-               topics: list[str]) -> CameraLayer | None:  # fmt: skip
-    """Run head_pose and find each frame's landmarks again; None without the face camera."""
+Stored = tuple[pl.DataFrame, dict[str, Any]]  # a stage's table and metrics, read up to date
+
+
+def face_layer(path: Path, p: head_pose.HeadPoseParams, roles: Roles, topics: list[str],
+               stored: Stored | None = None) -> CameraLayer | None:  # fmt: skip
+    """Take head_pose's table (`stored`, else run the stage) and find each frame's landmarks
+    again; None without the face camera."""
     if roles.face_image not in topics:
         return None
     try:
-        table, metrics = head_pose.head_pose(path, p, roles)
+        table, metrics = stored or head_pose.head_pose(path, p, roles)
     except MissingRoleError:
         return None
     tracker = face.FaceTracker(track_score=p.track_score, detect_score=p.detect_score,
@@ -156,13 +160,14 @@ def face_layer(path: Path, p: head_pose.HeadPoseParams, roles: Roles,
                        roles.time_source)  # fmt: skip
 
 
-def hand_layer(path: Path, p: hand_track.HandTrackParams, roles: Roles,
-               topics: list[str]) -> CameraLayer | None:  # fmt: skip
-    """Run hand_track and find each frame's marker corners again; None without the hand camera."""
+def hand_layer(path: Path, p: hand_track.HandTrackParams, roles: Roles, topics: list[str],
+               stored: Stored | None = None) -> CameraLayer | None:  # fmt: skip
+    """Take hand_track's table (`stored`, else run the stage) and find each frame's marker
+    corners again; None without the hand camera."""
     if roles.hand_image not in topics:
         return None
     try:
-        table, metrics = hand_track.hand_track(path, p, roles)
+        table, metrics = stored or hand_track.hand_track(path, p, roles)
     except MissingRoleError:
         return None
     det = marker.make_detector(p.dictionary)

@@ -253,3 +253,65 @@ def test_a_long_trials_path_stays_bounded_in_every_scene_update() -> None:
     last = msgs[-1][3].entities[0].lines[0].points
     assert last[-1].x == pytest.approx(1.0)
     assert last[0].x == pytest.approx((n - PATH_POINTS) / (n - 1))
+
+
+PIPELINE_PARAMS = PARAMS + "ee_labels: {}\nglove: {}\ndataset: {raw_dir: raw}\n"
+
+
+def _pipeline_features(root: Path) -> None:
+    """Run the four per-recording stages as dvc.yaml wires them, into root/data/features."""
+    from stages.per_recording import main as per_recording
+    from stages.tools.annotate_features import wiring
+
+    for command in ("head-pose", "hand-track", "ee-labels", "glove"):
+        w = wiring(command, root / "dvc.yaml")
+        assert w is not None, command
+        assert per_recording([command, "--out", str(w.out), "--params", "params.yaml",
+                              "--sections", *w.sections, "--perf-dir", "perf"]) == 0
+
+
+def test_reads_up_to_date_features_and_recomputes_otherwise(
+        session: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture) -> None:  # fmt: skip
+    """Issue 29: tables the pipeline wrote for this recording, params and code are read, not
+    computed again; the same MCAP either way; a changed section or --recompute computes."""
+    from stages.tools import annotate
+
+    rec, _params = session
+    raw = tmp_path / "raw"
+    raw.mkdir()
+    (raw / rec.name).write_bytes(rec.read_bytes())
+    (tmp_path / "dvc.yaml").write_text((Path(__file__).parents[2] / "dvc.yaml").read_text())
+    (tmp_path / "params.yaml").write_text(PIPELINE_PARAMS)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("REACHCAST_STATE_DIR", str(tmp_path / "state"))
+    _pipeline_features(tmp_path)
+    capsys.readouterr()
+    calls: list[str] = []
+    for name in ("head_pose", "hand_track"):  # count the stage functions annotate calls
+        mod = getattr(annotate_layers, name)
+        real = getattr(mod, name)
+        monkeypatch.setattr(mod, name, lambda *a, _r=real, _n=name: calls.append(_n) or _r(*a))
+    recording = raw / rec.name
+    assert main(["annotate", str(recording), "-o", "read.mcap", "--params", "params.yaml",
+                 "--no-images"]) == 0
+    assert ("tables read from data/features: ee-labels, glove, hand-track, head-pose"
+            in capsys.readouterr().out)
+    assert calls == []  # neither camera stage ran
+    annotate.annotate(recording, Path("computed.mcap"), "params.yaml", images=False,
+                      recompute=True)
+    assert calls == ["head_pose", "hand_track"]
+    assert Path("read.mcap").read_bytes() == Path("computed.mcap").read_bytes()
+    # a changed head_pose param (not a speed-only one): that table is stale, the others not
+    (tmp_path / "params.yaml").write_text(PIPELINE_PARAMS.replace(
+        "{workers: 1}", "{workers: 1, jump_deg: 12.5}", 1))
+    calls.clear()
+    summary = annotate.annotate(recording, Path("stale.mcap"), "params.yaml", images=False)
+    assert calls == ["head_pose"] and summary["reused"] == ["ee-labels", "glove", "hand-track"]
+    # a table edited since its stamp: computed, with the warning the stages give
+    (tmp_path / "params.yaml").write_text(PIPELINE_PARAMS)
+    table = tmp_path / "data" / "features" / "hand_track" / "p01-reach.parquet"
+    table.write_bytes(table.read_bytes() + b"\0")
+    calls.clear()
+    summary = annotate.annotate(recording, Path("edited.mcap"), "params.yaml", images=False)
+    assert calls == ["hand_track"] and "hand-track" not in summary["reused"]
