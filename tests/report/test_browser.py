@@ -325,7 +325,7 @@ def _issue29_fixture(root: Path, *, measured_on: str) -> None:
 ISSUE29_JS = """(() => {
   const colour = sel => { const e = document.querySelector(sel);
     return e ? [e.textContent, getComputedStyle(e).color] : null; };
-  const pre = document.querySelector('pre.params').getBoundingClientRect();
+  const block = document.querySelector('pre.params'); const pre = block.getBoundingClientRect();
   const notes = {}; for (const id of ['latency', 'search', 'bench']) {
     const n = document.querySelector(`#${id} .elsewhere`); notes[id] = n ? n.innerText : null; }
   const bench = document.querySelector('#bench table.bench');
@@ -334,6 +334,7 @@ ISSUE29_JS = """(() => {
           benchShown: !!bench && bench.checkVisibility(),
           caption: document.querySelector('#reach-table p').innerText,
           preRight: pre.right, page: document.documentElement.clientWidth,
+          preHidden: block.scrollWidth - block.clientWidth,
           wide: document.documentElement.scrollWidth, problems: rows}; })()"""
 
 
@@ -365,5 +366,9 @@ def test_issue29_colours_captions_sources_and_problems(browser: Browser, tmp_pat
     if not same_size:
         assert "while this run has 1 participant, 12 trials" in bench_note
     assert got["preRight"] <= got["page"] and got["wide"] <= got["page"], got
+    assert got["preHidden"] <= 0, got  # wrapped: nothing behind a scroll bar, nor cut off in print
+    browser.call("Emulation.setEmulatedMedia", {"media": "print"}, session=s)
+    printed = browser.evaluate(s, ISSUE29_JS)
+    assert printed["preRight"] <= printed["page"] and printed["preHidden"] <= 0, printed
     problems = [r for r in got["problems"] if "roles missing" in r]
     assert problems == ["s01\troles missing\thand_image"], problems  # p01-poses needs no camera
