@@ -46,6 +46,30 @@ def setting_label(name: str, entry: Any) -> str:
     return ",".join(map(str, poses)) if poses else name
 
 
+def held_poses(inputs: Inputs, proto: str, name: str) -> list[int] | None:
+    """Return the poses the run's split of a setting holds (its keys 'session/pose/rep'); None
+    without data/datasets/splits.json or that setting."""
+    folds = dig(inputs.splits or {}, "motion", proto)
+    fold = next((f for f in folds or [] if isinstance(f, dict) and f.get("name") == name), None)
+    if fold is None:
+        return None
+    poses = set()
+    for key in [*(fold.get("train") or []), *(fold.get("val") or []), *(fold.get("test") or [])]:
+        part = str(key).split("/")
+        if len(part) >= 2 and part[1].isdigit():
+            poses.add(int(part[1]))
+    return sorted(poses)
+
+
+def run_label(inputs: Inputs, proto: str, name: str, entry: Any) -> str:
+    """A setting's label, saying which poses this run's data held where that is fewer."""
+    base = setting_label(name, entry)
+    named, held = _poses(name, entry), held_poses(inputs, proto, name)
+    if named is None or held is None or held == named:
+        return base
+    return f"{base} (data: {','.join(map(str, held)) or 'none'})"
+
+
 def setting_order(s: dict[str, Any]) -> list[str]:
     """Order settings by the number of poses, then by name."""
     return sorted(s, key=lambda n: (len(_poses(n, s[n]) or [0] * 99), n))
@@ -84,7 +108,7 @@ def forecast_section(inputs: Inputs) -> str:
             g = grids[n]
             rows, hs = setting_order(g), horizons(g)
             svg = heatmap([[dig(g[r], "mae_deg", h) for h in hs] for r in rows],
-                          rows=[setting_label(r, g[r]) for r in rows], cols=hs,
+                          rows=[run_label(inputs, proto, r, g[r]) for r in rows], cols=hs,
                           title=label(inputs, n), row_title=ROW_TITLES.get(proto, "setting"),
                           col_title="horizon (ms)", unit="deg", vmin=min(vals), vmax=max(vals))
             kind = "baseline" if inputs.metrics[n].get("baseline") else "model"

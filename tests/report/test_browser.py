@@ -306,7 +306,14 @@ def _issue29_fixture(root: Path, *, measured_on: str) -> None:
                        "val": []}],
              "lpo": [{"name": f"lpo-{p}", "train": ["a"] * n, "test": ["b"] * (5 - n), "val": []}
                      for p, n in (("p01", 3), ("p02", 4))]}
-    (root / "data" / "datasets" / "splits.json").write_text(json.dumps({"reach": folds}))
+    keys = [f"p01-poses/{pose}/{rep}" for pose in (1, 2) for rep in (1, 2)]  # poses 1-2 only
+    motion = {"seed": [{"name": n, "poses": list(range(1, k + 1)), "train": keys[:3],
+                        "val": [], "test": keys[3:]}
+                       for k, n in enumerate(("poses1", "poses1-2", "poses1-3", "poses1-4",
+                                              "poses1-5"), 1)]}
+    motion["seed"][0]["train"] = motion["seed"][0]["test"] = keys[:1]
+    (root / "data" / "datasets" / "splits.json").write_text(json.dumps({"reach": folds,
+                                                                         "motion": motion}))
     poses = root / "data" / "interim" / "p01-poses"
     poses.mkdir(parents=True)
     (poses / "manifest.json").write_text(json.dumps({
@@ -335,7 +342,9 @@ ISSUE29_JS = """(() => {
           caption: document.querySelector('#reach-table p').innerText,
           preRight: pre.right, page: document.documentElement.clientWidth,
           preHidden: block.scrollWidth - block.clientWidth,
-          wide: document.documentElement.scrollWidth, problems: rows}; })()"""
+          wide: document.documentElement.scrollWidth, problems: rows,
+          heat: Array.from(document.querySelectorAll('#forecast figure svg'))[0]
+            .textContent}; })()"""
 
 
 @pytest.mark.parametrize("same_size", [True, False])
@@ -370,5 +379,8 @@ def test_issue29_colours_captions_sources_and_problems(browser: Browser, tmp_pat
     browser.call("Emulation.setEmulatedMedia", {"media": "print"}, session=s)
     printed = browser.evaluate(s, ISSUE29_JS)
     assert printed["preRight"] <= printed["page"] and printed["preHidden"] <= 0, printed
+    # the pose heatmap says which poses this run's folds held: 1-2 of the named 1-5
+    assert "1,2,3 (data: 1,2)" in got["heat"] and "1,2,3,4,5 (data: 1,2)" in got["heat"]
+    assert "1,2 (data" not in got["heat"]  # a setting holding what it names is left as it is
     problems = [r for r in got["problems"] if "roles missing" in r]
     assert problems == ["s01\troles missing\thand_image"], problems  # p01-poses needs no camera
