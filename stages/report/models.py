@@ -181,6 +181,8 @@ def _with_ci(v: Any, ci: Any) -> str:
         return "–"
     text = num(v, 2)
     if isinstance(ci, list) and len(ci) == 2 and all(finite(c) for c in ci):
+        if num(ci[0], 2) == num(ci[1], 2):  # one test trial (a small run): no spread to show
+            return text + ' <span class="ci">[no interval: too few test trials]</span>'
         text += f' <span class="ci">[{num(ci[0], 2)}, {num(ci[1], 2)}]</span>'
     return text
 

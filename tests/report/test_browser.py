@@ -323,6 +323,11 @@ def _issue29_fixture(root: Path, *, measured_on: str) -> None:
 
     pl.DataFrame({"time_ns": [1, 2], "trial": [1, 1], "event": ["start", "end"],
                   "pose": [1, 1], "repetition": [1, 1]}).write_parquet(poses / "trials.parquet")
+    metrics = root / "reports" / "metrics" / "traj_mlp.json"
+    m = json.loads(metrics.read_text())
+    test = m["protocols"]["seed"]["fractions"]["1.0"]["test"]
+    test["mean_cm_ci95"] = [test["mean_cm"], test["mean_cm"]]  # one test trial: no spread
+    metrics.write_text(json.dumps(m))
     params = (root / "params.yaml").read_text()
     (root / "params.yaml").write_text(
         params.replace("report:\n", f"report:\n  figures_measured_on: {measured_on}\n")
@@ -340,6 +345,7 @@ ISSUE29_JS = """(() => {
   return {met: colour('#bench .met'), unmet: colour('#bench .unmet'), notes,
           benchShown: !!bench && bench.checkVisibility(),
           caption: document.querySelector('#reach-table p').innerText,
+          reach: document.querySelector('#reach-table table').innerText,
           preRight: pre.right, page: document.documentElement.clientWidth,
           preHidden: block.scrollWidth - block.clientWidth,
           wide: document.documentElement.scrollWidth, problems: rows,
@@ -379,6 +385,7 @@ def test_issue29_colours_captions_sources_and_problems(browser: Browser, tmp_pat
     browser.call("Emulation.setEmulatedMedia", {"media": "print"}, session=s)
     printed = browser.evaluate(s, ISSUE29_JS)
     assert printed["preRight"] <= printed["page"] and printed["preHidden"] <= 0, printed
+    assert got["reach"].count("[no interval: too few test trials]") == 1, got["reach"]
     # the pose heatmap says which poses this run's folds held: 1-2 of the named 1-5
     assert "1,2,3 (data: 1,2)" in got["heat"] and "1,2,3,4,5 (data: 1,2)" in got["heat"]
     assert "1,2 (data" not in got["heat"]  # a setting holding what it names is left as it is
