@@ -1,5 +1,5 @@
 # reachcast pipeline (DESIGN.md). Each stage names exactly the params and code it depends on; the
-# code deps cover the import closure of the module its cmd runs (tests/test_deps.py checks it).
+# code deps cover the import closure of the module its cmd runs (tests/core/test_code_deps.py checks it).
 stages:
   sample:
     cmd: python -m stages.cli simulate data/raw/sample --params params.yaml

@@ -1,4 +1,6 @@
-"""The `reachcast` command: parse arguments, run one stage, turn errors into one `error:` line."""
+"""reachcast: turn robot-interaction recordings (MCAP files, ROS 1 bags, rosbag2 folders) into
+feature tables, datasets, models and a report. Each command below does one step; `dvc repro`
+runs them all (see README.md)."""
 
 from __future__ import annotations
 
@@ -62,9 +64,12 @@ HELP: dict[str, str] = {
 # polars, numpy, OpenCV, pinocchio, scipy or torch, 0.3 to 5 s before its first line of work.
 
 
+RECORDING = "recording: MCAP file, ROS 1 bag or rosbag2 folder"
+
+
 def _recording_arguments(parser: argparse.ArgumentParser) -> None:
     """The per-recording table commands: one recording and the output table."""
-    parser.add_argument("recording", type=Path, help="MCAP file or bag")
+    parser.add_argument("recording", type=Path, help=RECORDING)
     parser.add_argument("-o", "--output", type=Path, required=True, help="OUT.parquet")
 
 
@@ -91,20 +96,21 @@ def _ingest_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _roles_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("recording", type=Path, help="MCAP file or bag")
+    parser.add_argument("recording", type=Path, help=RECORDING)
 
 
 def _report_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--root", type=Path, default=Path("."),
                         help="repository root holding reports/ and data/ (default .)")
     parser.add_argument("-o", "--output", type=Path, default=None,
-                        help="page to write (default ROOT/reports/index.html)")
+                        help="page to write (default ROOT/reports/index.html; with --against "
+                        "ROOT/reports/compare/index.html, outside DVC's outputs)")
     parser.add_argument("--against", metavar="REV", default=None,
                         help="git revision whose reports/metrics/*.json to compare against")
 
 
 def _annotate_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("recording", type=Path, help="MCAP file or bag (the session)")
+    parser.add_argument("recording", type=Path, help=f"{RECORDING} (the session)")
     parser.add_argument("-o", "--output", type=Path, required=True, help="OUT.mcap")
     parser.add_argument("--no-images", dest="images", action="store_false",
                         help="leave the camera frames out (overlays stay)")
@@ -117,6 +123,9 @@ def _annotate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--datasets", type=Path, default=Path("data/datasets"),
                         help="folder of hand_motion.norm.json and splits.json (default "
                         "data/datasets)")  # fmt: skip
+    parser.add_argument("--recompute", action="store_true",
+                        help="compute the head pose, hand track, ee and glove tables from the "
+                        "recording even where data/features holds them up to date")
 
 
 def _export_arguments(parser: argparse.ArgumentParser) -> None:

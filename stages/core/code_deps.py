@@ -2,8 +2,9 @@
 
 Every `import stages...` and `from stages... import ...` anywhere in a module counts (top level or
 inside a function; relative imports too), and a module's packages count with it (their
-`__init__.py` runs on import). Used by tests/test_deps.py to check that each dvc.yaml stage lists
-all of it in `deps`, and by stages/per_recording.py for the code digest in each output's stamp.
+`__init__.py` runs on import). Used by tests/core/test_code_deps.py to check that each dvc.yaml
+stage lists all of it in `deps`, and by stages/per_recording.py for the code digest in each
+output's stamp.
 """
 
 from __future__ import annotations

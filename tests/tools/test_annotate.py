@@ -73,7 +73,9 @@ def session(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
 def written(session: tuple[Path, Path]) -> tuple[Path, dict[str, list[tuple[int, Any]]]]:
     rec, params = session
     out = rec.with_name("annotated.mcap")
-    assert main(["annotate", str(rec), "-o", str(out), "--params", str(params)]) == 0
+    # --models: an empty folder, so the repository's own predictions for a p01-reach never join in
+    assert main(["annotate", str(rec), "-o", str(out), "--params", str(params), "--models",
+                 str(rec.with_name("no-models"))]) == 0
     return out, _read(out)
 
 
