@@ -273,3 +273,19 @@ def test_psnr_tells_neighbouring_frames_apart() -> None:
     a = cv2.imdecode(np.frombuffer(jpeg(10, 0), np.uint8), cv2.IMREAD_COLOR)
     b = cv2.imdecode(np.frombuffer(jpeg(11, 0), np.uint8), cv2.IMREAD_COLOR)
     assert psnr(a, a) == float("inf") and psnr(a, b) < MIN_PSNR_DB - 4  # one frame apart: ~21 dB
+
+
+@pytest.mark.parametrize("name", ["reach", "hand_motion"])
+def test_the_pipelines_own_export_passes_the_validator(name: str) -> None:
+    """The datasets `dvc repro` (or `dvc pull`) put in data/export/lerobot, where present: every
+    file read back as LeRobot's loader reads it (a fresh clone has none until then)."""
+    import validate
+
+    root = ROOT / "data" / "export" / "lerobot" / name
+    if not (root / "meta" / "info.json").is_file():
+        pytest.skip(f"{root} not built here (dvc repro export_lerobot, or dvc pull)")
+    assert validate.problems(root) == []
+    info = json.loads((root / "meta" / "info.json").read_text())
+    metrics = json.loads((ROOT / "reports/metrics/export_lerobot.json").read_text())[name]
+    assert info["total_episodes"] == metrics["episodes"]
+    assert info["total_frames"] == metrics["frames"]
