@@ -36,6 +36,10 @@ repro: setup
 test: setup
 	$(VENV)/bin/pytest
 
+# the edit-test loop: every test not marked slow (make test, and CI, still run them all)
+test-fast: setup
+	$(VENV)/bin/pytest -m "not slow"
+
 lint: setup
 	$(VENV)/bin/ruff check stages tests
 	$(VENV)/bin/mypy

@@ -50,3 +50,20 @@ def progress_lines(monkeypatch: pytest.MonkeyPatch) -> list[Any]:
 def root() -> Path:
     """Return the repository root."""
     return ROOT
+
+
+_SLOW = Path(__file__).with_name("slow_tests.txt")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark slow the tests (or whole files) tests/slow_tests.txt lists, an entry ending in `*`
+    being a prefix: `make test-fast` runs `pytest -m "not slow"`, `make test` runs everything."""
+    listed = {ln.strip() for ln in _SLOW.read_text().splitlines()
+              if ln.strip() and not ln.startswith("#")}  # fmt: skip
+    prefixes = tuple(e[:-1] for e in listed if e.endswith("*"))
+    root = Path(__file__).resolve().parent.parent
+    for item in items:
+        rel = Path(str(item.path)).resolve().relative_to(root).as_posix()
+        test = f"{rel}::{item.name}"
+        if rel in listed or test in listed or test.startswith(prefixes or ("\0",)):
+            item.add_marker(pytest.mark.slow)

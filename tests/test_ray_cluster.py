@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import shutil
 import signal
 import socket
@@ -243,9 +244,11 @@ def _listener(behaviour: str) -> Iterator[str]:
 
 
 @pytest.mark.parametrize(("behaviour", "why"), [
-    ("silent", "a server listens there but gave no gRPC answer within 2 s: not a Ray head"),
-    ("close", "the server there closed the connection without answering: not a Ray head"),
-    ("http", "the server there does not speak gRPC: not a Ray head"),
+    ("silent", r"a server listens there but gave no gRPC answer within 2 s: not a Ray head"),
+    # a server that closes at once: a clean close, or a reset if our opening reached it first
+    ("close", r"(the server there closed the connection without answering: not a Ray head|"
+              r"the connection failed \(\[Errno 104\] Connection reset by peer)"),
+    ("http", r"the server there does not speak gRPC: not a Ray head"),
 ])  # fmt: skip
 def test_a_port_where_another_server_listens_is_one_error_within_the_timeout(
         raw: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], behaviour: str,
@@ -262,7 +265,7 @@ def test_a_port_where_another_server_listens_is_one_error_within_the_timeout(
         took = time.monotonic() - t0
     err = capsys.readouterr().err.splitlines()
     assert rc == 1 and len(err) == 1 and took < 120, (took, err)  # a hang's deadline, no speed
-    assert err[0].startswith(f"error: cluster.ray_address '{address}': {why}"), err
+    assert re.match(f"error: cluster.ray_address '{re.escape(address)}': {why}", err[0]), err
     assert not out.exists()
 
 

@@ -166,11 +166,19 @@ def test_training_on_a_dataset_without_usable_sessions_is_one_error(tmp_path: Pa
                    r"hand_motion\.parquet holds none it can use .*")
 
 
+def _user_signals() -> None:
+    """In the child: SIGINT and SIGTERM as a user's terminal gives them. A job started with `&`
+    by a non-interactive shell (a CI script, `nohup ... &`) inherits SIGINT ignored, and a
+    command rightly keeps an ignored signal ignored."""
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, signal.SIG_DFL)
+
+
 def _start(argv: list[str], cwd: Path) -> subprocess.Popen[str]:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     return subprocess.Popen([sys.executable, "-m", "stages.cli", *argv], cwd=cwd, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)  # fmt: skip
+                            start_new_session=True, preexec_fn=_user_signals)  # fmt: skip
 
 
 def _finish(proc: subprocess.Popen[str]) -> tuple[str, str]:
